@@ -1,0 +1,122 @@
+"""The bytes the DDS runtime writes equal rosbags' CDR of the same content, for every interface.
+
+Service requests and replies are compared after the 16-byte request header that
+rmw_cyclonedds puts ahead of the body.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+import struct
+from typing import Any
+
+import pytest
+from rosbags.typesys.store import Nodetype
+
+from tube_modal_ros.errors import InterfaceError
+from tube_modal_ros.runtime.interfaces import dds_interfaces, definitions, msg, srv
+
+RANGES = {
+    "int8": (-(2**7), 2**7 - 1),
+    "uint8": (0, 2**8 - 1),
+    "byte": (0, 255),
+    "char": (0, 255),
+    "int16": (-(2**15), 2**15 - 1),
+    "uint16": (0, 2**16 - 1),
+    "int32": (-(2**31), 2**31 - 1),
+    "uint32": (0, 2**32 - 1),
+    "int64": (-(2**63), 2**63 - 1),
+    "uint64": (0, 2**64 - 1),
+}
+WORDS = ["", "section_1", "m/V", "µm", "tube/plant_sim", "x" * 37]
+
+
+def _value(node: tuple[Any, Any], rng: random.Random) -> Any:
+    kind, detail = node
+    if kind == Nodetype.BASE:
+        name, _ = detail
+        if name == "bool":
+            return rng.random() < 0.5
+        if name == "float32":
+            return struct.unpack("f", struct.pack("f", rng.uniform(-1e6, 1e6)))[0]
+        if name == "float64":
+            return rng.choice([0.0, -1.5e-300, 1e300, rng.gauss(0.0, 1e3)])
+        if name == "string":
+            return rng.choice(WORDS)
+        low, high = RANGES[name]
+        return rng.randint(low, high)
+    if kind == Nodetype.NAME:
+        return _message(detail, rng)
+    sub, length = detail
+    count = length if kind == Nodetype.ARRAY else rng.randint(0, 7)
+    return [_value(sub, rng) for _ in range(count)]
+
+
+def _message(typename: str, rng: random.Random) -> Any:
+    cls = dds_interfaces.message(typename)
+    return cls(**{name: _value(node, rng) for name, node in definitions.fields(typename)})
+
+
+def _rosbags_bytes(value: Any, typename: str) -> bytes:
+    converted = dds_interfaces.to_rosbags(value, typename)
+    return bytes(definitions.typestore.serialize_cdr(converted, typename))
+
+
+@pytest.mark.parametrize("typename", definitions.messages)
+@pytest.mark.parametrize("seed", range(5))
+def test_message_bytes_equal_rosbags_cdr(typename: str, seed: int) -> None:
+    sample = _message(typename, random.Random(seed))
+    ours = bytes(sample.serialize(use_version_2=False))
+    assert ours == _rosbags_bytes(sample, typename)
+    assert type(sample).deserialize(ours) == sample
+
+
+@pytest.mark.parametrize("service", sorted(definitions.services))
+@pytest.mark.parametrize("seed", range(5))
+def test_service_bodies_equal_rosbags_cdr(service: str, seed: int) -> None:
+    rng = random.Random(seed)
+    kind = dds_interfaces.service(service)
+    for body_name, wire in zip(
+        definitions.services[service], (kind.request_wire, kind.response_wire), strict=True
+    ):
+        body = _message(body_name, rng)
+        guid, seq = rng.randint(0, 2**64 - 1), rng.randint(0, 2**63 - 1)
+        ours = bytes(wire(guid=guid, seq=seq, body=body).serialize(use_version_2=False))
+        reference = _rosbags_bytes(body, body_name)
+        assert ours[:4] == reference[:4] == b"\x00\x01\x00\x00"
+        assert struct.unpack("<Qq", ours[4:20]) == (guid, seq)
+        assert ours[20:] == reference[4:]
+
+
+@pytest.mark.parametrize("typename", definitions.messages)
+def test_every_field_has_a_default(typename: str) -> None:
+    cls = dds_interfaces.message(typename)
+    empty = cls()
+    reference = definitions.typestore.deserialize_cdr(
+        bytes(empty.serialize(use_version_2=False)), typename
+    )
+    fields = [name for name, _ in definitions.fields(typename)]
+    skip = {"__msgtype__", *(name for name, _, _ in definitions.constants(typename))}
+    assert fields == [f.name for f in dataclasses.fields(reference) if f.name not in skip]
+    assert all(getattr(empty, name) is not None for name in fields)
+
+
+def test_keyword_construction_and_constants() -> None:
+    block = msg.SignalBlock(channels=2, sample_rate=1e6, data=[1.0, 2.0, 3.0, 4.0])
+    assert block.first_sample == 0 and block.unit == "" and block.header.frame_id == ""
+    assert msg.SweepStatus.RUNNING == 1 and msg.SweepStatus.ABORTED == 4
+    assert srv.OptimizeGains.Request.SOURCE_MODEL == 1
+    assert srv.SetGains.Request(gains=[1.0]).source == ""
+    assert msg.SignalBlock().data is not msg.SignalBlock().data
+
+
+def test_wire_type_names_follow_rmw_cyclonedds() -> None:
+    assert msg.SignalBlock.__idl_typename__ == "tube_modal_ros.msg.dds_.SignalBlock_"
+    wire = srv.SetGains.request_wire.__idl_typename__
+    assert wire == "tube_modal_ros.srv.dds_.SetGains_Request_"
+
+
+def test_unknown_service_names_the_known_ones() -> None:
+    with pytest.raises(InterfaceError, match="SetGains"):
+        dds_interfaces.service("tube_modal_ros/srv/Nope")

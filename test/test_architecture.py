@@ -1,0 +1,84 @@
+"""Layering: the numerical core never imports a middleware; both runtimes export one API."""
+
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = ROOT / "tube_modal_ros"
+CORE = ("physics", "identification", "tuning", "devices")
+FORBIDDEN = {"rclpy", "cyclonedds", "rosbags", "rcl_interfaces"}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level == 0 and node.module:
+                found.add(node.module.split(".")[0])
+            elif (
+                node.level >= 2
+                and node.module
+                and node.module.split(".")[0] in ("runtime", "nodes", "cli")
+            ):
+                found.add(f"tube_modal_ros.{node.module}")
+    return found
+
+
+@pytest.mark.parametrize("layer", CORE)
+def test_core_layers_do_not_import_middleware(layer: str) -> None:
+    files = sorted((PACKAGE / layer).rglob("*.py"))
+    assert files, f"layer {layer} has no modules"
+    for path in files:
+        bad = {
+            name
+            for name in _imports(path)
+            if name in FORBIDDEN or name.startswith("tube_modal_ros.")
+        }
+        assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+def test_both_runtimes_export_the_same_names() -> None:
+    def exported(name: str) -> list[str]:
+        tree = ast.parse((PACKAGE / "runtime" / name).read_text())
+        for node in tree.body:
+            if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "__all__":
+                return sorted(ast.literal_eval(node.value))
+        raise AssertionError(f"{name} has no __all__")
+
+    assert exported("rclpy_api.py") == exported("dds_api.py")
+
+
+def test_forcing_rclpy_without_ros_gives_a_clear_error() -> None:
+    env = {**os.environ, "TUBE_MODAL_RUNTIME": "rclpy", "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, "-c", "import tube_modal_ros.runtime.api"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if result.returncode == 0:
+        pytest.skip("rclpy is installed here")
+    assert "the rclpy runtime was selected but cannot be imported" in result.stderr
+
+
+def test_unknown_runtime_is_refused() -> None:
+    env = {**os.environ, "TUBE_MODAL_RUNTIME": "zenoh", "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, "-c", "import tube_modal_ros.runtime.api"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert "TUBE_MODAL_RUNTIME='zenoh' is not one of dds, rclpy" in result.stderr

@@ -1,0 +1,1 @@
+"""Simulated bench devices: amplifier, capacitive sensor and streaming plant."""

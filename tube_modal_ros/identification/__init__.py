@@ -1,0 +1,1 @@
+"""Identification: excitation signals and frequency-response estimation per section."""

@@ -1,0 +1,77 @@
+"""The rclpy-shaped API of the Cyclone DDS runtime, gathered in one module."""
+
+from __future__ import annotations
+
+from .dds_context import Context, default_context, init, ok, shutdown
+from .dds_executor import (
+    Executor,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+    spin,
+    spin_once,
+    spin_until_future_complete,
+)
+from .dds_node import (
+    CallbackGroup,
+    Client,
+    Future,
+    MutuallyExclusiveCallbackGroup,
+    Node,
+    Publisher,
+    ReentrantCallbackGroup,
+    Service,
+    Subscription,
+    Timer,
+)
+from .dds_qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+    qos_profile_services_default,
+    qos_profile_system_default,
+)
+from .parameters import (
+    FloatingPointRange,
+    IntegerRange,
+    Parameter,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+
+__all__ = [
+    "CallbackGroup",
+    "Client",
+    "Context",
+    "DurabilityPolicy",
+    "Executor",
+    "FloatingPointRange",
+    "Future",
+    "HistoryPolicy",
+    "IntegerRange",
+    "MultiThreadedExecutor",
+    "MutuallyExclusiveCallbackGroup",
+    "Node",
+    "Parameter",
+    "ParameterDescriptor",
+    "Publisher",
+    "QoSProfile",
+    "ReentrantCallbackGroup",
+    "ReliabilityPolicy",
+    "Service",
+    "SetParametersResult",
+    "SingleThreadedExecutor",
+    "Subscription",
+    "Timer",
+    "default_context",
+    "init",
+    "ok",
+    "qos_profile_sensor_data",
+    "qos_profile_services_default",
+    "qos_profile_system_default",
+    "shutdown",
+    "spin",
+    "spin_once",
+    "spin_until_future_complete",
+]

@@ -1,0 +1,779 @@
+"""Nodes of the Cyclone DDS runtime, with the subset of ``rclpy.node.Node`` the suite uses.
+
+Names on the wire follow ROS 2: topic ``/ns/name`` is DDS topic ``rt/ns/name``; service
+``/ns/name`` is ``rq/ns/nameRequest`` and ``rr/ns/nameReply``. A service request carries the
+client's request-writer instance handle and a sequence number ahead of the body (16 bytes,
+as rmw_cyclonedds_cpp); the server copies them into the reply and each client keeps the
+replies that carry its own handle.
+
+The implemented API: ``create_publisher``, ``create_subscription``, ``create_service``,
+``create_client`` (``call_async``, ``call``, ``wait_for_service``), ``create_timer``,
+``declare_parameter``, ``get_parameter``, ``set_parameters``, ``has_parameter``,
+``add_on_set_parameters_callback``, ``get_logger``, ``get_clock``, ``get_name``,
+``get_namespace``, ``get_fully_qualified_name``, ``count_subscribers``,
+``count_publishers``, ``destroy_node``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
+from cyclonedds.pub import DataWriter
+from cyclonedds.qos import Policy
+from cyclonedds.sub import DataReader
+
+from ..errors import InterfaceError, ParameterError, ServiceTimeoutError
+from .dds_context import (
+    Context,
+    default_context,
+    expand_topic_name,
+    normalize_namespace,
+    validate_node_name,
+)
+from .dds_qos import (
+    HistoryPolicy,
+    QoSProfile,
+    as_profile,
+    qos_profile_services_default,
+    to_cyclone,
+)
+from .dds_types import ServiceType
+from .parameters import (
+    Parameter,
+    ParameterDescriptor,
+    SetParametersResult,
+    check_value,
+)
+
+__all__ = [
+    "CallbackGroup",
+    "Client",
+    "Future",
+    "MutuallyExclusiveCallbackGroup",
+    "Node",
+    "Publisher",
+    "ReentrantCallbackGroup",
+    "Service",
+    "Subscription",
+    "Timer",
+]
+
+_ANY_NEW = SampleState.NotRead | ViewState.Any | InstanceState.Any
+_TAKE_BATCH = 64
+_REPLY_READER_WAIT_S = 0.5
+
+
+class CallbackGroup:
+    """Callbacks of one group run one at a time unless the group is reentrant."""
+
+    reentrant = False
+
+
+class MutuallyExclusiveCallbackGroup(CallbackGroup):
+    """At most one callback of the group runs at any time (the default group's kind)."""
+
+
+class ReentrantCallbackGroup(CallbackGroup):
+    """Callbacks of the group may run in parallel in a multi-threaded executor."""
+
+    reentrant = True
+
+
+class Future:
+    """Result of an asynchronous operation, as ``rclpy.task.Future``."""
+
+    def __init__(self, context: Context | None = None) -> None:
+        self._done = threading.Event()
+        self._lock = threading.Lock()
+        self._result: Any = None
+        self._exception: BaseException | None = None
+        self._cancelled = False
+        self._callbacks: list[Callable[[Future], None]] = []
+        self._context = context
+
+    def done(self) -> bool:
+        """True once a result, an exception or a cancellation is set."""
+        return self._done.is_set()
+
+    def cancelled(self) -> bool:
+        """True if :meth:`cancel` was called before completion."""
+        return self._cancelled
+
+    def result(self) -> Any:
+        """The result; raises the exception if one was set; ``None`` while pending."""
+        if self._exception is not None:
+            raise self._exception
+        return self._result
+
+    def exception(self) -> BaseException | None:
+        """The exception set, if any."""
+        return self._exception
+
+    def wait(self, timeout_sec: float | None = None) -> bool:
+        """Block until done or ``timeout_sec`` passes; True if done."""
+        return self._done.wait(timeout_sec)
+
+    def _finish(self) -> None:
+        self._done.set()
+        if self._context is not None:
+            self._context.wake()
+        for callback in self._callbacks:
+            callback(self)
+
+    def set_result(self, result: Any) -> None:
+        """Complete with ``result``."""
+        with self._lock:
+            if self._done.is_set():
+                return
+            self._result = result
+        self._finish()
+
+    def set_exception(self, exception: BaseException) -> None:
+        """Complete with ``exception``."""
+        with self._lock:
+            if self._done.is_set():
+                return
+            self._exception = exception
+        self._finish()
+
+    def cancel(self) -> None:
+        """Cancel a pending future."""
+        with self._lock:
+            if self._done.is_set():
+                return
+            self._cancelled = True
+        self._finish()
+
+    def add_done_callback(self, callback: Callable[[Future], None]) -> None:
+        """Call ``callback(self)`` on completion (at once if already done)."""
+        with self._lock:
+            if not self._done.is_set():
+                self._callbacks.append(callback)
+                return
+        callback(self)
+
+
+class _Waitable:
+    """An endpoint with a reader that an executor waits on."""
+
+    reader: DataReader
+    condition: ReadCondition
+    callback_group: CallbackGroup
+    node: Node
+    description: str
+
+    def take(self) -> list[Any]:
+        return self.reader.take(N=_TAKE_BATCH)
+
+    def handle(self, sample: Any) -> None:
+        raise NotImplementedError
+
+
+class Publisher:
+    """Writes messages of one type to one topic."""
+
+    def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile) -> None:
+        self.msg_type = msg_type
+        self.topic_name = topic
+        self.qos_profile = qos
+        dds_topic = node.context.topic("rt" + topic, msg_type)
+        self._writer = DataWriter(node.context.participant, dds_topic, to_cyclone(qos))
+
+    @property
+    def topic(self) -> str:
+        """Fully qualified topic name."""
+        return self.topic_name
+
+    def publish(self, msg: Any) -> None:
+        """Write ``msg``; it must be an instance of the publisher's message type."""
+        if not isinstance(msg, self.msg_type):
+            message = (
+                f"publisher on {self.topic_name} takes {self.msg_type.__name__}, "
+                f"got {type(msg).__name__}"
+            )
+            raise InterfaceError(message)
+        self._writer.write(msg)
+
+    def get_subscription_count(self) -> int:
+        """Number of matched subscriptions (from DDS discovery)."""
+        return len(self._writer.get_matched_subscriptions())
+
+    def wait_for_acknowledgments(self, timeout_sec: float) -> bool:
+        """Block until every reliable reader has acknowledged what was written."""
+        return bool(self._writer.wait_for_acks(int(timeout_sec * 1e9)))
+
+    def destroy(self) -> None:
+        """Delete the DDS writer."""
+        self._writer.__del__()
+
+
+class Subscription(_Waitable):
+    """Calls ``callback(msg)`` for every message received on one topic."""
+
+    def __init__(
+        self,
+        node: Node,
+        msg_type: type,
+        topic: str,
+        callback: Callable[[Any], None],
+        qos: QoSProfile,
+        callback_group: CallbackGroup,
+    ) -> None:
+        self.node = node
+        self.msg_type = msg_type
+        self.topic_name = topic
+        self.callback = callback
+        self.callback_group = callback_group
+        self.qos_profile = qos
+        self.description = f"subscription on {topic}"
+        dds_topic = node.context.topic("rt" + topic, msg_type)
+        self.reader = DataReader(node.context.participant, dds_topic, to_cyclone(qos))
+        self.condition = ReadCondition(self.reader, _ANY_NEW)
+
+    def handle(self, sample: Any) -> None:
+        self.callback(sample)
+
+    def get_publisher_count(self) -> int:
+        """Number of matched publishers (from DDS discovery)."""
+        return len(self.reader.get_matched_publications())
+
+    def destroy(self) -> None:
+        """Delete the DDS reader."""
+        self.condition.__del__()
+        self.reader.__del__()
+
+
+def _service_qos(qos: QoSProfile) -> QoSProfile:
+    # Requests and replies must not be overwritten by a burst of calls, whatever the depth.
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL,
+        depth=qos.depth,
+        reliability=qos.reliability,
+        durability=qos.durability,
+    )
+
+
+class Service(_Waitable):
+    """Answers requests with ``callback(request, response) -> response``."""
+
+    def __init__(
+        self,
+        node: Node,
+        srv_type: ServiceType,
+        name: str,
+        callback: Callable[[Any, Any], Any],
+        qos: QoSProfile,
+        callback_group: CallbackGroup,
+    ) -> None:
+        self.node = node
+        self.srv_type = srv_type
+        self.service_name = name
+        self.callback = callback
+        self.callback_group = callback_group
+        self.description = f"service {name}"
+        context = node.context
+        profile = to_cyclone(_service_qos(qos))
+        request_topic = context.topic("rq" + name + "Request", srv_type.request_wire)
+        reply_topic = context.topic("rr" + name + "Reply", srv_type.response_wire)
+        self.reader = DataReader(context.participant, request_topic, profile)
+        self._writer = DataWriter(context.participant, reply_topic, profile)
+        self.condition = ReadCondition(self.reader, _ANY_NEW)
+
+    def _client_present(self, guid: int) -> bool:
+        tag = f"clientid={guid:016x};".encode()
+        for handle in self._writer.get_matched_subscriptions():
+            data = self._writer.get_matched_subscription_data(handle)
+            if data is None:
+                continue
+            try:
+                user_data = data.qos[Policy.Userdata].data
+            except (KeyError, AttributeError):
+                continue
+            if tag in bytes(user_data or b""):
+                return True
+        return False
+
+    def handle(self, sample: Any) -> None:
+        response = self.callback(sample.body, self.srv_type.Response())
+        if not isinstance(response, self.srv_type.Response):
+            message = (
+                f"service {self.service_name} callback returned {type(response).__name__}, "
+                f"not {self.srv_type.Response.__name__}; no reply sent"
+            )
+            raise InterfaceError(message)
+        # A reply written before the client's reply reader is discovered would be lost.
+        deadline = time.monotonic() + _REPLY_READER_WAIT_S
+        while not self._client_present(sample.guid) and time.monotonic() < deadline:
+            threading.Event().wait(0.001)
+        self._writer.write(
+            self.srv_type.response_wire(guid=sample.guid, seq=sample.seq, body=response)
+        )
+
+    def destroy(self) -> None:
+        """Delete the DDS endpoints."""
+        self.condition.__del__()
+        self.reader.__del__()
+        self._writer.__del__()
+
+
+class Client(_Waitable):
+    """Sends requests to one service and routes its own replies to futures."""
+
+    def __init__(
+        self,
+        node: Node,
+        srv_type: ServiceType,
+        name: str,
+        qos: QoSProfile,
+        callback_group: CallbackGroup,
+    ) -> None:
+        self.node = node
+        self.srv_type = srv_type
+        self.srv_name = name
+        self.callback_group = callback_group
+        self.description = f"client of {name}"
+        context = node.context
+        profile = to_cyclone(_service_qos(qos))
+        request_topic = context.topic("rq" + name + "Request", srv_type.request_wire)
+        reply_topic = context.topic("rr" + name + "Reply", srv_type.response_wire)
+        self._writer = DataWriter(context.participant, request_topic, profile)
+        self.guid = int(self._writer.get_instance_handle()) & 0xFFFFFFFFFFFFFFFF
+        tagged = to_cyclone(_service_qos(qos), user_data=f"clientid={self.guid:016x};".encode())
+        self.reader = DataReader(context.participant, reply_topic, tagged)
+        self.condition = ReadCondition(self.reader, _ANY_NEW)
+        self._sequence = itertools.count(1)
+        self._pending: dict[int, Future] = {}
+        self._lock = threading.Lock()
+
+    def service_is_ready(self) -> bool:
+        """True when a server's request reader and reply writer are both matched."""
+        return bool(self._writer.get_matched_subscriptions()) and bool(
+            self.reader.get_matched_publications()
+        )
+
+    def wait_for_service(self, timeout_sec: float | None = None) -> bool:
+        """Wait until :meth:`service_is_ready`; False after ``timeout_sec`` seconds."""
+        deadline = None if timeout_sec is None else time.monotonic() + timeout_sec
+        pause = threading.Event()
+        while not self.service_is_ready():
+            if not self.node.context.ok():
+                return False
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+            pause.wait(0.005)
+        return True
+
+    def call_async(self, request: Any) -> Future:
+        """Send ``request``; the future completes with the response."""
+        if not isinstance(request, self.srv_type.Request):
+            message = (
+                f"client of {self.srv_name} takes {self.srv_type.Request.__name__}, "
+                f"got {type(request).__name__}"
+            )
+            raise InterfaceError(message)
+        future = Future(self.node.context)
+        with self._lock:
+            seq = next(self._sequence)
+            self._pending[seq] = future
+        future.add_done_callback(lambda _f: self._forget(seq))
+        self._writer.write(self.srv_type.request_wire(guid=self.guid, seq=seq, body=request))
+        return future
+
+    def _forget(self, seq: int) -> None:
+        with self._lock:
+            self._pending.pop(seq, None)
+
+    def call(self, request: Any, timeout_sec: float | None = None) -> Any:
+        """Send ``request`` and block for the response (an executor must spin elsewhere).
+
+        Raises
+        ------
+        ServiceTimeoutError
+            No response within ``timeout_sec`` seconds; names the service and whether any
+            server was matched.
+        """
+        future = self.call_async(request)
+        if not future.wait(timeout_sec):
+            future.cancel()
+            state = "a server is matched" if self.service_is_ready() else "no server is matched"
+            message = f"service {self.srv_name} did not reply within {timeout_sec} s ({state})"
+            raise ServiceTimeoutError(message)
+        return future.result()
+
+    def handle(self, sample: Any) -> None:
+        if sample.guid != self.guid:
+            return
+        with self._lock:
+            future = self._pending.get(sample.seq)
+        if future is not None:
+            future.set_result(sample.body)
+
+    def destroy(self) -> None:
+        """Delete the DDS endpoints and cancel pending calls."""
+        with self._lock:
+            pending = list(self._pending.values())
+        for future in pending:
+            future.cancel()
+        self.condition.__del__()
+        self.reader.__del__()
+        self._writer.__del__()
+
+
+class Timer:
+    """Calls ``callback()`` every ``timer_period_sec`` seconds of wall time."""
+
+    def __init__(
+        self, period_sec: float, callback: Callable[[], None], callback_group: CallbackGroup
+    ) -> None:
+        if not period_sec > 0:
+            message = f"timer period must be > 0 s, got {period_sec!r}"
+            raise InterfaceError(message)
+        self.timer_period_ns = int(period_sec * 1e9)
+        self.callback = callback
+        self.callback_group = callback_group
+        self._canceled = False
+        self.next_due = time.monotonic() + period_sec
+
+    def cancel(self) -> None:
+        """Stop calling back."""
+        self._canceled = True
+
+    def is_canceled(self) -> bool:
+        """True after :meth:`cancel`."""
+        return self._canceled
+
+    def reset(self) -> None:
+        """Restart the period from now."""
+        self._canceled = False
+        self.next_due = time.monotonic() + self.timer_period_ns / 1e9
+
+    def advance(self, now: float) -> None:
+        """Schedule the next call after ``now`` (skipping missed periods)."""
+        period = self.timer_period_ns / 1e9
+        self.next_due += period
+        if self.next_due <= now:
+            self.next_due = now + period
+
+
+class _Time:
+    def __init__(self, nanoseconds: int, msg_type: type) -> None:
+        self.nanoseconds = nanoseconds
+        self._msg_type = msg_type
+
+    def to_msg(self) -> Any:
+        sec, nanosec = divmod(self.nanoseconds, 1_000_000_000)
+        return self._msg_type(sec=sec, nanosec=nanosec)
+
+
+class _Clock:
+    def __init__(self, msg_type: type) -> None:
+        self._msg_type = msg_type
+
+    def now(self) -> _Time:
+        return _Time(time.time_ns(), self._msg_type)
+
+
+class Node:
+    """A ROS 2 node on the Cyclone DDS runtime.
+
+    Parameters
+    ----------
+    node_name
+        ROS 2 name; ``-r __node:=name`` in the context's arguments overrides it.
+    namespace
+        Namespace; ``-r __ns:=/ns`` overrides it.
+    context
+        Context to use; the default context if none.
+    parameter_overrides
+        Values that win over parameter files and ``-p`` arguments.
+    """
+
+    def __init__(
+        self,
+        node_name: str,
+        *,
+        namespace: str | None = None,
+        context: Context | None = None,
+        parameter_overrides: list[Parameter] | None = None,
+    ) -> None:
+        self.context = context if context is not None else default_context()
+        arguments = self.context.ros_arguments
+        self._name = validate_node_name(arguments.node_name or node_name)
+        self._namespace = normalize_namespace(
+            arguments.namespace if arguments.namespace is not None else namespace
+        )
+        self._logger = logging.getLogger(
+            self.get_fully_qualified_name().lstrip("/").replace("/", ".")
+        )
+        self._parameters: dict[str, Any] = {}
+        self._descriptors: dict[str, ParameterDescriptor] = {}
+        self._overrides = arguments.parameters(self.get_fully_qualified_name())
+        for parameter in parameter_overrides or []:
+            self._overrides[parameter.name] = parameter.value
+        self._set_callbacks: list[Callable[[list[Parameter]], SetParametersResult]] = []
+        self.default_callback_group = MutuallyExclusiveCallbackGroup()
+        self.publishers: list[Publisher] = []
+        self.subscriptions: list[Subscription] = []
+        self.services: list[Service] = []
+        self.clients: list[Client] = []
+        self.timers: list[Timer] = []
+        self._destroyed = False
+        _ = self.context.participant
+        self.context.register_node(self)
+
+    # names ------------------------------------------------------------------------------
+    def get_name(self) -> str:
+        """Node name."""
+        return self._name
+
+    def get_namespace(self) -> str:
+        """Node namespace, ``/`` for the root."""
+        return self._namespace
+
+    def get_fully_qualified_name(self) -> str:
+        """``/ns/name``."""
+        return self._namespace.rstrip("/") + "/" + self._name
+
+    def resolve_name(self, name: str) -> str:
+        """Fully qualified name of a topic or service as seen by this node."""
+        resolved = expand_topic_name(name, self._name, self._namespace)
+        return self.context.ros_arguments.remaps.get(resolved, resolved)
+
+    def get_logger(self) -> logging.Logger:
+        """Logger named after the node (``warn`` is ``warning``)."""
+        return self._logger
+
+    def get_clock(self) -> _Clock:
+        """Wall clock with ``now().to_msg()`` giving ``builtin_interfaces/Time``."""
+        from .interfaces import builtin_interfaces
+
+        return _Clock(builtin_interfaces.Time)
+
+    # endpoints --------------------------------------------------------------------------
+    def _check_alive(self) -> None:
+        if self._destroyed:
+            message = f"node {self.get_fully_qualified_name()} was destroyed"
+            raise InterfaceError(message)
+
+    def create_publisher(
+        self,
+        msg_type: type,
+        topic: str,
+        qos_profile: QoSProfile | int,
+        *,
+        callback_group: CallbackGroup | None = None,
+    ) -> Publisher:
+        """Publisher of ``msg_type`` on ``topic`` (relative names resolve in the namespace)."""
+        self._check_alive()
+        publisher = Publisher(self, msg_type, self.resolve_name(topic), as_profile(qos_profile))
+        self.publishers.append(publisher)
+        return publisher
+
+    def create_subscription(
+        self,
+        msg_type: type,
+        topic: str,
+        callback: Callable[[Any], None],
+        qos_profile: QoSProfile | int,
+        *,
+        callback_group: CallbackGroup | None = None,
+    ) -> Subscription:
+        """Subscription calling ``callback(msg)`` in an executor."""
+        self._check_alive()
+        subscription = Subscription(
+            self,
+            msg_type,
+            self.resolve_name(topic),
+            callback,
+            as_profile(qos_profile),
+            callback_group or self.default_callback_group,
+        )
+        self.subscriptions.append(subscription)
+        self.context.changed()
+        return subscription
+
+    def create_service(
+        self,
+        srv_type: ServiceType,
+        srv_name: str,
+        callback: Callable[[Any, Any], Any],
+        *,
+        qos_profile: QoSProfile = qos_profile_services_default,
+        callback_group: CallbackGroup | None = None,
+    ) -> Service:
+        """Service server; ``callback(request, response)`` returns the response."""
+        self._check_alive()
+        service = Service(
+            self,
+            srv_type,
+            self.resolve_name(srv_name),
+            callback,
+            qos_profile,
+            callback_group or self.default_callback_group,
+        )
+        self.services.append(service)
+        self.context.changed()
+        return service
+
+    def create_client(
+        self,
+        srv_type: ServiceType,
+        srv_name: str,
+        *,
+        qos_profile: QoSProfile = qos_profile_services_default,
+        callback_group: CallbackGroup | None = None,
+    ) -> Client:
+        """Service client."""
+        self._check_alive()
+        client = Client(
+            self,
+            srv_type,
+            self.resolve_name(srv_name),
+            qos_profile,
+            callback_group or self.default_callback_group,
+        )
+        self.clients.append(client)
+        self.context.changed()
+        return client
+
+    def create_timer(
+        self,
+        timer_period_sec: float,
+        callback: Callable[[], None],
+        callback_group: CallbackGroup | None = None,
+    ) -> Timer:
+        """Timer calling ``callback()`` every ``timer_period_sec`` seconds."""
+        self._check_alive()
+        timer = Timer(timer_period_sec, callback, callback_group or self.default_callback_group)
+        self.timers.append(timer)
+        self.context.changed()
+        return timer
+
+    def destroy_timer(self, timer: Timer) -> None:
+        """Stop and forget ``timer``."""
+        timer.cancel()
+        if timer in self.timers:
+            self.timers.remove(timer)
+        self.context.changed()
+
+    def count_subscribers(self, topic: str) -> int:
+        """Matched subscriptions of this node's publishers on ``topic``."""
+        name = self.resolve_name(topic)
+        return sum(p.get_subscription_count() for p in self.publishers if p.topic_name == name)
+
+    def count_publishers(self, topic: str) -> int:
+        """Matched publishers of this node's subscriptions on ``topic``."""
+        name = self.resolve_name(topic)
+        return sum(s.get_publisher_count() for s in self.subscriptions if s.topic_name == name)
+
+    def waitables(self) -> list[_Waitable]:
+        """Subscriptions, services and clients, for executors."""
+        if self._destroyed:
+            return []
+        return [*self.subscriptions, *self.services, *self.clients]
+
+    # parameters -------------------------------------------------------------------------
+    def declare_parameter(
+        self,
+        name: str,
+        value: Any = None,
+        descriptor: ParameterDescriptor | None = None,
+        ignore_override: bool = False,
+    ) -> Parameter:
+        """Declare ``name`` with default ``value``; an override from files or arguments wins.
+
+        Raises
+        ------
+        ParameterError
+            Already declared, or the (overridden) value has the wrong type or is out of range.
+        """
+        if name in self._parameters:
+            message = (
+                f"parameter {name!r} of {self.get_fully_qualified_name()} is already declared"
+            )
+            raise ParameterError(message)
+        descriptor = descriptor or ParameterDescriptor()
+        chosen = value
+        if not ignore_override and name in self._overrides:
+            chosen = self._overrides[name]
+        if chosen is None:
+            message = f"parameter {name!r} of {self.get_fully_qualified_name()} has no value"
+            raise ParameterError(message)
+        stored = check_value(name, chosen, descriptor, value if value is not None else chosen)
+        self._parameters[name] = stored
+        self._descriptors[name] = descriptor
+        return Parameter(name, stored)
+
+    def has_parameter(self, name: str) -> bool:
+        """True if ``name`` is declared."""
+        return name in self._parameters
+
+    def get_parameter(self, name: str) -> Parameter:
+        """The declared parameter ``name``."""
+        if name not in self._parameters:
+            message = f"parameter {name!r} of {self.get_fully_qualified_name()} is not declared"
+            raise ParameterError(message)
+        return Parameter(name, self._parameters[name])
+
+    def get_parameters(self, names: list[str]) -> list[Parameter]:
+        """Several declared parameters."""
+        return [self.get_parameter(name) for name in names]
+
+    def add_on_set_parameters_callback(
+        self, callback: Callable[[list[Parameter]], SetParametersResult]
+    ) -> None:
+        """Let ``callback`` accept or refuse every later :meth:`set_parameters` call."""
+        self._set_callbacks.append(callback)
+
+    def set_parameters(self, parameters: list[Parameter]) -> list[SetParametersResult]:
+        """Set declared parameters one by one; a refused one keeps its old value."""
+        results = []
+        for parameter in parameters:
+            results.append(self._set_one(parameter))
+        return results
+
+    def _set_one(self, parameter: Parameter) -> SetParametersResult:
+        name = parameter.name
+        if name not in self._parameters:
+            return SetParametersResult(False, f"parameter {name!r} is not declared")
+        descriptor = self._descriptors[name]
+        if descriptor.read_only:
+            return SetParametersResult(False, f"parameter {name!r} is read-only")
+        try:
+            value = check_value(name, parameter.value, descriptor, self._parameters[name])
+        except ParameterError as exc:
+            return SetParametersResult(False, str(exc))
+        checked = Parameter(name, value)
+        for callback in self._set_callbacks:
+            result = callback([checked])
+            if not result.successful:
+                return result
+        self._parameters[name] = value
+        return SetParametersResult(True, "")
+
+    # life cycle -------------------------------------------------------------------------
+    def destroy_node(self) -> None:
+        """Delete every endpoint of the node."""
+        if self._destroyed:
+            return
+        self._destroyed = True
+        for timer in self.timers:
+            timer.cancel()
+        endpoints: list[Any] = [*self.subscriptions, *self.services, *self.clients]
+        for endpoint in [*endpoints, *self.publishers]:
+            try:
+                endpoint.destroy()
+            except Exception as exc:  # a context shut down first already deleted them
+                self._logger.debug("destroying %s: %r", endpoint, exc)
+        self.subscriptions.clear()
+        self.services.clear()
+        self.clients.clear()
+        self.publishers.clear()
+        self.timers.clear()
+        self.context.changed()

@@ -1,0 +1,220 @@
+"""Cyclone DDS classes for ROS 2 interfaces, built at import from their definitions.
+
+Each ROS type ``pkg/msg/Name`` becomes a :class:`cyclonedds.idl.IdlStruct` dataclass whose
+DDS type name is ``pkg::msg::dds_::Name_``, as rmw_cyclonedds_cpp names it. Structs are
+``final`` and written as XCDR1 little endian, so the payload is the ROS 2 CDR that rosbags'
+``serialize_cdr`` produces. Every field has a default (zero, empty string, empty sequence,
+default nested message), so classes construct from keywords like rosidl classes do.
+
+A service ``pkg/srv/Name`` has user classes ``Request`` and ``Response`` and two wire types,
+``pkg::srv::dds_::Name_Request_`` and ``..._Response_``, that prefix the body with the 16-byte
+request header of rmw_cyclonedds (``uint64 guid``, ``int64 seq``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from cyclonedds.idl import IdlStruct, make_idl_struct
+from cyclonedds.idl import types as _idl_types
+from rosbags.typesys.store import Nodetype
+
+from ..errors import InterfaceError
+from .definitions import InterfaceDefinitions
+
+__all__ = ["DdsInterfaces", "ServiceType", "dds_typename"]
+
+idl: Any = _idl_types
+
+_BASE: dict[str, Any] = {
+    "bool": bool,
+    "byte": idl.byte,
+    "char": idl.uint8,
+    "int8": idl.int8,
+    "uint8": idl.uint8,
+    "int16": idl.int16,
+    "uint16": idl.uint16,
+    "int32": idl.int32,
+    "uint32": idl.uint32,
+    "int64": idl.int64,
+    "uint64": idl.uint64,
+    "float32": idl.float32,
+    "float64": idl.float64,
+}
+
+_NUMPY: dict[str, Any] = {
+    "bool": np.bool_,
+    "byte": np.uint8,
+    "char": np.uint8,
+    "int8": np.int8,
+    "uint8": np.uint8,
+    "int16": np.int16,
+    "uint16": np.uint16,
+    "int32": np.int32,
+    "uint32": np.uint32,
+    "int64": np.int64,
+    "uint64": np.uint64,
+    "float32": np.float32,
+    "float64": np.float64,
+}
+
+
+def dds_typename(ros_typename: str, suffix: str = "_") -> str:
+    """DDS type name of a ROS type: ``pkg/msg/Name`` -> ``pkg::msg::dds_::Name_``."""
+    package, kind, name = ros_typename.split("/")
+    return f"{package}::{kind}::dds_::{name}{suffix}"
+
+
+@dataclass(frozen=True)
+class ServiceType:
+    """A ROS 2 service type for the DDS runtime.
+
+    Attributes
+    ----------
+    name
+        ROS name, ``pkg/srv/Name``.
+    Request, Response
+        Body classes that user code constructs and receives.
+    request_wire, response_wire
+        Wire classes with fields ``guid``, ``seq`` and ``body``.
+    """
+
+    name: str
+    Request: type[Any]
+    Response: type[Any]
+    request_wire: type[Any]
+    response_wire: type[Any]
+
+
+class DdsInterfaces:
+    """IdlStruct classes for every type the package's interfaces use.
+
+    Parameters
+    ----------
+    definitions
+        Parsed interfaces with a type store that also knows the standard packages.
+    """
+
+    def __init__(self, definitions: InterfaceDefinitions) -> None:
+        self.definitions = definitions
+        self._classes: dict[str, type[IdlStruct]] = {}
+        self._header: type[IdlStruct] | None = None
+        self.messages = {name: self.message(name) for name in definitions.messages}
+        self.services = {name: self._service(name) for name in definitions.services}
+
+    def message(self, typename: str) -> type[IdlStruct]:
+        """Class of the ROS type ``typename`` (built on first use, then reused)."""
+        if typename not in self._classes:
+            self._classes[typename] = self._build(typename, dds_typename(typename))
+        return self._classes[typename]
+
+    def service(self, name: str) -> ServiceType:
+        """Service type ``pkg/srv/Name``."""
+        try:
+            return self.services[name]
+        except KeyError:
+            known = ", ".join(sorted(self.services))
+            message = f"unknown service type {name!r}; known: {known}"
+            raise InterfaceError(message) from None
+
+    def _service(self, name: str) -> ServiceType:
+        request_name, response_name = self.definitions.services[name]
+        request = self._build(request_name, request_name.replace("/", "::"))
+        response = self._build(response_name, response_name.replace("/", "::"))
+        self._classes[request_name] = request
+        self._classes[response_name] = response
+        return ServiceType(
+            name=name,
+            Request=request,
+            Response=response,
+            request_wire=self._wire(request_name, request),
+            response_wire=self._wire(response_name, response),
+        )
+
+    def _wire(self, typename: str, body: type[IdlStruct]) -> type[IdlStruct]:
+        cls = make_idl_struct(
+            typename.rsplit("/", 1)[1] + "_",
+            dds_typename(typename).replace("::", "."),
+            {"guid": idl.uint64, "seq": idl.int64, "body": body},
+            dataclassify=False,
+        )
+        cls.guid = 0  # type: ignore[attr-defined]
+        cls.seq = 0  # type: ignore[attr-defined]
+        cls.body = dataclasses.field(default_factory=body)  # type: ignore[attr-defined]
+        return dataclasses.dataclass(cls)
+
+    def _field_type(self, node: tuple[Any, Any]) -> tuple[Any, Any]:
+        """Return the IDL annotation of a field and a zero-argument default factory."""
+        kind, detail = node
+        if kind == Nodetype.BASE:
+            name, bound = detail
+            if name == "string":
+                return (idl.bounded_str[bound] if bound else str), str
+            if name not in _BASE:
+                message = f"unsupported base type {name!r}"
+                raise InterfaceError(message)
+            zero = False if name == "bool" else (0.0 if name.startswith("float") else 0)
+            return _BASE[name], (lambda zero=zero: zero)
+        if kind == Nodetype.NAME:
+            cls = self.message(detail)
+            return cls, cls
+        if kind == Nodetype.ARRAY:
+            sub, length = detail
+            sub_type, sub_default = self._field_type(sub)
+            return idl.array[sub_type, length], (
+                lambda f=sub_default, n=length: [f() for _ in range(n)]
+            )
+        if kind == Nodetype.SEQUENCE:
+            sub, bound = detail
+            sub_type, _ = self._field_type(sub)
+            annotation = idl.sequence[sub_type, bound] if bound else idl.sequence[sub_type]
+            return annotation, list
+        message = f"unsupported field kind {kind!r}"
+        raise InterfaceError(message)
+
+    def _build(self, typename: str, wire_name: str) -> type[IdlStruct]:
+        fields = self.definitions.fields(typename)
+        annotations: dict[str, Any] = {}
+        defaults: dict[str, Any] = {}
+        for field_name, node in fields:
+            annotations[field_name], defaults[field_name] = self._field_type(node)
+        if not fields:
+            # ROS gives an empty message one uint8 member of this name.
+            annotations["structure_needs_at_least_one_member"] = idl.uint8
+            defaults["structure_needs_at_least_one_member"] = int
+        cls = make_idl_struct(
+            typename.rsplit("/", 1)[1],
+            wire_name.replace("::", "."),
+            annotations,
+            dataclassify=False,
+        )
+        for field_name, factory in defaults.items():
+            setattr(cls, field_name, dataclasses.field(default_factory=factory))
+        cls = dataclasses.dataclass(cls)
+        for const_name, _, value in self.definitions.constants(typename):
+            setattr(cls, const_name, value)
+        cls.__ros_typename__ = typename  # type: ignore[attr-defined]
+        return cls
+
+    def to_rosbags(self, value: Any, typename: str) -> Any:
+        """Convert an instance of one of these classes to rosbags' message object."""
+        store = self.definitions.typestore
+        target = store.types[typename]
+        kwargs = {}
+        for field_name, node in self.definitions.fields(typename):
+            kwargs[field_name] = self._convert(getattr(value, field_name), node)
+        return target(**kwargs)
+
+    def _convert(self, item: Any, node: tuple[Any, Any]) -> Any:
+        kind, detail = node
+        if kind == Nodetype.BASE:
+            return item
+        if kind == Nodetype.NAME:
+            return self.to_rosbags(item, detail)
+        sub, _ = detail
+        if sub[0] == Nodetype.BASE and sub[1][0] in _NUMPY:
+            return np.asarray(item, dtype=_NUMPY[sub[1][0]])
+        return [self._convert(element, sub) for element in item]

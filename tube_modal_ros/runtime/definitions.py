@@ -1,0 +1,144 @@
+"""Interface definitions of tube_modal_ros, read from the ``msg/`` and ``srv/`` files.
+
+The files are the single source of truth for every representation: rosidl generates the
+classes from them under ROS 2, the Cyclone DDS runtime builds its classes from them at import
+(:mod:`tube_modal_ros.runtime.interfaces`), and bags store their text. Parsing uses rosbags'
+``get_types_from_msg``; the standard packages (``std_msgs``, ``builtin_interfaces``,
+``diagnostic_msgs``) come from rosbags' ROS 2 Humble type store.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from ..errors import InterfaceError
+
+__all__ = [
+    "PACKAGE",
+    "InterfaceDefinitions",
+    "load_definitions",
+    "share_dir",
+]
+
+PACKAGE = "tube_modal_ros"
+
+
+def share_dir() -> Path:
+    """Folder holding ``msg/``, ``srv/`` and ``config/`` of the installed package.
+
+    A wheel carries them in ``tube_modal_ros/share``; a source checkout (editable install,
+    tests) has them at the repository root.
+    """
+    here = Path(__file__).resolve().parent.parent
+    candidates = [here / "share", here.parent]
+    try:  # a ROS 2 install keeps them in share/tube_modal_ros
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory(PACKAGE)))
+    except Exception:  # not under ROS 2, or the package is not in the ament index
+        pass
+    for candidate in candidates:
+        if (candidate / "msg").is_dir() and (candidate / "srv").is_dir():
+            return candidate
+    message = f"no msg/ and srv/ folders found in {here / 'share'} or {here.parent}"
+    raise InterfaceError(message)
+
+
+@dataclass(frozen=True)
+class InterfaceDefinitions:
+    """Parsed interfaces of the package, registered in a rosbags type store.
+
+    Attributes
+    ----------
+    typestore
+        rosbags type store (ROS 2 Humble) with the package's types added.
+    messages
+        Names of the package's messages, ``tube_modal_ros/msg/Name``.
+    services
+        Service name ``tube_modal_ros/srv/Name`` to the type names of its request and
+        response bodies (``..._Request``, ``..._Response``).
+    texts
+        Definition text of each package type (messages, request and response bodies).
+    """
+
+    typestore: Typestore
+    messages: tuple[str, ...]
+    services: dict[str, tuple[str, str]]
+    texts: dict[str, str]
+
+    def fields(self, typename: str) -> list[tuple[str, Any]]:
+        """Field list of ``typename`` in rosbags' form ``[(name, (nodetype, detail))]``."""
+        try:
+            return list(self.typestore.fielddefs[typename][1])
+        except KeyError:
+            message = f"unknown interface type {typename!r}"
+            raise InterfaceError(message) from None
+
+    def constants(self, typename: str) -> list[tuple[str, str, Any]]:
+        """Constants of ``typename`` as ``[(name, type, value)]``."""
+        return list(self.typestore.fielddefs[typename][0])
+
+
+def _parse(text: str, typename: str, path: Path) -> dict[str, Any]:
+    try:
+        parsed = get_types_from_msg(text, typename)
+    except Exception as exc:  # rosbags raises its own parser errors
+        message = f"cannot parse {path}: {exc}"
+        raise InterfaceError(message) from exc
+    # rosbags files every name under pkg/msg/; service bodies belong under pkg/srv/.
+    (value,) = parsed.values()
+    return {typename: value}
+
+
+def load_definitions(directory: Path | None = None) -> InterfaceDefinitions:
+    """Parse every ``.msg`` and ``.srv`` file of the package.
+
+    Parameters
+    ----------
+    directory
+        Folder with ``msg/`` and ``srv/``; default :func:`share_dir`.
+
+    Raises
+    ------
+    InterfaceError
+        A file does not parse, or a service file lacks its ``---`` separator.
+    """
+    root = share_dir() if directory is None else directory
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    found: dict[str, Any] = {}
+    texts: dict[str, str] = {}
+    messages: list[str] = []
+    services: dict[str, tuple[str, str]] = {}
+    for path in sorted((root / "msg").glob("*.msg")):
+        name = f"{PACKAGE}/msg/{path.stem}"
+        text = path.read_text(encoding="utf-8")
+        found.update(_parse(text, name, path))
+        texts[name] = text
+        messages.append(name)
+    for path in sorted((root / "srv").glob("*.srv")):
+        text = path.read_text(encoding="utf-8")
+        parts = [part for part in text.split("\n") if part.strip() == "---"]
+        if len(parts) != 1:
+            message = f"{path} must contain exactly one '---' line, found {len(parts)}"
+            raise InterfaceError(message)
+        lines = text.split("\n")
+        cut = next(i for i, line in enumerate(lines) if line.strip() == "---")
+        request_text = "\n".join(lines[:cut]) + "\n"
+        response_text = "\n".join(lines[cut + 1 :])
+        request = f"{PACKAGE}/srv/{path.stem}_Request"
+        response = f"{PACKAGE}/srv/{path.stem}_Response"
+        found.update(_parse(request_text, request, path))
+        found.update(_parse(response_text, response, path))
+        texts[request] = request_text
+        texts[response] = response_text
+        services[f"{PACKAGE}/srv/{path.stem}"] = (request, response)
+    if not messages:
+        message = f"no .msg files in {root / 'msg'}"
+        raise InterfaceError(message)
+    typestore.register(found)
+    return InterfaceDefinitions(typestore, tuple(messages), services, texts)

@@ -1,0 +1,104 @@
+"""Launch-free test graph: nodes in one process on a private DDS domain, spun until a condition.
+
+::
+
+    with TestGraph() as graph:
+        node = graph.add(MyNode(context=graph.context))
+        assert graph.spin_until(lambda: node.done, timeout_sec=5.0)
+
+No sleeps and no launch files: the graph spins its executor until the condition holds or the
+timeout passes. :func:`private_domain_id` picks a domain that other test processes on this
+machine are unlikely to use.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from types import TracebackType
+from typing import Any, TypeVar
+
+from . import api
+
+__all__ = ["TestGraph", "private_domain_id"]
+
+N = TypeVar("N")
+
+
+def private_domain_id() -> int:
+    """A DDS domain id in [100, 199] from the process id.
+
+    ``TUBE_MODAL_TEST_DOMAIN_ID`` overrides it.
+    """
+    text = os.environ.get("TUBE_MODAL_TEST_DOMAIN_ID")
+    if text:
+        return int(text)
+    return 100 + os.getpid() % 100
+
+
+class TestGraph:
+    """A context, an executor and the nodes under test.
+
+    Parameters
+    ----------
+    domain_id
+        DDS domain; default :func:`private_domain_id`.
+    args
+        Command-line arguments for the context (``--ros-args ...``).
+    threads
+        0 for a single-threaded executor, else the worker count of a multi-threaded one.
+    """
+
+    __test__ = False  # not a pytest test class
+
+    def __init__(
+        self, domain_id: int | None = None, args: list[str] | None = None, threads: int = 0
+    ) -> None:
+        self.domain_id = private_domain_id() if domain_id is None else domain_id
+        self.context = api.Context()
+        self.context.init(args or [], domain_id=self.domain_id)
+        if threads:
+            self.executor: Any = api.MultiThreadedExecutor(threads, context=self.context)
+        else:
+            self.executor = api.SingleThreadedExecutor(context=self.context)
+        self.nodes: list[Any] = []
+
+    def add(self, node: N) -> N:
+        """Spin ``node`` with the graph's executor and return it."""
+        self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def node(self, name: str, namespace: str | None = None) -> Any:
+        """A plain node on the graph's context, added to the executor."""
+        return self.add(api.Node(name, namespace=namespace, context=self.context))
+
+    def spin_until(self, condition: Callable[[], bool], timeout_sec: float = 10.0) -> bool:
+        """Spin until ``condition()``; False if ``timeout_sec`` passed first."""
+        return bool(self.executor.spin_until(condition, timeout_sec))
+
+    def spin_until_future_complete(self, future: Any, timeout_sec: float = 10.0) -> Any:
+        """Spin until ``future`` is done; returns its result (raises on timeout)."""
+        self.executor.spin_until_future_complete(future, timeout_sec)
+        if not future.done():
+            message = f"future not done after {timeout_sec} s"
+            raise TimeoutError(message)
+        return future.result()
+
+    def close(self) -> None:
+        """Destroy the nodes, stop the executor and shut the context down."""
+        self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+        self.context.shutdown()
+
+    def __enter__(self) -> TestGraph:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,1 @@
+"""Tuning: section-gain optimisation (modal actuation) and load balancing."""
