@@ -131,7 +131,7 @@ CHILD = textwrap.dedent(
 )
 
 
-def test_publish_subscribe_across_two_processes(graph, python) -> None:
+def test_publish_subscribe_across_two_processes(graph, python, caplog) -> None:
     listener = graph.node("remote_listener", "tube")
     got: list[object] = []
     listener.create_subscription(msg.SignalBlock, "remote", got.append, api.SIGNAL)
@@ -144,5 +144,8 @@ def test_publish_subscribe_across_two_processes(graph, python) -> None:
     finally:
         _, err = child.communicate(timeout=30)
     assert child.returncode == 0, err
+    # The writer leaving is an instance-state change, not a message for the callback.
+    graph.spin_until(lambda: False, 0.3)
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
     assert [b.first_sample for b in got] == list(range(50))
     assert got[7].data == [7.0] * 100

@@ -24,6 +24,7 @@ from collections.abc import Callable
 from typing import Any
 
 from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
+from cyclonedds.internal import InvalidSample
 from cyclonedds.pub import DataWriter
 from cyclonedds.qos import Policy
 from cyclonedds.sub import DataReader
@@ -169,7 +170,8 @@ class _Waitable:
     description: str
 
     def take(self) -> list[Any]:
-        return self.reader.take(N=_TAKE_BATCH)
+        # Instance-state changes (a writer leaving) arrive as samples without data.
+        return [s for s in self.reader.take(N=_TAKE_BATCH) if not isinstance(s, InvalidSample)]
 
     def handle(self, sample: Any) -> None:
         raise NotImplementedError
