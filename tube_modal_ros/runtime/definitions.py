@@ -16,6 +16,7 @@ from typing import Any
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from ..config import PACKAGE, share_dir
 from ..errors import InterfaceError
 
 __all__ = [
@@ -24,29 +25,6 @@ __all__ = [
     "load_definitions",
     "share_dir",
 ]
-
-PACKAGE = "tube_modal_ros"
-
-
-def share_dir() -> Path:
-    """Folder holding ``msg/``, ``srv/`` and ``config/`` of the installed package.
-
-    A wheel carries them in ``tube_modal_ros/share``; a source checkout (editable install,
-    tests) has them at the repository root.
-    """
-    here = Path(__file__).resolve().parent.parent
-    candidates = [here / "share", here.parent]
-    try:  # a ROS 2 install keeps them in share/tube_modal_ros
-        from ament_index_python.packages import get_package_share_directory
-
-        candidates.append(Path(get_package_share_directory(PACKAGE)))
-    except Exception:  # not under ROS 2, or the package is not in the ament index
-        pass
-    for candidate in candidates:
-        if (candidate / "msg").is_dir() and (candidate / "srv").is_dir():
-            return candidate
-    message = f"no msg/ and srv/ folders found in {here / 'share'} or {here.parent}"
-    raise InterfaceError(message)
 
 
 @dataclass(frozen=True)

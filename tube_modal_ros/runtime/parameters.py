@@ -1,22 +1,17 @@
 """ROS 2 parameters for the Cyclone DDS runtime: values, descriptors, files and arguments.
 
-Parameter files have the ROS 2 layout (``node_name: ros__parameters: {...}``) with node keys
-that are fully qualified names, relative names (taken from the root namespace, as rcl does),
-or wildcards (``/**`` any node, ``*`` one name token). Nested dictionaries under
-``ros__parameters`` give dotted names. Command lines follow ``--ros-args`` with
+Parameter files are read by :mod:`tube_modal_ros.config`. Command lines follow ``--ros-args`` with
 ``--params-file FILE``, ``-p name:=value`` and ``-r __ns:=/ns`` / ``-r __node:=name``.
 """
 
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from ..config import load_parameter_file, load_yaml, parameters_for_node
 from ..errors import ConfigError, ParameterError
 
 __all__ = [
@@ -79,21 +74,6 @@ class Parameter:
 
     name: str
     value: Any = None
-
-
-class _RosLoader(yaml.SafeLoader):
-    """YAML loader that reads ``1e6`` and ``5.0e8`` as floats, as rcl's parser does."""
-
-
-_RosLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
-
-
-def _load_yaml(text: str) -> Any:
-    return yaml.load(text, Loader=_RosLoader)
 
 
 def _kind(value: Any) -> str:
@@ -163,87 +143,6 @@ def check_value(name: str, value: Any, descriptor: ParameterDescriptor, declared
     return list(value) if isinstance(value, tuple) else value
 
 
-def _flatten(prefix: str, values: dict[str, Any], out: dict[str, Any]) -> None:
-    for key, value in values.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            _flatten(f"{name}.", value, out)
-        else:
-            out[name] = value
-
-
-def _collect(path: str, tree: Any, out: list[tuple[str, dict[str, Any]]], source: Path) -> None:
-    if not isinstance(tree, dict):
-        message = f"{source}: expected a mapping under {path or 'the top level'!r}"
-        raise ConfigError(message)
-    for key, value in tree.items():
-        if key == "ros__parameters":
-            if not isinstance(value, dict):
-                message = f"{source}: 'ros__parameters' of {path!r} must be a mapping"
-                raise ConfigError(message)
-            flat: dict[str, Any] = {}
-            _flatten("", value, flat)
-            out.append((path, flat))
-        else:
-            joined = f"{path}/{key}" if path else str(key)
-            _collect(joined, value, out, source)
-
-
-def load_parameter_file(path: str | Path) -> list[tuple[str, dict[str, Any]]]:
-    """Read a ROS 2 parameter YAML file.
-
-    Returns
-    -------
-    list of (node key, parameters)
-        Node keys as written (``/**``, ``plant_sim``, ``/tube/plant_sim``), in file order,
-        with flat dotted parameter names.
-
-    Raises
-    ------
-    ConfigError
-        The file is missing, is not YAML, or has no ``ros__parameters`` section.
-    """
-    source = Path(path)
-    try:
-        tree = _load_yaml(source.read_text(encoding="utf-8"))
-    except OSError as exc:
-        message = f"cannot read parameter file {source}: {exc.strerror}"
-        raise ConfigError(message) from exc
-    except yaml.YAMLError as exc:
-        message = f"parameter file {source} is not valid YAML: {exc}"
-        raise ConfigError(message) from exc
-    out: list[tuple[str, dict[str, Any]]] = []
-    _collect("", tree, out, source)
-    if not out:
-        message = f"parameter file {source} has no 'ros__parameters' section"
-        raise ConfigError(message)
-    return out
-
-
-def _key_pattern(key: str) -> re.Pattern[str]:
-    text = key if key.startswith("/") else f"/{key}"
-    parts = []
-    for token in text.strip("/").split("/"):
-        if token == "**":
-            parts.append("(?:/[^/]+)*")
-        elif token == "*":
-            parts.append("/[^/]+")
-        else:
-            parts.append("/" + re.escape(token))
-    return re.compile("".join(parts) + "$")
-
-
-def parameters_for_node(
-    entries: list[tuple[str, dict[str, Any]]], fully_qualified_name: str
-) -> dict[str, Any]:
-    """Merge the entries whose node key matches ``fully_qualified_name`` (later ones win)."""
-    merged: dict[str, Any] = {}
-    for key, values in entries:
-        if _key_pattern(key).match(fully_qualified_name):
-            merged.update(values)
-    return merged
-
-
 @dataclass
 class RosArguments:
     """What a ``--ros-args`` section says."""
@@ -302,7 +201,7 @@ def parse_ros_arguments(args: list[str] | None) -> tuple[RosArguments, list[str]
                 raise ConfigError(message)
             name, text = value.split(":=", 1)
             if item in ("-p", "--param"):
-                parsed.overrides[name] = _load_yaml(text) if text else ""
+                parsed.overrides[name] = load_yaml(text) if text else ""
             elif name == "__ns":
                 parsed.namespace = text
             elif name in ("__node", "__name"):
