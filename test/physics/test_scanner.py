@@ -110,3 +110,21 @@ def test_parameter_file_for_a_node(tmp_path: Path) -> None:
         warnings.simplefilter("ignore", ThinShellWarning)
         assert Scanner.from_file(path, "/plant_sim").load.mass_kg == pytest.approx(0.64e-3)
         assert Scanner.from_file(path, "/sensor").load.mass_kg == pytest.approx(1.436e-3)
+
+
+def test_custom_materials_from_a_parameter_file(tmp_path: Path) -> None:
+    path = tmp_path / "custom.yaml"
+    path.write_text(
+        "/**:\n  ros__parameters:\n    scanner:\n      load:\n        kind: disk\n"
+        "        material: {youngs_modulus_pa: 7.0e10, poisson_ratio: 0.33,"
+        " density_kg_m3: 2700.0}\n"
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ThinShellWarning)
+        s = Scanner.from_file(path)
+    assert s.load.material is not None and s.load.material.density_kg_m3 == 2700.0
+    assert s.load.mass_kg == pytest.approx(2700 * 3.14159265 * 36e-6 * 0.76e-3, rel=1e-6)
+    path.write_text("/**:\n  ros__parameters:\n    scanner:\n      material:\n"
+                    "        c11_e_pa: 1.0e11\n")
+    with pytest.raises(ConfigError, match="scanner.material: custom material needs"):
+        Scanner.from_file(path)

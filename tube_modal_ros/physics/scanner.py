@@ -14,6 +14,9 @@ under the ``scanner.`` prefix, where lengths carry their unit in the key (``_mm`
 Sections are numbered from the base (section 1) to the load. ``z_ranges_mm`` lists
 ``[start_1, end_1, start_2, end_2, ...]`` and, when not empty, replaces ``count`` and
 ``gap_mm`` (which split the tube into equal sections separated by inactive gaps).
+A material is a preset name (``PIC151``; ``steel``, ``aluminium``, ``brass``, ``invar``) or a
+mapping of every field of :class:`~.materials.PiezoMaterial` or
+:class:`~.materials.ElasticMaterial` (``material: {c11_e_pa: ..., ...}``).
 ``channel_of_section`` ties sections to amplifier channels (``[1, 1, 1, 2, 2]``: sections
 1-3 on channel 1, 4-5 on channel 2); empty means one channel per section.
 """
@@ -363,6 +366,18 @@ class Scanner:
             A value is missing, has the wrong type, or is out of range; names the key.
         """
         known = set(_DEFAULTS)
+        material_keys = ("material", "load.material", "base.material")
+        custom: dict[str, dict[str, Any]] = {key: {} for key in material_keys}
+        for key, value in values.items():
+            for material_key in material_keys:
+                head = f"{PREFIX}{material_key}."
+                if key.startswith(head):
+                    custom[material_key][key[len(head):]] = value
+        values = {k: v for k, v in values.items()
+                  if not any(k.startswith(f"{PREFIX}{m}.") for m in material_keys)}
+        for material_key, fields_given in custom.items():
+            if fields_given:
+                values[PREFIX + material_key] = fields_given
         unknown = sorted(k for k in values if k.startswith(PREFIX) and k not in known)
         if unknown:
             message = f"unknown scanner parameters {unknown}; known: {sorted(known)}"
