@@ -14,8 +14,13 @@ from tube_modal_ros.cli import main
 def test_model_json_has_the_documented_keys(capsys) -> None:
     assert main(["model", "--json", "--modes", "6"]) == 0
     report = json.loads(capsys.readouterr().out)
-    for key in ("natural_frequency_hz", "character", "modal_mass_kg", "static_gain_m_per_v",
-                "load_mass_kg"):
+    for key in (
+        "natural_frequency_hz",
+        "character",
+        "modal_mass_kg",
+        "static_gain_m_per_v",
+        "load_mass_kg",
+    ):
         assert key in report
     assert len(report["natural_frequency_hz"]) == 6
     assert len(report["static_gain_m_per_v"]) == 5
@@ -32,10 +37,14 @@ def test_model_table_for_every_method(method: str, capsys) -> None:
 
 def test_bad_requests_exit_2_with_a_message(tmp_path) -> None:
     bad = tmp_path / "bad.yaml"
-    bad.write_text("/**:\n  ros__parameters:\n    scanner:\n      tube:\n"
-                   "        outer_diameter_mm: 8.0\n")
-    result = subprocess.run([sys.executable, "-m", "tube_modal_ros.cli", "model",
-                             "--params-file", str(bad)], capture_output=True, text=True,
-                            check=False)
+    bad.write_text(
+        "/**:\n  ros__parameters:\n    scanner:\n      tube:\n        outer_diameter_mm: 8.0\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-m", "tube_modal_ros.cli", "model", "--params-file", str(bad)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert result.returncode == 2
     assert "scanner.tube.outer_diameter_mm" in result.stderr

@@ -5,6 +5,7 @@ from __future__ import annotations
 __all__ = [
     "BagError",
     "ConfigError",
+    "DeviceError",
     "IdentificationError",
     "InterfaceError",
     "ModelError",
@@ -25,6 +26,10 @@ class ConfigError(TubeModalError):
 
 class ModelError(TubeModalError):
     """A model cannot be built or solved for the given description."""
+
+
+class DeviceError(TubeModalError):
+    """A simulated device got a signal it cannot take (non-finite, wrong shape, a gap)."""
 
 
 class IdentificationError(TubeModalError):

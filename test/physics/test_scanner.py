@@ -124,7 +124,8 @@ def test_custom_materials_from_a_parameter_file(tmp_path: Path) -> None:
         s = Scanner.from_file(path)
     assert s.load.material is not None and s.load.material.density_kg_m3 == 2700.0
     assert s.load.mass_kg == pytest.approx(2700 * 3.14159265 * 36e-6 * 0.76e-3, rel=1e-6)
-    path.write_text("/**:\n  ros__parameters:\n    scanner:\n      material:\n"
-                    "        c11_e_pa: 1.0e11\n")
+    path.write_text(
+        "/**:\n  ros__parameters:\n    scanner:\n      material:\n        c11_e_pa: 1.0e11\n"
+    )
     with pytest.raises(ConfigError, match="scanner.material: custom material needs"):
         Scanner.from_file(path)

@@ -372,9 +372,12 @@ class Scanner:
             for material_key in material_keys:
                 head = f"{PREFIX}{material_key}."
                 if key.startswith(head):
-                    custom[material_key][key[len(head):]] = value
-        values = {k: v for k, v in values.items()
-                  if not any(k.startswith(f"{PREFIX}{m}.") for m in material_keys)}
+                    custom[material_key][key[len(head) :]] = value
+        values = {
+            k: v
+            for k, v in values.items()
+            if not any(k.startswith(f"{PREFIX}{m}.") for m in material_keys)
+        }
         for material_key, fields_given in custom.items():
             if fields_given:
                 values[PREFIX + material_key] = fields_given

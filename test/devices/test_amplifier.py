@@ -1,0 +1,151 @@
+"""Amplifier: hard limits and slew rate for any input, clear errors, block-split invariance."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from tube_modal_ros.devices.amplifier import Amplifier, AmplifierConfig
+from tube_modal_ros.errors import DeviceError
+
+CONFIG = AmplifierConfig(
+    channels=3,
+    bandwidth_hz=(300e3, 250e3, 200e3),
+    filter_order=2,
+    phase_mismatch_deg=(0.0, 2.0, 5.0),
+    slew_rate_v_per_us=10.0,
+)
+
+signals = arrays(
+    np.float64,
+    st.tuples(st.just(3), st.integers(1, 400)),
+    elements=st.one_of(
+        st.floats(-1e9, 1e9, allow_nan=False, allow_infinity=False),
+        st.sampled_from([0.0, 130.0, -30.0, 1e6, -1e6]),
+    ),
+)
+
+
+def _check_bounds(amp: Amplifier, before: np.ndarray, out: np.ndarray) -> None:
+    cfg = amp.config
+    assert np.all(out >= cfg.limit_low_v) and np.all(out <= cfg.limit_high_v)
+    steps = np.diff(np.concatenate([before[:, None], out], axis=1), axis=1)
+    assert np.all(np.abs(steps) <= cfg.max_step_v * (1 + 1e-12))
+
+
+@settings(max_examples=60, deadline=None)
+@given(blocks=st.lists(signals, min_size=1, max_size=4))
+def test_no_input_leaves_the_limits_or_exceeds_the_slew_rate(blocks) -> None:
+    amp = Amplifier(CONFIG)
+    first = 0
+    for block in blocks:
+        before = amp.output_v.copy()
+        out = amp.drive(first, block)
+        _check_bounds(amp, before, out)
+        first += block.shape[1]
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    command=arrays(
+        np.float64, st.integers(1, 300), elements=st.floats(-1e12, 1e12, allow_nan=False)
+    ),
+    gains=arrays(np.float64, 3, elements=st.floats(-50, 50, allow_nan=False)),
+)
+def test_command_mode_keeps_the_bounds_too(command, gains) -> None:
+    amp = Amplifier(CONFIG, gains=gains)
+    before = amp.output_v.copy()
+    _check_bounds(amp, before, amp.command(0, command))
+
+
+def test_steps_are_slew_limited_and_counted() -> None:
+    amp = Amplifier(AmplifierConfig(channels=1, bandwidth_hz=400e3, slew_rate_v_per_us=5.0))
+    out = amp.drive(0, np.full((1, 200), 100.0))[0]
+    assert np.diff(out).max() == pytest.approx(5.0)  # 5 V/us at 1 MHz: 5 V per sample
+    assert amp.slew_limited_samples[0] >= 19 and out[-1] == pytest.approx(100.0)
+    amp.drive(200, np.full((1, 50), 1e4))
+    assert amp.clipped_samples[0] > 0 and amp.output_v[0] == 130.0
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_input_names_channel_and_sample(bad: float) -> None:
+    amp = Amplifier(CONFIG)
+    x = np.zeros((3, 10))
+    x[2, 7] = bad
+    with pytest.raises(DeviceError, match=r"input channel_3 sample 1007 is"):
+        amp.drive(1000, x)
+    assert amp.next_sample is None  # nothing was taken
+    with pytest.raises(DeviceError, match=r"input command sample 4 is (nan|inf|-inf)"):
+        amp.command(0, [0, 0, 0, 0, bad])
+
+
+def test_block_split_invariance() -> None:
+    rng = np.random.default_rng(3)
+    x = 20 * rng.standard_normal((3, 5000))
+    whole = Amplifier(CONFIG).drive(0, x)
+    amp = Amplifier(CONFIG)
+    cuts = [0, 1, 17, 1000, 1001, 4999, 5000]
+    parts = np.hstack([amp.drive(a, x[:, a:b]) for a, b in itertools.pairwise(cuts)])
+    assert np.abs(parts - whole).max() <= 1e-12 * np.abs(whole).max()
+
+
+def test_non_contiguous_blocks_are_refused() -> None:
+    amp = Amplifier(CONFIG)
+    amp.drive(0, np.zeros((3, 100)))
+    with pytest.raises(DeviceError, match="gap.*expected first_sample 100, got 150"):
+        amp.drive(150, np.zeros((3, 10)))
+    with pytest.raises(DeviceError, match="overlap.*expected first_sample 100, got 90"):
+        amp.drive(90, np.zeros((3, 10)))
+    amp.drive(100, np.zeros((3, 10)))
+
+
+def test_small_signal_response_and_phase_mismatch() -> None:
+    amp = Amplifier(CONFIG)
+    f = 50e3
+    h = amp.frequency_response([f])[:, 0]
+    # Channel 3 lags channel 1 by its 5 degree all-pass plus its lower bandwidth.
+    base = Amplifier(
+        AmplifierConfig(channels=3, bandwidth_hz=(300e3, 250e3, 200e3), filter_order=2)
+    ).frequency_response([f])[:, 0]
+    lag = np.degrees(np.angle(h / base))
+    assert lag == pytest.approx([0.0, -2.0, -5.0], abs=1e-9)
+    assert np.abs(h / base) == pytest.approx(1.0, abs=1e-9)
+    t = np.arange(4000) / 1e6
+    out = amp.drive(0, np.vstack([np.sin(2 * np.pi * f * t)] * 3))
+    steady = out[:, 2000:]
+    probe = np.exp(-2j * np.pi * f * t[2000:])
+    measured = steady @ probe * 2 / steady.shape[1]
+    expected = h * np.exp(-2j * np.pi * f * 0) / 1j
+    assert np.abs(measured - expected).max() < 1e-3
+
+
+def test_gain_checks_refuse_and_change_nothing() -> None:
+    amp = Amplifier(CONFIG, gains=[1.0, 1.0, 1.0])
+    with pytest.raises(DeviceError, match="gains must have 3 entries, got 2"):
+        amp.set_gains([1.0, 2.0])
+    with pytest.raises(DeviceError, match="gain of channel_2 is nan"):
+        amp.set_gains([1.0, math.nan, 1.0])
+    with pytest.raises(DeviceError, match="past the hard limits"):
+        amp.set_gains([1.0, 1.0, 20.0], command_range_v=10.0)
+    assert list(amp.gains) == [1.0, 1.0, 1.0]
+
+
+@pytest.mark.parametrize(
+    ("changes", "text"),
+    [
+        ({"limit_low_v": 200.0}, "limit_low_v"),
+        ({"slew_rate_v_per_us": 0.0}, "slew_rate"),
+        ({"bandwidth_hz": 600e3}, "below Nyquist"),
+        ({"phase_mismatch_deg": 95.0}, "[0, 90)"),
+        ({"channels": 0}, "channels"),
+    ],
+)
+def test_bad_settings(changes: dict[str, object], text: str) -> None:
+    with pytest.raises(DeviceError, match=text.replace("[", r"\[").replace(")", r"\)")):
+        AmplifierConfig(**changes)  # type: ignore[arg-type]

@@ -1,0 +1,275 @@
+"""Multi-channel piezo amplifier: gains, bandwidth, phase mismatch, hard limits, slew rate.
+
+Each channel (one per section or group of sections) computes
+
+    v_out = clip(slew(F_k(G * v_in)), v_low, v_high)
+
+where ``G`` is the amplifier gain (V/V), ``F_k`` the channel's linear dynamics (a first- or
+second-order Butterworth low-pass of its own bandwidth, times an optional all-pass that lags
+the channel by a given phase at a reference frequency, the small channel-to-channel phase
+differences the paper blames for imperfect mode suppression), ``slew`` limits the change per
+sample to the slew rate and ``clip`` holds the hard output limits. Because the previous
+output lies inside the limits, clipping after the slew limiter never creates a step larger
+than the slew rate: both bounds hold for every input.
+
+The input is either one command multiplied by the section gains (:meth:`Amplifier.command`)
+or one drive signal per channel (:meth:`Amplifier.drive`, for identification).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import DeviceError
+from .streams import (
+    DiscreteFilter,
+    SampleCounter,
+    allpass_lag,
+    as_block,
+    butterworth,
+    check_finite,
+)
+
+__all__ = ["Amplifier", "AmplifierConfig"]
+
+Array = NDArray[np.float64]
+
+
+def _per_channel(name: str, value: float | Sequence[float], channels: int) -> tuple[float, ...]:
+    values = (value,) * channels if isinstance(value, (int, float)) else tuple(value)
+    if len(values) != channels:
+        message = f"{name} needs {channels} values (one per channel), got {len(values)}"
+        raise DeviceError(message)
+    return tuple(float(v) for v in values)
+
+
+@dataclass(frozen=True)
+class AmplifierConfig:
+    """Settings of an amplifier; the hard limits cannot be changed once it runs.
+
+    Attributes
+    ----------
+    channels
+        Number of output channels.
+    sample_rate_hz
+        Sample rate of input and output streams.
+    gain_v_per_v
+        Amplifier gain.
+    bandwidth_hz, filter_order
+        -3 dB bandwidth of each channel and the order (1 or 2) of its Butterworth response.
+    phase_mismatch_deg, phase_reference_hz
+        Extra phase lag of each channel at the reference frequency (all-pass, unit gain).
+    limit_low_v, limit_high_v
+        Hard output limits.
+    slew_rate_v_per_us
+        Largest output change per microsecond.
+    channel_names
+        Labels used in errors and reports.
+    """
+
+    channels: int = 5
+    sample_rate_hz: float = 1e6
+    gain_v_per_v: float = 1.0
+    bandwidth_hz: float | tuple[float, ...] = 300e3
+    filter_order: int = 1
+    phase_mismatch_deg: float | tuple[float, ...] = 0.0
+    phase_reference_hz: float = 50e3
+    limit_low_v: float = -30.0
+    limit_high_v: float = 130.0
+    slew_rate_v_per_us: float = 10.0
+    channel_names: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.channels, int) or self.channels < 1:
+            message = f"channels must be an integer >= 1, got {self.channels!r}"
+            raise DeviceError(message)
+        if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
+            message = f"sample_rate_hz must be > 0, got {self.sample_rate_hz!r}"
+            raise DeviceError(message)
+        if not (math.isfinite(self.gain_v_per_v) and self.gain_v_per_v > 0):
+            message = f"gain_v_per_v must be > 0, got {self.gain_v_per_v!r}"
+            raise DeviceError(message)
+        if not self.limit_low_v < self.limit_high_v:
+            message = (
+                f"limit_low_v ({self.limit_low_v}) must be below limit_high_v "
+                f"({self.limit_high_v})"
+            )
+            raise DeviceError(message)
+        if not (math.isfinite(self.slew_rate_v_per_us) and self.slew_rate_v_per_us > 0):
+            message = f"slew_rate_v_per_us must be > 0, got {self.slew_rate_v_per_us!r}"
+            raise DeviceError(message)
+        for bandwidth in _per_channel("bandwidth_hz", self.bandwidth_hz, self.channels):
+            if not 0 < bandwidth < self.sample_rate_hz / 2:
+                message = (
+                    f"bandwidth_hz {bandwidth!r} is outside the allowed range "
+                    f"(0, {self.sample_rate_hz / 2:g}) (below Nyquist)"
+                )
+                raise DeviceError(message)
+        for lag in _per_channel("phase_mismatch_deg", self.phase_mismatch_deg, self.channels):
+            if not 0 <= lag < 90:
+                message = f"phase_mismatch_deg {lag!r} is outside the allowed range [0, 90)"
+                raise DeviceError(message)
+        if self.channel_names and len(self.channel_names) != self.channels:
+            message = f"channel_names needs {self.channels} names"
+            raise DeviceError(message)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Channel labels."""
+        return self.channel_names or tuple(f"channel_{k}" for k in range(1, self.channels + 1))
+
+    @property
+    def max_step_v(self) -> float:
+        """Largest output change per sample."""
+        return self.slew_rate_v_per_us * 1e6 / self.sample_rate_hz
+
+    def channel_filters(self, channel: int) -> list[DiscreteFilter]:
+        """Discrete linear dynamics of one channel: gain and Butterworth (ZOH), then the
+        all-pass of its phase mismatch (exact lag at ``phase_reference_hz``)."""
+        bandwidth = _per_channel("bandwidth_hz", self.bandwidth_hz, self.channels)[channel]
+        lag = _per_channel("phase_mismatch_deg", self.phase_mismatch_deg, self.channels)[channel]
+        num, den = butterworth(bandwidth, self.filter_order)
+        filters = [DiscreteFilter(num * self.gain_v_per_v, den, self.sample_rate_hz)]
+        if lag > 0:
+            b, a = allpass_lag(lag, self.phase_reference_hz, self.sample_rate_hz)
+            filters.append(DiscreteFilter(b, a, self.sample_rate_hz, discrete=True))
+        return filters
+
+
+class Amplifier:
+    """Streaming amplifier with carried filter states, limits and counters."""
+
+    def __init__(self, config: AmplifierConfig, gains: ArrayLike | None = None) -> None:
+        self.config = config
+        self.filters = [config.channel_filters(k) for k in range(config.channels)]
+        self._counter = SampleCounter("amplifier")
+        self.gains = np.ones(config.channels)
+        if gains is not None:
+            self.set_gains(gains)
+        self.output_v = np.clip(np.zeros(config.channels), config.limit_low_v, config.limit_high_v)
+        self.clipped_samples = np.zeros(config.channels, dtype=np.int64)
+        self.slew_limited_samples = np.zeros(config.channels, dtype=np.int64)
+
+    # gains ------------------------------------------------------------------------------
+    def check_gains(self, gains: ArrayLike, command_range_v: float = 0.0) -> Array:
+        """Validated gains; refuse (nothing changed) wrong length, non-finite values, or
+        gains whose steady output for a command of +-``command_range_v`` leaves the limits."""
+        g = np.asarray(gains, dtype=float).reshape(-1)
+        if g.shape != (self.config.channels,):
+            message = f"gains must have {self.config.channels} entries, got {g.size}"
+            raise DeviceError(message)
+        bad = np.nonzero(~np.isfinite(g))[0]
+        if bad.size:
+            message = (
+                f"gain of {self.config.names[bad[0]]} is {float(g[bad[0]])!r}; must be finite"
+            )
+            raise DeviceError(message)
+        if command_range_v > 0:
+            reach = np.abs(g) * self.config.gain_v_per_v * command_range_v
+            over = np.nonzero(
+                (reach > self.config.limit_high_v) | (-reach < self.config.limit_low_v)
+            )[0]
+            if over.size:
+                k = over[0]
+                message = (
+                    f"gain {float(g[k])!r} of {self.config.names[k]} would drive "
+                    f"+-{reach[k]:.1f} V for a +-{command_range_v:g} V command, past the hard "
+                    f"limits [{self.config.limit_low_v}, {self.config.limit_high_v}] V"
+                )
+                raise DeviceError(message)
+        return g
+
+    def set_gains(self, gains: ArrayLike, command_range_v: float = 0.0) -> None:
+        """Set the section gains used by :meth:`command` (validated first)."""
+        self.gains = self.check_gains(gains, command_range_v)
+
+    # streaming --------------------------------------------------------------------------
+    def command(self, first_sample: int, command_v: ArrayLike) -> Array:
+        """Drive every channel with ``gain_k * command``; returns (channels, n) in V."""
+        u = np.asarray(command_v, dtype=float).reshape(1, -1)
+        check_finite(u, first_sample, "amplifier", ("command",))
+        return self.drive(first_sample, self.gains[:, None] * u)
+
+    def drive(self, first_sample: int, drive_v: ArrayLike) -> Array:
+        """Drive each channel with its own signal (channels, n); returns the outputs in V."""
+        names = self.config.names
+        x = as_block(drive_v, self.config.channels, "amplifier")
+        check_finite(x, first_sample, "amplifier", names)
+        count = x.shape[1]
+        self._counter.check(first_sample, count)
+        linear = np.empty_like(x)
+        for k, chain in enumerate(self.filters):
+            row = x[k]
+            for stage in chain:
+                row = stage.process(row)
+            linear[k] = row
+        out = self._limit(linear)
+        self._counter.advance(first_sample, count)
+        return out
+
+    def _limit(self, linear: Array) -> Array:
+        cfg = self.config
+        step = cfg.max_step_v
+        out = np.empty_like(linear)
+        previous = self.output_v.copy()
+        # Fast path: where no sample needs limiting, the output is the linear signal.
+        deltas = np.diff(np.concatenate([previous[:, None], linear], axis=1), axis=1)
+        inside = (linear >= cfg.limit_low_v) & (linear <= cfg.limit_high_v)
+        calm = np.abs(deltas) <= step
+        for k in range(cfg.channels):
+            if inside[k].all() and calm[k].all():
+                out[k] = linear[k]
+                continue
+            y = previous[k]
+            row = linear[k]
+            for i in range(row.size):
+                target = row[i]
+                change = target - y
+                if change > step:
+                    y += step
+                    self.slew_limited_samples[k] += 1
+                elif change < -step:
+                    y -= step
+                    self.slew_limited_samples[k] += 1
+                else:
+                    y = target
+                if y > cfg.limit_high_v:
+                    y = cfg.limit_high_v
+                    self.clipped_samples[k] += 1
+                elif y < cfg.limit_low_v:
+                    y = cfg.limit_low_v
+                    self.clipped_samples[k] += 1
+                out[k, i] = y
+        self.output_v = out[:, -1].copy() if out.shape[1] else previous
+        return out
+
+    def reset(self) -> None:
+        """Zero the filters, the output and the counters; accept any index next."""
+        for chain in self.filters:
+            for stage in chain:
+                stage.reset()
+        self._counter.reset()
+        self.output_v = np.clip(
+            np.zeros(self.config.channels), self.config.limit_low_v, self.config.limit_high_v
+        )
+        self.clipped_samples[:] = 0
+        self.slew_limited_samples[:] = 0
+
+    @property
+    def next_sample(self) -> int | None:
+        """Index the next block must start at (``None`` after a reset)."""
+        return self._counter.next_sample
+
+    def frequency_response(self, frequency_hz: ArrayLike) -> NDArray[np.complex128]:
+        """Small-signal response of each channel (limits inactive), (channels, n_freq)."""
+        f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))
+        out = np.ones((self.config.channels, f.size), dtype=complex)
+        for k, chain in enumerate(self.filters):
+            for stage in chain:
+                out[k] *= stage.frequency_response(f)
+        return out

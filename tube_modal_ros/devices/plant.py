@@ -1,0 +1,199 @@
+"""Streaming plant: the modal model discretised exactly at the sample rate (zero-order hold).
+
+Each mode q_i'' + 2 zeta_i omega_i q_i' + omega_i^2 q_i = sum_j b_ij v_j is one complex
+first-order system z_i' = s_i z_i + F_i with q_i = 2 Re(r_i z_i), s_i the pole and
+r_i = 1 / (s_i - conj(s_i)). With the input held over each sample (ZOH) the exact discrete
+system is
+
+    z_i[k+1] = lambda_i z_i[k] + beta_i F_i[k],   lambda_i = exp(s_i T),
+    beta_i = (lambda_i - 1) / s_i,   y[k] = sum_i 2 Re(r_i z_i[k]) + D v[k],
+
+with D the static residual of the modes left out. A block is processed in chunks of P
+samples: within a chunk the response is a Toeplitz product of the inputs, the free response
+of the chunk's initial state, and the state is carried from chunk to chunk, so most of the
+work is done by matrix products instead of a loop over samples. The state carries across
+blocks, so any split of a signal into blocks gives the same output (up to rounding).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.signal
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import DeviceError
+from ..physics.modal import ModalModel
+from .streams import SampleCounter, as_block, check_finite
+
+__all__ = ["Plant"]
+
+Array = NDArray[np.float64]
+Complex = NDArray[np.complex128]
+
+_LOOP_CHUNKS = 256
+
+
+class Plant:
+    """The scanner as a streaming discrete-time system, voltages in, tip displacement out.
+
+    Parameters
+    ----------
+    model
+        Modal model (one input per section or channel).
+    sample_rate_hz
+        Sample rate of the streams.
+    chunk
+        Samples per chunk of the block algorithm (a speed setting; results do not depend
+        on it beyond rounding).
+    """
+
+    def __init__(self, model: ModalModel, sample_rate_hz: float = 1e6, chunk: int = 32) -> None:
+        if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0):
+            message = f"sample_rate_hz must be > 0, got {sample_rate_hz!r}"
+            raise DeviceError(message)
+        if not 1 <= chunk <= 4096:
+            message = f"chunk must be in [1, 4096], got {chunk}"
+            raise DeviceError(message)
+        zeta = np.asarray(model.damping_ratio, dtype=float)
+        if np.any(zeta >= 1) or np.any(zeta < 0):
+            message = "damping ratios must lie in [0, 1) for the streaming plant"
+            raise DeviceError(message)
+        self.model = model
+        self.sample_rate_hz = float(sample_rate_hz)
+        self.chunk = int(chunk)
+        dt = 1.0 / sample_rate_hz
+        wn = model.omega_rad_s
+        self.poles: Complex = -zeta * wn + 1j * wn * np.sqrt(1 - zeta**2)
+        self.residues: Complex = 1.0 / (self.poles - np.conj(self.poles))
+        self.lam: Complex = np.exp(self.poles * dt)
+        self.beta: Complex = (self.lam - 1.0) / self.poles
+        self.b: Array = np.asarray(model.modal_gain, dtype=float)  # (n_modes, n_inputs)
+        self.d: Array = np.asarray(model.residual_m_per_v, dtype=float)
+        self.n_inputs = model.n_inputs
+        self._counter = SampleCounter("plant")
+        self.state: Complex = np.zeros(model.n_modes, dtype=complex)
+        self._prepare(self.chunk)
+
+    def _prepare(self, p: int) -> None:
+        k = np.arange(p + 1)
+        powers = self.lam[:, None] ** k[None, :]  # (n, P+1): lambda^0 .. lambda^P
+        # Impulse response of each input: h_j[k] = sum_i 2 Re(r_i beta_i lambda_i^(k-1)) b_ij.
+        gain = (self.residues * self.beta)[:, None] * powers[:, :p]  # k - 1 = 0 .. P-1
+        h = 2 * np.real(gain).T @ self.b  # (P, n_inputs): h[k-1]
+        toeplitz = np.zeros((self.n_inputs, p, p))
+        toeplitz[:, np.arange(p), np.arange(p)] = self.d[:, None]  # direct term on the diagonal
+        for lag in range(1, p):
+            rows = np.arange(lag, p)
+            toeplitz[:, rows, rows - lag] = h[lag - 1][:, None]
+        self._toeplitz_full = toeplitz
+        self._weights = powers[:, p - 1 :: -1][:, :p] * self.beta[:, None]  # lambda^(P-1-q) beta
+        # One product per block: a chunk row [v_1(0..P-1), v_2(0..P-1), ...] times the first
+        # P columns gives the forced response y(0..P-1), times the next 2n columns the real
+        # and imaginary parts of the state increment over the chunk.
+        # One product per block: a sample-major chunk row [v(0, :), v(1, :), ..., v(P-1, :)]
+        # times the first P columns gives the forced response y(0..P-1), times the next 2n
+        # columns the real and imaginary parts of the state increment over the chunk.
+        increment = np.einsum("iq,ij->qji", self._weights, self.b)  # (P, inputs, n)
+        forced = toeplitz.transpose(2, 0, 1)  # (q, j, p) = T_j[p, q]
+        self._chunk_matrix = np.ascontiguousarray(
+            np.concatenate([forced, increment.real, increment.imag], axis=2).reshape(
+                p * self.n_inputs, -1
+            )
+        )
+        omega = 2 * self.residues[:, None] * powers[:, :p]  # (n, P)
+        self._free = np.vstack([omega.real, -omega.imag])  # (2n, P)
+        self._lam_chunk = powers[:, p]
+        self._powers = powers
+
+    # streaming --------------------------------------------------------------------------
+    def process(self, first_sample: int, voltages_v: ArrayLike) -> Array:
+        """Tip displacement (m) for a block of section voltages (n_inputs, n)."""
+        v = as_block(voltages_v, self.n_inputs, "plant")
+        return self.process_samples(first_sample, np.ascontiguousarray(v.T))
+
+    def process_samples(self, first_sample: int, samples_v: ArrayLike) -> Array:
+        """Tip displacement (m) for sample-major voltages (n, n_inputs), as in a SignalBlock."""
+        v = np.asarray(samples_v, dtype=float)
+        if v.ndim != 2 or v.shape[1] != self.n_inputs:
+            message = f"plant: expected samples of shape (n, {self.n_inputs}), got {v.shape}"
+            raise DeviceError(message)
+        if not np.isfinite(v.sum()):
+            check_finite(v.T, first_sample, "plant", self.model.input_names)
+        n = v.shape[0]
+        self._counter.check(first_sample, n)
+        y = self._run(np.ascontiguousarray(v))
+        self._counter.advance(first_sample, n)
+        return y
+
+    def _run(self, v: Array) -> Array:
+        """Core on sample-major voltages (n, n_inputs)."""
+        p = self.chunk
+        n = v.shape[0]
+        full, rest = divmod(n, p)
+        out = np.empty(n)
+        z = self.state
+        n_modes = len(z)
+        if full:
+            cut = full * p
+            product = v[:cut].reshape(full, p * self.n_inputs) @ self._chunk_matrix
+            forced = product[:, :p]
+            increments = (product[:, p : p + n_modes] + 1j * product[:, p + n_modes :]).T
+            starts = self._scan(z, increments)  # (n_modes, full + 1)
+            begin = starts[:, :full]
+            free = np.hstack([begin.real.T, begin.imag.T]) @ self._free
+            out[:cut] = (forced + free).ravel()
+            z = starts[:, full]
+        if rest:
+            tail = v[full * p :].T
+            f_tail = self.b @ tail
+            forced_tail = np.einsum("jpq,jq->p", self._toeplitz_full[:, :rest, :rest], tail)
+            free_tail = 2 * np.real(
+                self.residues[:, None] * self._powers[:, :rest] * z[:, None]
+            ).sum(axis=0)
+            out[full * p :] = forced_tail + free_tail
+            weights = self._powers[:, rest - 1 :: -1][:, :rest] * self.beta[:, None]
+            z = self._powers[:, rest] * z + (weights * f_tail).sum(axis=1)
+        self.state = z
+        return out
+
+    def _scan(self, z0: Complex, increments: Complex) -> Complex:
+        """States at chunk starts: Z[:, 0] = z0, Z[:, m+1] = Lambda^P Z[:, m] + V[:, m]."""
+        n_modes, count = increments.shape
+        starts = np.empty((n_modes, count + 1), dtype=complex)
+        starts[:, 0] = z0
+        factor = self._lam_chunk
+        if count <= _LOOP_CHUNKS:
+            current = z0.copy()
+            for m in range(count):
+                current = factor * current + increments[:, m]
+                starts[:, m + 1] = current
+            return starts
+        for i in range(n_modes):
+            starts[i, 1:], _ = scipy.signal.lfilter(
+                [1.0], [1.0, -factor[i]], increments[i], zi=[factor[i] * z0[i]]
+            )
+        return starts
+
+    def reset(self) -> None:
+        """Zero the state and accept any index next."""
+        self.state = np.zeros_like(self.state)
+        self._counter.reset()
+
+    @property
+    def next_sample(self) -> int | None:
+        """Index the next block must start at."""
+        return self._counter.next_sample
+
+    # analysis ---------------------------------------------------------------------------
+    def frequency_response(self, frequency_hz: ArrayLike) -> Complex:
+        """Response of the discrete plant, ``h[1, n_inputs, n_freq]`` in m/V."""
+        f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))
+        unit = np.exp(2j * math.pi * f / self.sample_rate_hz)
+        rb = (self.residues * self.beta)[:, None]
+        per_mode = rb / (unit[None, :] - self.lam[:, None]) + np.conj(rb) / (
+            unit[None, :] - np.conj(self.lam)[:, None]
+        )
+        h = self.b.T @ per_mode + self.d[:, None]
+        return h[None, :, :]

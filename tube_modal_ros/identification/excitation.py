@@ -1,0 +1,327 @@
+"""Excitation signals for identifying every section: multisines, chirps, stepped sines.
+
+A periodic multisine puts one line on every DFT bin of its period within the band; the
+lines are interleaved across channels (bin k goes to channel k mod J, optionally with a
+free detection bin after every J excited ones), so one experiment identifies all sections
+at once. Schroeder phases keep the crest factor low. Chirps (linear or logarithmic) are
+periodic too, played on one channel after the other, so that a Welch estimate with a
+rectangular window of one chirp period is free of leakage. A stepped sine holds each
+frequency for whole cycles after settling.
+
+All signals are deterministic functions of the sample index, so a node can stream any range
+of them in blocks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import IdentificationError
+
+__all__ = [
+    "Excitation",
+    "chirp",
+    "multisine",
+    "stepped_sine",
+]
+
+Array = NDArray[np.float64]
+KINDS = ("multisine", "chirp", "stepped_sine")
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """A drive signal for ``channels`` inputs, defined sample by sample.
+
+    Attributes
+    ----------
+    kind
+        ``multisine``, ``chirp`` or ``stepped_sine``.
+    sample_rate_hz
+        Sample rate.
+    period
+        One period of the signal, (channels, period_samples), in V (for a stepped sine the
+        whole signal).
+    repeats
+        Number of periods played, transient ones included.
+    transient_periods
+        Leading periods to discard in the estimate (the plant settles).
+    cycle_samples
+        Samples of the basic waveform (a multisine period, one chirp); the DFT bins of
+        ``lines`` refer to it.
+    lines
+        For each channel, the DFT bins (of one cycle) it excites; chirps list the bins of
+        their band, stepped sines none.
+    detection
+        Bins left free on purpose, to see noise and nonlinear distortion.
+    slots
+        For sequential signals (chirps): (channel, first_sample, samples) of each slot.
+    steps
+        For a stepped sine: (frequency_hz, first_sample, settle_samples, samples) per step.
+    """
+
+    kind: str
+    sample_rate_hz: float
+    period: Array
+    repeats: int
+    transient_periods: int
+    cycle_samples: int
+    lines: tuple[NDArray[np.int64], ...]
+    detection: NDArray[np.int64]
+    slots: tuple[tuple[int, int, int], ...] = ()
+    steps: tuple[tuple[float, int, int, int], ...] = ()
+
+    @property
+    def channels(self) -> int:
+        """Number of channels."""
+        return int(self.period.shape[0])
+
+    @property
+    def period_samples(self) -> int:
+        """Samples per period."""
+        return int(self.period.shape[1])
+
+    @property
+    def total_samples(self) -> int:
+        """Samples of the whole experiment."""
+        return self.period_samples * self.repeats
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the experiment in seconds."""
+        return self.total_samples / self.sample_rate_hz
+
+    @property
+    def resolution_hz(self) -> float:
+        """Frequency spacing of the DFT bins of one cycle."""
+        return self.sample_rate_hz / self.cycle_samples
+
+    def frequency_hz(self, channel: int) -> Array:
+        """Frequencies excited on ``channel``."""
+        return np.asarray(self.lines[channel] * self.resolution_hz, dtype=float)
+
+    def samples(self, first_sample: int, count: int) -> Array:
+        """Drive of all channels for samples ``first_sample .. first_sample + count - 1``."""
+        if first_sample < 0 or count < 0 or first_sample + count > self.total_samples:
+            message = (
+                f"samples {first_sample}..{first_sample + count} are outside the excitation "
+                f"[0, {self.total_samples})"
+            )
+            raise IdentificationError(message)
+        index = (np.arange(first_sample, first_sample + count)) % self.period_samples
+        return self.period[:, index]
+
+    def crest_factor(self) -> Array:
+        """Peak over RMS of each channel (of its active part)."""
+        out = []
+        for row in self.period:
+            active = row[row != 0] if np.any(row != 0) else row
+            rms = math.sqrt(float(np.mean(active**2))) if active.size else 0.0
+            out.append(float(np.max(np.abs(row))) / rms if rms > 0 else math.inf)
+        return np.asarray(out)
+
+
+def _check_band(sample_rate_hz: float, low: float, high: float) -> None:
+    if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0):
+        message = f"sample_rate_hz must be > 0, got {sample_rate_hz!r}"
+        raise IdentificationError(message)
+    if not 0 < low < high < sample_rate_hz / 2:
+        message = (
+            f"band [{low!r}, {high!r}] Hz must satisfy 0 < low < high < Nyquist "
+            f"({sample_rate_hz / 2:g} Hz)"
+        )
+        raise IdentificationError(message)
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        message = f"{name} must be > 0, got {value!r}"
+        raise IdentificationError(message)
+
+
+def multisine(
+    channels: int,
+    *,
+    sample_rate_hz: float = 1e6,
+    frequency_min_hz: float = 1e3,
+    frequency_max_hz: float = 120e3,
+    resolution_hz: float = 50.0,
+    rms_v: float = 5.0,
+    periods: int = 24,
+    transient_periods: int = 1,
+    detection_lines: bool = False,
+    phases: str = "schroeder",
+    seed: int = 0,
+) -> Excitation:
+    """Periodic multisine with lines interleaved across ``channels``.
+
+    Parameters
+    ----------
+    resolution_hz
+        Line spacing; the period is ``sample_rate_hz / resolution_hz`` samples (an integer).
+    rms_v
+        RMS value of each channel.
+    periods, transient_periods
+        Periods used for the estimate, and leading periods for the plant to settle.
+    detection_lines
+        Leave one free bin after every ``channels`` excited ones.
+    phases
+        ``schroeder`` (low crest factor) or ``random`` (seeded).
+    """
+    _check_band(sample_rate_hz, frequency_min_hz, frequency_max_hz)
+    _check_positive("rms_v", rms_v)
+    _check_positive("resolution_hz", resolution_hz)
+    if channels < 1:
+        message = f"channels must be >= 1, got {channels}"
+        raise IdentificationError(message)
+    if periods < 1 or transient_periods < 0:
+        message = (
+            f"periods must be >= 1 and transient_periods >= 0, got {periods}, {transient_periods}"
+        )
+        raise IdentificationError(message)
+    samples = sample_rate_hz / resolution_hz
+    if abs(samples - round(samples)) > 1e-9 * samples:
+        message = (
+            f"resolution_hz {resolution_hz!r} must divide sample_rate_hz {sample_rate_hz!r} "
+            "into a whole number of samples per period"
+        )
+        raise IdentificationError(message)
+    n = round(samples)
+    bins = np.arange(
+        math.ceil(frequency_min_hz / resolution_hz),
+        math.floor(frequency_max_hz / resolution_hz) + 1,
+    )
+    stride = channels + (1 if detection_lines else 0)
+    if len(bins) < stride:
+        message = f"the band holds {len(bins)} lines, fewer than the {stride} needed"
+        raise IdentificationError(message)
+    position = np.arange(len(bins)) % stride
+    lines = tuple(bins[position == j] for j in range(channels))
+    detection = bins[position == channels] if detection_lines else np.zeros(0, dtype=np.int64)
+    rng = np.random.default_rng(seed)
+    period = np.zeros((channels, n))
+    for j, own in enumerate(lines):
+        count = len(own)
+        k = np.arange(1, count + 1)
+        if phases == "schroeder":
+            phase = -math.pi * k * (k - 1) / count
+        elif phases == "random":
+            phase = rng.uniform(-math.pi, math.pi, count)
+        else:
+            message = f"phases must be schroeder or random, got {phases!r}"
+            raise IdentificationError(message)
+        spectrum = np.zeros(n // 2 + 1, dtype=complex)
+        spectrum[own] = np.exp(1j * phase)
+        row = np.fft.irfft(spectrum, n)
+        period[j] = row * (rms_v / math.sqrt(np.mean(row**2)))
+    return Excitation(
+        kind="multisine",
+        sample_rate_hz=float(sample_rate_hz),
+        period=period,
+        repeats=periods + transient_periods,
+        transient_periods=transient_periods,
+        cycle_samples=n,
+        lines=lines,
+        detection=detection,
+    )
+
+
+def chirp(
+    channels: int,
+    *,
+    sample_rate_hz: float = 1e6,
+    frequency_min_hz: float = 1e3,
+    frequency_max_hz: float = 120e3,
+    resolution_hz: float = 50.0,
+    amplitude_v: float = 5.0,
+    periods: int = 4,
+    transient_periods: int = 1,
+    method: str = "linear",
+) -> Excitation:
+    """Periodic chirp played on each channel in turn (the others at 0 V).
+
+    One chirp lasts one period of ``sample_rate_hz / resolution_hz`` samples and sweeps
+    ``frequency_min_hz`` to ``frequency_max_hz`` (``linear`` or ``logarithmic``); each channel
+    gets ``transient_periods + periods`` repetitions in its own slot.
+    """
+    _check_band(sample_rate_hz, frequency_min_hz, frequency_max_hz)
+    _check_positive("amplitude_v", amplitude_v)
+    _check_positive("resolution_hz", resolution_hz)
+    if method not in ("linear", "logarithmic"):
+        message = f"method must be linear or logarithmic, got {method!r}"
+        raise IdentificationError(message)
+    n = round(sample_rate_hz / resolution_hz)
+    t = np.arange(n) / sample_rate_hz
+    duration = n / sample_rate_hz
+    f0, f1 = frequency_min_hz, frequency_max_hz
+    if method == "linear":
+        phase = 2 * math.pi * (f0 * t + (f1 - f0) * t**2 / (2 * duration))
+    else:
+        rate = math.log(f1 / f0) / duration
+        phase = 2 * math.pi * f0 * (np.exp(rate * t) - 1) / rate
+    one = amplitude_v * np.sin(phase)
+    per_slot = periods + transient_periods
+    period = np.zeros((channels, n * per_slot * channels))
+    slots = []
+    for j in range(channels):
+        start = j * n * per_slot
+        period[j, start : start + n * per_slot] = np.tile(one, per_slot)
+        slots.append((j, start, n * per_slot))
+    bins = np.arange(math.ceil(f0 / resolution_hz), math.floor(f1 / resolution_hz) + 1)
+    return Excitation(
+        kind="chirp",
+        sample_rate_hz=float(sample_rate_hz),
+        period=period,
+        repeats=1,
+        transient_periods=transient_periods,
+        cycle_samples=n,
+        lines=tuple(bins for _ in range(channels)),
+        detection=np.zeros(0, dtype=np.int64),
+        slots=tuple(slots),
+    )
+
+
+def stepped_sine(
+    channel: int,
+    channels: int,
+    frequencies_hz: Sequence[float],
+    *,
+    sample_rate_hz: float = 1e6,
+    amplitude_v: float = 5.0,
+    cycles: int = 50,
+    settle_s: float = 10e-3,
+) -> Excitation:
+    """Sine steps on one ``channel``: each frequency settles, then runs whole cycles."""
+    f = np.asarray(frequencies_hz, dtype=float)
+    if f.size == 0 or np.any(f <= 0) or np.any(f >= sample_rate_hz / 2):
+        message = "frequencies_hz must be non-empty and inside (0, Nyquist)"
+        raise IdentificationError(message)
+    if not 0 <= channel < channels:
+        message = f"channel {channel} is outside [0, {channels})"
+        raise IdentificationError(message)
+    pieces, steps, start = [], [], 0
+    for frequency in f:
+        settle = round(settle_s * sample_rate_hz)
+        measure = round(cycles * sample_rate_hz / frequency)
+        t = np.arange(settle + measure) / sample_rate_hz
+        pieces.append(amplitude_v * np.sin(2 * math.pi * frequency * t))
+        steps.append((float(frequency), start, settle, measure))
+        start += settle + measure
+    period = np.zeros((channels, start))
+    period[channel] = np.concatenate(pieces)
+    return Excitation(
+        kind="stepped_sine",
+        sample_rate_hz=float(sample_rate_hz),
+        period=period,
+        repeats=1,
+        transient_periods=0,
+        cycle_samples=start,
+        lines=tuple(np.zeros(0, dtype=np.int64) for _ in range(channels)),
+        detection=np.zeros(0, dtype=np.int64),
+        steps=tuple(steps),
+    )
