@@ -49,7 +49,7 @@ class Plant:
         on it beyond rounding).
     """
 
-    def __init__(self, model: ModalModel, sample_rate_hz: float = 1e6, chunk: int = 32) -> None:
+    def __init__(self, model: ModalModel, sample_rate_hz: float = 1e6, chunk: int = 40) -> None:
         if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0):
             message = f"sample_rate_hz must be > 0, got {sample_rate_hz!r}"
             raise DeviceError(message)

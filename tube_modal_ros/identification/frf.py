@@ -194,29 +194,33 @@ def per_line(
     )
 
 
+def _segments(x: Array, window: Array, step: int) -> Complex:
+    """Windowed segment spectra of every row, (rows, segments, bins)."""
+    frames = np.lib.stride_tricks.sliding_window_view(x, window.size, axis=1)[:, ::step]
+    return np.fft.rfft(frames * window, axis=2)
+
+
 def _spectra(
     x: Array, y: Array, sample_rate_hz: float, window: str, nperseg: int, noverlap: int | None
 ) -> tuple[Array, Complex, Complex, Array]:
-    kwargs = {
-        "fs": sample_rate_hz,
-        "window": window,
-        "nperseg": nperseg,
-        "noverlap": noverlap,
-        "detrend": False,
-    }
-    n_in, n_out = x.shape[0], y.shape[0]
-    f, _ = scipy.signal.welch(x[0], **kwargs)
-    suu = np.empty((len(f), n_in, n_in), dtype=complex)
-    syu = np.empty((len(f), n_out, n_in), dtype=complex)
-    syy = np.empty((len(f), n_out))
-    for a in range(n_in):
-        for b in range(n_in):
-            suu[:, a, b] = scipy.signal.csd(x[b], x[a], **kwargs)[1]
-        for o in range(n_out):
-            syu[:, o, a] = scipy.signal.csd(x[a], y[o], **kwargs)[1]
-    for o in range(n_out):
-        syy[:, o] = scipy.signal.welch(y[o], **kwargs)[1]
-    return f, suu, syu, syy
+    """Welch auto- and cross-spectra (scipy.signal.csd scaling, density, one-sided)."""
+    taper = np.asarray(scipy.signal.get_window(window, nperseg), dtype=float)
+    overlap = nperseg // 2 if noverlap is None else noverlap
+    step = nperseg - overlap
+    u_seg = _segments(x, taper, step)
+    y_seg = _segments(y, taper, step)
+    count = u_seg.shape[1]
+    scale = 1.0 / (sample_rate_hz * np.sum(taper**2) * count)
+    suu = np.einsum("asf,bsf->fab", u_seg, np.conj(u_seg)) * scale
+    syu = np.einsum("osf,isf->foi", y_seg, np.conj(u_seg)) * scale
+    syy = np.einsum("osf,osf->fo", y_seg, np.conj(y_seg)).real * scale
+    one_sided = np.full(nperseg // 2 + 1, 2.0)
+    one_sided[0] = 1.0
+    if nperseg % 2 == 0:
+        one_sided[-1] = 1.0
+    f = np.fft.rfftfreq(nperseg, 1.0 / sample_rate_hz)
+    return (f, suu * one_sided[:, None, None], syu * one_sided[:, None, None],
+            syy * one_sided[:, None])
 
 
 def welch_h1(
