@@ -19,13 +19,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import control  # noqa: E402
+import control
 
-from tube_modal_ros.devices.plant import Plant  # noqa: E402
-from tube_modal_ros.identification.excitation import multisine  # noqa: E402
-from tube_modal_ros.identification.frf import per_line, welch_h1  # noqa: E402
-from tube_modal_ros.physics.modal import modal_model  # noqa: E402
-from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning  # noqa: E402
+from tube_modal_ros.devices.plant import Plant
+from tube_modal_ros.identification.excitation import multisine
+from tube_modal_ros.identification.frf import per_line, welch_h1
+from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 
 FS = 1e6
 
@@ -65,8 +65,10 @@ def main() -> None:
     for name, value in rows:
         print(f"  {name:<34} {value:10.1f} x real time   {value / baseline:8.1f} x baseline")
     best = max(v for _, v in rows[:-1])
-    print(f"target: >= 100 x real time and >= 10 x forced_response -> {best:.1f} x real time, "
-          f"{best / baseline:.0f} x forced_response")
+    print(
+        f"target: >= 100 x real time and >= 10 x forced_response -> {best:.1f} x real time, "
+        f"{best / baseline:.0f} x forced_response"
+    )
 
     ex = multisine(5, resolution_hz=500.0, periods=240, transient_periods=10)
     y = rng.standard_normal(ex.total_samples)

@@ -218,9 +218,13 @@ def _spectra(
     one_sided[0] = 1.0
     if nperseg % 2 == 0:
         one_sided[-1] = 1.0
-    f = np.fft.rfftfreq(nperseg, 1.0 / sample_rate_hz)
-    return (f, suu * one_sided[:, None, None], syu * one_sided[:, None, None],
-            syy * one_sided[:, None])
+    f = np.asarray(np.fft.rfftfreq(nperseg, 1.0 / sample_rate_hz), dtype=float)
+    return (
+        f,
+        suu * one_sided[:, None, None],
+        syu * one_sided[:, None, None],
+        syy * one_sided[:, None],
+    )
 
 
 def welch_h1(
