@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from .errors import TubeModalError
 
@@ -105,6 +106,51 @@ def _model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _optimize(args: argparse.Namespace) -> int:
+    from .physics.modal import modal_model
+    from .tuning.gains import PAPER_CASES, optimize_gains
+
+    scanner, _path, _ = _load_scanner(args.params_file)
+    model = modal_model(scanner, args.method, 30)
+    result = optimize_gains(
+        model.frequency_response, model.natural_frequency_hz, args.case, solver=args.solver
+    )
+    case = PAPER_CASES[args.case]
+    report = {
+        "scanner": scanner.name,
+        "case": args.case,
+        "description": case.description,
+        "gains": result.section_gains.tolist(),
+        "normalized_gains": result.normalized.tolist(),
+        "residual": result.residual,
+        "natural_frequency_hz": result.frequency_hz.tolist(),
+        "peak_change_db": result.peak_change_db.tolist(),
+        "solver": result.solver,
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"{scanner.name}: {case.name} ({case.description}), solver {result.solver}")
+    print("gains:      " + "  ".join(f"{g:8.4f}" for g in result.section_gains))
+    print("normalised: " + "  ".join(f"{g:8.4f}" for g in result.normalized))
+    print(f"residual:   {result.residual:.4e} (m/V)^2")
+    for f, change in zip(result.frequency_hz, result.peak_change_db, strict=True):
+        print(f"  {f / 1e3:9.3f} kHz  {change:+7.1f} dB against uniform drive")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from .report import write_report
+
+    scanner, _, _ = _load_scanner(args.params_file)
+    result = write_report(scanner, Path(args.out))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"wrote {result['summary']} and {len(result['figures'])} figures")
+    return 0
+
+
 def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Namespace], int]]]:
     parser = argparse.ArgumentParser(
         prog="tube-modal",
@@ -123,6 +169,20 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
     model.add_argument("--terms", type=int, default=24, help="beam functions per family (ritz)")
     model.add_argument("--json", action="store_true", help="machine-readable output")
     handlers["model"] = _model
+
+    optimize = commands.add_parser("optimize", help="section gains for a paper case")
+    optimize.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
+    optimize.add_argument("--case", type=int, choices=[1, 2, 3, 4], default=1)
+    optimize.add_argument("--method", choices=["fe", "ritz"], default="fe")
+    optimize.add_argument("--solver", help="qpsolvers back end (default: fastest exact)")
+    optimize.add_argument("--json", action="store_true", help="machine-readable output")
+    handlers["optimize"] = _optimize
+
+    report = commands.add_parser("report", help="figures and summary of the tuning study")
+    report.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
+    report.add_argument("--out", default="report", help="output folder (default: report)")
+    report.add_argument("--json", action="store_true", help="machine-readable output")
+    handlers["report"] = _report
 
     interfaces = commands.add_parser("interfaces", help="list messages and services")
     interfaces.add_argument("--json", action="store_true", help="machine-readable output")

@@ -22,7 +22,7 @@ presets (:data:`PAPER_CASES`).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -300,7 +300,7 @@ def solve(
 
 def paper_problem(
     response: Response,
-    natural_frequency_hz: Sequence[float],
+    natural_frequency_hz: ArrayLike,
     case: TuningCase,
     *,
     sections: int | None = None,
@@ -345,7 +345,7 @@ def paper_problem(
 
 def optimize_gains(
     response: Response,
-    natural_frequency_hz: Sequence[float],
+    natural_frequency_hz: ArrayLike,
     case: int | TuningCase = 1,
     *,
     solver: str | None = None,

@@ -10,12 +10,11 @@ the static gain; the optimum is the load with the lowest mode-2 peak in the rang
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..errors import TuningError
 from ..physics.materials import ELASTIC_MATERIALS, ElasticMaterial
@@ -106,7 +105,7 @@ def _sweep(points: list[LoadPoint], refine, damping: float) -> LoadSweep:  # typ
 
 def sweep_disk_thickness(
     scanner: Scanner,
-    thicknesses_m: Sequence[float],
+    thicknesses_m: ArrayLike,
     *,
     material: ElasticMaterial | None = None,
     radius_m: float | None = None,
@@ -118,14 +117,15 @@ def sweep_disk_thickness(
         scanner.load.material if scanner.load.material is not None else ELASTIC_MATERIALS["steel"]
     )
     radius = radius_m or (scanner.load.radius_m if scanner.load.kind == "disk" else 6e-3)
-    if len(thicknesses_m) < 2:
+    thicknesses = np.atleast_1d(np.asarray(thicknesses_m, dtype=float))
+    if thicknesses.size < 2:
         message = "a sweep needs at least two thicknesses"
         raise TuningError(message)
 
     def at(t: float) -> LoadPoint:
         return _point(scanner, Load.disk(steel, radius, t), damping_ratio, n_modes, t)
 
-    points = [at(float(t)) for t in thicknesses_m]
+    points = [at(float(t)) for t in thicknesses]
 
     def refine(low: LoadPoint, high: LoadPoint) -> LoadPoint:
         found = scipy.optimize.minimize_scalar(
@@ -142,7 +142,7 @@ def sweep_disk_thickness(
 
 def sweep_load_mass(
     scanner: Scanner,
-    masses_kg: Sequence[float],
+    masses_kg: ArrayLike,
     *,
     damping_ratio: float | None = None,
     n_modes: int = 20,
@@ -150,7 +150,7 @@ def sweep_load_mass(
     """Sweep a rigid tip mass."""
     points = [
         _point(scanner, Load.rigid_mass(float(m)), damping_ratio, n_modes, math.nan)
-        for m in masses_kg
+        for m in np.atleast_1d(np.asarray(masses_kg, dtype=float))
     ]
     zeta = damping_ratio if damping_ratio is not None else scanner.damping.ratios(1)[0]
     return _sweep(points, None, zeta)
