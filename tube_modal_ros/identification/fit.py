@@ -10,7 +10,8 @@ of a weighting function sigma(s) = 1 + sum_n g_n / (s - a_n), found from one lin
 squares problem per iteration), then the residues are solved with the poles fixed. Each input
 may be known at its own lines (interleaved multisines). A physical mode shows up as a pole
 near j omega_k with omega_n = |a| and zeta = -Re(a) / |a|; the modes reported are the poles
-with the largest resonance peaks, |c| / |Re(a)|, inside the band.
+that raise the fitted response most at their own frequency (the response with the pole over
+the response without it), which passes over poles that a nearby zero cancels.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ class FittedMode:
     natural_frequency_hz: float
     damping_ratio: float
     residues: Complex  # per input, at the fitted pole, in the unit of h times rad/s
-    peak: float  # largest |c| / |Re(a)| over the inputs, in the unit of h
+    peak: float  # largest |H| / |H without this pole| at the pole's frequency
 
 
 @dataclass(frozen=True)
@@ -143,8 +144,14 @@ def modal_fit(
         zeta = -pole.real / abs(pole)
         if not (low / (2 * math.pi) <= frequency <= high / (2 * math.pi)) or not 0 < zeta < 0.2:
             continue
-        peak = float(np.max(np.abs(residues[:, n]) / abs(pole.real)))
-        modes.append(FittedMode(frequency, zeta, residues[:, n], peak))
+        # A resonance lifts the response at its frequency far above what the other terms
+        # give there; a pole cancelled by a nearby zero does not.
+        s_n = np.array([1j * abs(pole) / scale])
+        basis = _basis(s_n, a)[0]
+        full = residues @ basis + direct + slope * s_n[0]
+        without = full - residues[:, n] * basis[n]
+        peak = float(np.max(np.abs(full) / np.maximum(np.abs(without), 1e-300)))
+        modes.append(FittedMode(frequency, zeta, residues[:, n] * scale, peak))
     if len(modes) < n_modes:
         message = f"found {len(modes)} resonant poles in the band, fewer than {n_modes}"
         raise IdentificationError(message)

@@ -1,0 +1,166 @@
+"""The five nodes in one process over real DDS: sweep, retune, bad input, faults."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from tube_modal_ros.devices.bench import Bench
+from tube_modal_ros.nodes.amplifier import AmplifierNode
+from tube_modal_ros.nodes.frf_identifier import FrfIdentifierNode
+from tube_modal_ros.nodes.gain_optimizer import GainOptimizerNode
+from tube_modal_ros.nodes.plant_sim import PlantSimNode
+from tube_modal_ros.nodes.sensor import SensorNode
+from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
+from tube_modal_ros.runtime import api
+from tube_modal_ros.runtime.convert import frequency_response_from_msg, signal_block
+from tube_modal_ros.runtime.interfaces import msg, srv
+from tube_modal_ros.runtime.testing import TestGraph
+
+warnings.simplefilter("ignore", ThinShellWarning)
+NS = "tube"
+
+
+@pytest.fixture
+def suite():
+    with TestGraph(threads=4) as graph:
+        nodes = {
+            "amplifier": graph.add(AmplifierNode(context=graph.context, namespace=NS)),
+            "plant_sim": graph.add(PlantSimNode(context=graph.context, namespace=NS)),
+            "sensor": graph.add(SensorNode(context=graph.context, namespace=NS)),
+            "frf_identifier": graph.add(FrfIdentifierNode(context=graph.context, namespace=NS)),
+            "gain_optimizer": graph.add(GainOptimizerNode(context=graph.context, namespace=NS)),
+        }
+        client = graph.node("test_client", NS)
+        yield graph, nodes, client
+
+
+def _call(graph, client, srv_type, name, request, timeout=120.0):
+    c = client.create_client(srv_type, name)
+    assert graph.spin_until(lambda: c.service_is_ready(), 10.0), name
+    return graph.spin_until_future_complete(c.call_async(request), timeout)
+
+
+def test_sweep_matches_the_composite_model(suite) -> None:
+    graph, nodes, client = suite
+    responses: list = []
+    client.create_subscription(
+        msg.FrequencyResponse, "frequency_response", responses.append, api.LATCHED
+    )
+    reply = _call(graph, client, srv.RunSweep, "run_sweep", srv.RunSweep.Request(per_section=True))
+    assert reply.success and reply.sweep_id > 0
+    assert graph.spin_until(lambda: any(r.sweep_id == reply.sweep_id for r in responses), 120)
+    fr = frequency_response_from_msg(next(r for r in responses if r.sweep_id == reply.sweep_id))
+    exact = Bench(nodes["plant_sim"].model).frequency_response(fr.frequency_hz)[0]
+    good = (
+        fr.excited[0]
+        & (fr.coherence[0] >= 0.99)
+        & (fr.frequency_hz >= 1e3)[None, :]
+        & (fr.frequency_hz <= 120e3)[None, :]
+    )
+    ratio = fr.h[0][good] / exact[good]
+    print(
+        f"graph sweep: {good.sum()} lines, max |H| error {np.abs(np.abs(ratio) - 1).max():.2%}"
+        f", phase {np.degrees(np.abs(np.angle(ratio))).max():.2f} deg"
+    )
+    assert good.sum() > 200
+    assert np.abs(np.abs(ratio) - 1).max() <= 0.01
+    assert np.degrees(np.abs(np.angle(ratio))).max() <= 1.0
+
+
+def test_retune_suppresses_mode_2(suite) -> None:
+    graph, _, client = suite
+    reply = _call(
+        graph,
+        client,
+        srv.Retune,
+        "retune",
+        srv.Retune.Request(suppress_modes=[2], positive=True),
+        timeout=300,
+    )
+    print("retune:", reply.message, reply.gains)
+    assert reply.success, reply.message
+    assert reply.peak_before_db[1] - reply.peak_after_db[1] >= 20
+    shift = reply.natural_frequency_after[0] / reply.natural_frequency[0] - 1
+    assert abs(shift) < 0.005
+    assert np.all(np.asarray(reply.gains) >= 0)
+
+
+def test_bad_blocks_are_rejected_and_counted(suite) -> None:
+    graph, nodes, client = suite
+    pub = client.create_publisher(msg.SignalBlock, "section_voltages", api.SIGNAL)
+    plant = nodes["plant_sim"]
+    assert graph.spin_until(lambda: pub.get_subscription_count() > 0, 10)
+    good = np.zeros((100, 5))
+    bad_nan = good.copy()
+    bad_nan[3, 2] = math.nan
+    partial = signal_block(0, good, 1e6)
+    partial.data = partial.data[:-1]
+    wrong_rate = signal_block(0, good, 2e6)
+    blocks = [
+        signal_block(0, bad_nan, 1e6),
+        partial,
+        wrong_rate,
+        signal_block(0, good, 1e6),
+        signal_block(150, good, 1e6),
+        signal_block(50, good, 1e6),
+        signal_block(100, good, 1e6),
+    ]
+    for block in blocks:
+        pub.publish(block)
+    assert graph.spin_until(lambda: plant.health.counts.get("rejected_blocks", 0) >= 5, 10)
+    assert graph.spin_until(lambda: plant.health.counts.get("blocks", 0) >= 2, 10)
+    assert plant.health.counts["rejected_blocks"] == 5
+
+
+def test_set_gains_refusals_change_nothing(suite) -> None:
+    graph, nodes, client = suite
+    amp = nodes["amplifier"]
+    before = amp.device.gains.copy()
+    for gains in ([1.0, 1.0], [1.0, math.nan, 1.0, 1.0, 1.0], [50.0] * 5):
+        reply = _call(graph, client, srv.SetGains, "set_gains", srv.SetGains.Request(gains=gains))
+        assert not reply.success and reply.message
+        assert np.array_equal(amp.device.gains, before)
+    results = amp.set_parameters([api.Parameter("limit_high_v", 500.0)])
+    assert not results[0].successful and "read-only" in results[0].reason
+    assert amp.device.config.limit_high_v == 130.0
+
+
+def test_second_sweep_is_refused_and_a_dead_plant_fails_the_sweep(suite) -> None:
+    graph, nodes, client = suite
+    nodes["frf_identifier"].timeout = 0.5
+    graph.executor.remove_node(nodes["plant_sim"])
+    nodes["plant_sim"].destroy_node()
+    statuses: list = []
+    client.create_subscription(msg.SweepStatus, "sweep_status", statuses.append, 50)
+    first = _call(graph, client, srv.RunSweep, "run_sweep", srv.RunSweep.Request(per_section=True))
+    second = _call(
+        graph, client, srv.RunSweep, "run_sweep", srv.RunSweep.Request(per_section=True)
+    )
+    assert first.success and not second.success and "still running" in second.message
+    assert graph.spin_until(
+        lambda: any(
+            s.sweep_id == first.sweep_id and s.state == msg.SweepStatus.FAILED for s in statuses
+        ),
+        10,
+    )
+    restarted = graph.add(PlantSimNode(context=graph.context, namespace=NS))
+    assert restarted is not None
+    third = _call(
+        graph,
+        client,
+        srv.RunSweep,
+        "run_sweep",
+        srv.RunSweep.Request(per_section=False, duration_s=0.05),
+    )
+    assert third.success
+    nodes["frf_identifier"].timeout = 5.0
+    assert graph.spin_until(
+        lambda: any(
+            s.sweep_id == third.sweep_id and s.state == msg.SweepStatus.DONE for s in statuses
+        ),
+        60,
+    )

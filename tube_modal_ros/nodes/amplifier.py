@@ -1,0 +1,201 @@
+"""``amplifier`` node: section gains, per-channel dynamics, hard voltage and slew limits.
+
+Subscribes ``command`` (one channel, multiplied by the section gains) and
+``section_command`` (one drive per channel); publishes ``section_voltages`` and the latched
+``section_gains``; serves ``set_gains``. The hard limits and the slew rate are read-only
+parameters: no service or parameter can change them once the node runs. A block with
+``first_sample`` 0 starts a new stream (the device state is reset).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..devices.amplifier import Amplifier, AmplifierConfig
+from ..errors import TubeModalError
+from ..runtime import api
+from ..runtime.convert import block_samples, signal_block
+from ..runtime.interfaces import msg, srv
+from .common import Health, declare, main_for, safe_service, scanner_parameters
+
+__all__ = ["AmplifierNode", "main"]
+
+
+class AmplifierNode(api.Node):  # type: ignore[misc]
+    """The amplifier as a ROS 2 node."""
+
+    def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
+        super().__init__("amplifier", namespace=namespace, context=context)
+        scanner = scanner_parameters(self)
+        channels = scanner.n_channels
+        self.sample_rate_hz = declare(
+            self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
+        )
+        config = AmplifierConfig(
+            channels=channels,
+            sample_rate_hz=self.sample_rate_hz,
+            gain_v_per_v=declare(
+                self,
+                "gain_v_per_v",
+                1.0,
+                "amplifier gain in V/V",
+                low=1e-3,
+                high=1e3,
+                read_only=True,
+            ),
+            bandwidth_hz=declare(
+                self,
+                "bandwidth_hz",
+                300e3,
+                "bandwidth per channel in Hz",
+                low=1.0,
+                high=self.sample_rate_hz / 2,
+                read_only=True,
+            ),
+            filter_order=declare(
+                self, "filter_order", 1, "Butterworth order", low=1, high=2, read_only=True
+            ),
+            phase_mismatch_deg=tuple(
+                declare(
+                    self,
+                    "phase_mismatch_deg",
+                    [0.0] * channels,
+                    "extra phase lag per channel at phase_reference_hz, in degrees",
+                    read_only=True,
+                )
+            ),
+            phase_reference_hz=declare(
+                self,
+                "phase_reference_hz",
+                50e3,
+                "Hz",
+                low=1.0,
+                high=self.sample_rate_hz / 2,
+                read_only=True,
+            ),
+            limit_low_v=declare(
+                self, "limit_low_v", -30.0, "hard lower output limit in V", read_only=True
+            ),
+            limit_high_v=declare(
+                self, "limit_high_v", 130.0, "hard upper output limit in V", read_only=True
+            ),
+            slew_rate_v_per_us=declare(
+                self,
+                "slew_rate_v_per_us",
+                10.0,
+                "slew rate in V/us",
+                low=1e-3,
+                high=1e4,
+                read_only=True,
+            ),
+            channel_names=scanner.channel_names,
+        )
+        self.command_range_v = declare(
+            self,
+            "command_range_v",
+            10.0,
+            "command amplitude set_gains must keep within limits",
+            low=0.0,
+            high=1e3,
+        )
+        gains = declare(self, "gains", [1.0] * channels, "initial section gains in V/V")
+        self.device = Amplifier(config, gains=gains)
+        self.health = Health(self, "amplifier")
+        self.group = api.MutuallyExclusiveCallbackGroup()
+        self.voltages = self.create_publisher(msg.SignalBlock, "section_voltages", api.SIGNAL)
+        self.gains_publisher = self.create_publisher(
+            msg.SectionGains, "section_gains", api.LATCHED
+        )
+        self.create_subscription(
+            msg.SignalBlock, "command", self.on_command, api.SIGNAL, callback_group=self.group
+        )
+        self.create_subscription(
+            msg.SignalBlock,
+            "section_command",
+            self.on_section_command,
+            api.SIGNAL,
+            callback_group=self.group,
+        )
+        self.create_service(
+            srv.SetGains, "set_gains", safe_service(self.on_set_gains), callback_group=self.group
+        )
+        self.create_timer(1.0, self.publish_health)
+        self._publish_gains("default", 0.0)
+
+    def _publish_gains(self, source: str, residual: float) -> None:
+        self.gains_publisher.publish(
+            msg.SectionGains(
+                gains=self.device.gains.tolist(), source=source, residual=float(residual)
+            )
+        )
+
+    def _run(self, block: Any, channels: int, section_mode: bool) -> None:
+        try:
+            data = block_samples(block, channels, self.sample_rate_hz)
+            if block.first_sample == 0:
+                self._keep_counts()
+                self.device.reset()
+            if section_mode:
+                out = self.device.drive(block.first_sample, data.T)
+            else:
+                out = self.device.command(block.first_sample, data[:, 0])
+        except TubeModalError as exc:
+            self.health.reject("section_command" if section_mode else "command", exc)
+            return
+        self.voltages.publish(
+            signal_block(
+                block.first_sample,
+                out.T,
+                self.sample_rate_hz,
+                names=self.device.config.names,
+                unit="V",
+                sweep_id=block.sweep_id,
+                frame_id=self.get_name(),
+            )
+        )
+
+    def _keep_counts(self) -> None:
+        self.health.count("clipped_samples", int(self.device.clipped_samples.sum()))
+        self.health.count("slew_limited_samples", int(self.device.slew_limited_samples.sum()))
+
+    def on_command(self, block: Any) -> None:
+        """One command block: every channel gets gain x command."""
+        self._run(block, 1, section_mode=False)
+
+    def on_section_command(self, block: Any) -> None:
+        """One block with a drive per channel."""
+        self._run(block, self.device.config.channels, section_mode=True)
+
+    def on_set_gains(self, request: Any, response: Any) -> Any:
+        """Set the gains, or refuse with a reason and change nothing."""
+        try:
+            self.device.set_gains(
+                np.asarray(request.gains, dtype=float), command_range_v=self.command_range_v
+            )
+        except TubeModalError as exc:
+            response.success = False
+            response.message = str(exc)
+            response.gains = self.device.gains.tolist()
+            self.health.count("refused_set_gains")
+            return response
+        self._publish_gains(request.source or "set_gains", 0.0)
+        response.success = True
+        response.message = "gains set"
+        response.gains = self.device.gains.tolist()
+        return response
+
+    def publish_health(self) -> None:
+        """Diagnostics: clipping, slew limiting, rejected blocks."""
+        self.health.values = {
+            "clipped_samples_stream": int(self.device.clipped_samples.sum()),
+            "slew_limited_samples_stream": int(self.device.slew_limited_samples.sum()),
+            "gains": ",".join(f"{g:.4f}" for g in self.device.gains),
+        }
+        self.health.publish()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run tube_modal_ros amplifier``."""
+    return main_for(AmplifierNode, args)

@@ -1,0 +1,230 @@
+"""``frf_identifier`` node: flow-controlled sweeps and frequency-response estimates.
+
+``run_sweep`` answers at once with a sweep id; the node then streams the excitation on
+``section_command`` (one drive per channel) or ``command`` (one channel, through the
+amplifier's gains), never more than ``in_flight`` blocks ahead of ``measured_displacement``,
+reports progress on ``sweep_status`` and publishes the estimate on ``frequency_response``.
+A sweep without progress for ``timeout_s`` ends FAILED; a second request while one runs is
+refused.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+from ..errors import IdentificationError, TubeModalError
+from ..identification.excitation import chirp, multisine
+from ..identification.session import SweepSession
+from ..runtime import api
+from ..runtime.convert import block_samples, frequency_response_to_msg, signal_block
+from ..runtime.interfaces import msg, srv
+from .common import Health, declare, main_for, safe_service, scanner_parameters
+
+__all__ = ["FrfIdentifierNode", "main"]
+
+
+class FrfIdentifierNode(api.Node):  # type: ignore[misc]
+    """The identification sweeps as a ROS 2 node."""
+
+    def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
+        super().__init__("frf_identifier", namespace=namespace, context=context)
+        scanner = scanner_parameters(self)
+        self.channel_names = scanner.channel_names
+        self.sample_rate_hz = declare(self, "sample_rate_hz", 1e6, "Hz", low=1e3, high=1e8)
+        self.excitation = declare(self, "sweep.excitation", "multisine", "multisine or chirp")
+        self.f_min = declare(self, "sweep.frequency_min_hz", 1e3, "Hz", low=1.0, high=1e7)
+        self.f_max = declare(self, "sweep.frequency_max_hz", 120e3, "Hz", low=1.0, high=1e7)
+        self.resolution = declare(
+            self, "sweep.resolution_hz", 500.0, "line spacing in Hz", low=0.1, high=1e6
+        )
+        self.amplitude = declare(
+            self, "sweep.amplitude_v", 5.0, "RMS per channel in V", low=1e-6, high=100.0
+        )
+        self.periods = declare(self, "sweep.periods", 240, "periods averaged", low=1, high=100000)
+        self.transient = declare(
+            self, "sweep.transient_periods", 10, "periods discarded", low=0, high=10000
+        )
+        self.block = declare(
+            self, "sweep.block_samples", 1000, "samples per block", low=16, high=1_000_000
+        )
+        self.in_flight = declare(
+            self, "sweep.in_flight", 8, "blocks ahead of measurements", low=1, high=1000
+        )
+        self.timeout = declare(
+            self, "sweep.timeout_s", 5.0, "seconds without progress", low=0.01, high=3600.0
+        )
+        self.health = Health(self, "frf_identifier")
+        self.group = api.MutuallyExclusiveCallbackGroup()
+        self.lock = threading.RLock()
+        self.session: SweepSession | None = None
+        self.per_section = True
+        self.next_id = 1
+        self.last_progress = 0.0
+        self.reported = -1.0
+        self.section_command = self.create_publisher(
+            msg.SignalBlock, "section_command", api.SIGNAL
+        )
+        self.command = self.create_publisher(msg.SignalBlock, "command", api.SIGNAL)
+        self.status = self.create_publisher(msg.SweepStatus, "sweep_status", 50)
+        self.response = self.create_publisher(
+            msg.FrequencyResponse, "frequency_response", api.LATCHED
+        )
+        self.create_subscription(
+            msg.SignalBlock,
+            "measured_displacement",
+            self.on_measured,
+            api.SIGNAL,
+            callback_group=self.group,
+        )
+        self.create_service(
+            srv.RunSweep, "run_sweep", safe_service(self.on_run_sweep), callback_group=self.group
+        )
+        self.create_timer(0.05, self.check_timeout, callback_group=self.group)
+        self.create_timer(1.0, self.health.publish)
+
+    # service ----------------------------------------------------------------------------
+    def on_run_sweep(self, request: Any, response: Any) -> Any:
+        """Start a sweep, or refuse while one runs."""
+        with self.lock:
+            if self.session is not None:
+                response.success = False
+                response.message = f"sweep {self.session.sweep_id} is still running"
+                return response
+            try:
+                session = self._session(request)
+            except TubeModalError as exc:
+                response.success = False
+                response.message = str(exc)
+                return response
+            self.session = session
+            self.per_section = bool(request.per_section)
+            self.next_id += 1
+            self.last_progress = time.monotonic()
+            self.reported = -1.0
+            self._status(msg.SweepStatus.RUNNING, 0.0, "started")
+            self._send()
+            response.success = True
+            response.sweep_id = session.sweep_id
+            response.message = (
+                f"sweep {session.sweep_id}: {session.excitation.kind}, "
+                f"{session.excitation.duration_s:g} s"
+            )
+            return response
+
+    def _session(self, request: Any) -> SweepSession:
+        kind = request.excitation or self.excitation
+        low = request.frequency_min_hz or self.f_min
+        high = request.frequency_max_hz or self.f_max
+        amplitude = request.amplitude_v or self.amplitude
+        channels = len(self.channel_names) if request.per_section else 1
+        periods = self.periods
+        if request.duration_s:
+            cycle = self.sample_rate_hz / self.resolution / self.sample_rate_hz
+            periods = max(1, round(request.duration_s / cycle) - self.transient)
+        if kind == "multisine":
+            excitation = multisine(
+                channels,
+                sample_rate_hz=self.sample_rate_hz,
+                frequency_min_hz=low,
+                frequency_max_hz=high,
+                resolution_hz=self.resolution,
+                rms_v=amplitude,
+                periods=periods,
+                transient_periods=self.transient,
+            )
+        elif kind == "chirp":
+            excitation = chirp(
+                channels,
+                sample_rate_hz=self.sample_rate_hz,
+                frequency_min_hz=low,
+                frequency_max_hz=high,
+                resolution_hz=self.resolution,
+                amplitude_v=amplitude,
+                periods=max(1, periods // channels),
+                transient_periods=self.transient,
+            )
+        else:
+            message = f"excitation must be multisine or chirp, got {kind!r}"
+            raise IdentificationError(message)
+        names = self.channel_names if request.per_section else ("command",)
+        return SweepSession(self.next_id, excitation, self.block, self.in_flight, names)
+
+    # streaming --------------------------------------------------------------------------
+    def _send(self) -> None:
+        session = self.session
+        assert session is not None
+        publisher = self.section_command if self.per_section else self.command
+        names = session.inputs
+        for first, samples in session.next_blocks():
+            publisher.publish(
+                signal_block(
+                    first,
+                    samples.T,
+                    self.sample_rate_hz,
+                    names=names,
+                    unit="V",
+                    sweep_id=session.sweep_id,
+                    frame_id=self.get_name(),
+                )
+            )
+
+    def on_measured(self, block: Any) -> None:
+        """Take a measurement block of the running sweep, send more, finish when done."""
+        with self.lock:
+            session = self.session
+            if session is None or block.sweep_id != session.sweep_id:
+                self.health.count("ignored_blocks")
+                return
+            try:
+                data = block_samples(block, 1, self.sample_rate_hz)
+                session.accept(block.first_sample, data[:, 0])
+            except TubeModalError as exc:
+                self.health.reject("measured_displacement", exc)
+                return
+            self.last_progress = time.monotonic()
+            if not session.done:
+                self._send()
+                if session.progress - self.reported >= 0.05:
+                    self.reported = session.progress
+                    self._status(msg.SweepStatus.RUNNING, session.progress, "")
+                return
+            try:
+                estimate = session.result()
+            except TubeModalError as exc:
+                self._finish(msg.SweepStatus.FAILED, str(exc))
+                return
+            self.response.publish(
+                frequency_response_to_msg(estimate, session.sweep_id, self.get_name())
+            )
+            self._finish(msg.SweepStatus.DONE, f"{len(estimate.frequency_hz)} lines")
+
+    def check_timeout(self) -> None:
+        """End a sweep that made no progress for ``timeout_s``."""
+        with self.lock:
+            if self.session is not None and time.monotonic() - self.last_progress > self.timeout:
+                self._finish(
+                    msg.SweepStatus.FAILED,
+                    f"no measurement for {self.timeout} s at {self.session.progress:.0%}",
+                )
+
+    def _finish(self, state: int, text: str) -> None:
+        session = self.session
+        assert session is not None
+        self._status(state, session.progress, text)
+        self.health.count("sweeps_done" if state == msg.SweepStatus.DONE else "sweeps_failed")
+        self.session = None
+
+    def _status(self, state: int, progress: float, text: str) -> None:
+        assert self.session is not None
+        self.status.publish(
+            msg.SweepStatus(
+                sweep_id=self.session.sweep_id, state=state, progress=float(progress), message=text
+            )
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run tube_modal_ros frf_identifier``."""
+    return main_for(FrfIdentifierNode, args)

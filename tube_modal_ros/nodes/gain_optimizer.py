@@ -1,0 +1,228 @@
+"""``gain_optimizer`` node: modal actuation from measured or model responses; ``retune``.
+
+Subscribes ``frequency_response`` and ``sweep_status``; serves ``optimize_gains`` (from the
+latest per-section measurement or from the model, optionally applied with the amplifier's
+``set_gains``) and ``retune``: a sweep of the current drive, a per-section sweep, the
+optimisation, ``set_gains``, and a verifying sweep. Long calls run in a reentrant callback
+group while the subscriptions and client replies keep being served.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import numpy as np
+
+from ..errors import InterfaceError, TubeModalError
+from ..identification.frf import FrequencyResponse
+from ..physics.modal import modal_model
+from ..runtime import api
+from ..runtime.convert import frequency_response_from_msg
+from ..runtime.interfaces import msg, srv
+from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains
+from ..tuning.retune import gains_from_measurement, measured_peaks
+from .common import Health, declare, main_for, safe_service, scanner_parameters, wait_for
+
+__all__ = ["GainOptimizerNode", "main"]
+
+
+class GainOptimizerNode(api.Node):  # type: ignore[misc]
+    """Gain optimisation and retuning as a ROS 2 node."""
+
+    def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
+        super().__init__("gain_optimizer", namespace=namespace, context=context)
+        self.scanner = scanner_parameters(self)
+        self.sweep_timeout = declare(
+            self,
+            "retune.sweep_timeout_s",
+            120.0,
+            "wall time allowed per sweep",
+            low=1.0,
+            high=36000.0,
+        )
+        self.service_timeout = declare(
+            self,
+            "retune.service_timeout_s",
+            10.0,
+            "wall time allowed per service call",
+            low=0.1,
+            high=3600.0,
+        )
+        self.health = Health(self, "gain_optimizer")
+        self.calls = api.ReentrantCallbackGroup()
+        self.events = api.ReentrantCallbackGroup()
+        self.lock = threading.Condition()
+        self.responses: dict[int, FrequencyResponse] = {}
+        self.states: dict[int, Any] = {}
+        self.latest_per_section: FrequencyResponse | None = None
+        self.model: Any = None
+        self.create_subscription(
+            msg.FrequencyResponse,
+            "frequency_response",
+            self.on_response,
+            api.LATCHED,
+            callback_group=self.events,
+        )
+        self.create_subscription(
+            msg.SweepStatus, "sweep_status", self.on_status, 50, callback_group=self.events
+        )
+        self.run_sweep = self.create_client(srv.RunSweep, "run_sweep", callback_group=self.events)
+        self.set_gains = self.create_client(srv.SetGains, "set_gains", callback_group=self.events)
+        self.create_service(
+            srv.OptimizeGains,
+            "optimize_gains",
+            safe_service(self.on_optimize),
+            callback_group=self.calls,
+        )
+        self.create_service(
+            srv.Retune, "retune", safe_service(self.on_retune), callback_group=self.calls
+        )
+        self.create_timer(1.0, self.health.publish)
+
+    # events -----------------------------------------------------------------------------
+    def on_response(self, message: Any) -> None:
+        """Keep measured responses by sweep id (and the latest per-section one)."""
+        try:
+            response = frequency_response_from_msg(message)
+        except TubeModalError as exc:
+            self.health.reject("frequency_response", exc)
+            return
+        with self.lock:
+            self.responses[message.sweep_id] = response
+            if len(response.inputs) == self.scanner.n_channels:
+                self.latest_per_section = response
+            self.lock.notify_all()
+
+    def on_status(self, message: Any) -> None:
+        """Track sweep states."""
+        with self.lock:
+            self.states[message.sweep_id] = message
+            self.lock.notify_all()
+
+    # helpers ----------------------------------------------------------------------------
+    def _sweep(self, per_section: bool, duration_s: float = 0.0) -> tuple[int, FrequencyResponse]:
+        request = srv.RunSweep.Request(per_section=per_section, duration_s=float(duration_s))
+        if not self.run_sweep.wait_for_service(timeout_sec=self.service_timeout):
+            message = "run_sweep is not available"
+            raise InterfaceError(message)
+        reply = wait_for(self.run_sweep.call_async(request), self.service_timeout, "run_sweep")
+        if not reply.success:
+            message = f"run_sweep refused: {reply.message}"
+            raise InterfaceError(message)
+        sweep = reply.sweep_id
+        done = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
+        with self.lock:
+            finished = self.lock.wait_for(
+                lambda: (
+                    sweep in self.responses
+                    or (sweep in self.states and self.states[sweep].state in done)
+                ),
+                timeout=self.sweep_timeout,
+            )
+            if not finished:
+                message = f"sweep {sweep} did not finish within {self.sweep_timeout} s"
+                raise InterfaceError(message)
+            if sweep not in self.responses:
+                self.lock.wait_for(lambda: sweep in self.responses, timeout=1.0)
+            if sweep not in self.responses:
+                state = self.states[sweep]
+                message = f"sweep {sweep} ended without a result: {state.message}"
+                raise InterfaceError(message)
+            return sweep, self.responses[sweep]
+
+    def _apply(self, gains: np.ndarray, source: str) -> None:
+        if not self.set_gains.wait_for_service(timeout_sec=self.service_timeout):
+            message = "set_gains is not available"
+            raise InterfaceError(message)
+        reply = wait_for(
+            self.set_gains.call_async(srv.SetGains.Request(gains=gains.tolist(), source=source)),
+            self.service_timeout,
+            "set_gains",
+        )
+        if not reply.success:
+            message = f"set_gains refused: {reply.message}"
+            raise InterfaceError(message)
+
+    # services ---------------------------------------------------------------------------
+    def on_optimize(self, request: Any, response: Any) -> Any:
+        """Optimise from the latest measurement or from the model; apply if asked."""
+        try:
+            if request.case_number and request.case_number not in PAPER_CASES:
+                message = f"case_number must be 0 to 4, got {request.case_number}"
+                raise InterfaceError(message)
+            suppress = tuple(int(m) for m in request.suppress_modes) or (2,)
+            if request.source == srv.OptimizeGains.Request.SOURCE_MODEL:
+                if self.model is None:
+                    self.model = modal_model(self.scanner, n_modes=30, channels=True)
+                case = (
+                    PAPER_CASES[request.case_number]
+                    if request.case_number
+                    else TuningCase("request", (1,), suppress, bool(request.positive))
+                )
+                result = optimize_gains(
+                    self.model.frequency_response, self.model.natural_frequency_hz, case
+                )
+            else:
+                with self.lock:
+                    measured = self.latest_per_section
+                if measured is None:
+                    message = "no per-section frequency_response received yet"
+                    raise InterfaceError(message)
+                result = gains_from_measurement(
+                    measured, suppress, positive=bool(request.positive)
+                )
+            if request.apply:
+                self._apply(result.section_gains, "optimize_gains")
+        except TubeModalError as exc:
+            response.success = False
+            response.message = str(exc)
+            return response
+        response.success = True
+        response.message = "applied" if request.apply else "computed"
+        response.gains = result.section_gains.tolist()
+        response.normalized_gains = result.normalized.tolist()
+        response.residual = result.residual
+        response.natural_frequency = result.frequency_hz.tolist()
+        response.peak_change_db = result.peak_change_db.tolist()
+        return response
+
+    def on_retune(self, request: Any, response: Any) -> Any:
+        """Sweep, optimise, apply, verify."""
+        suppress = tuple(int(m) for m in request.suppress_modes) or (2,)
+        modes = max(suppress)
+        try:
+            before_id, before = self._sweep(False, request.duration_s)
+            _, sections = self._sweep(True, request.duration_s)
+            result = gains_from_measurement(sections, suppress, positive=bool(request.positive))
+            # Modes from the per-section fit; the drive's peaks are read around them.
+            modes_hz = result.frequency_hz
+            peaks_before = measured_peaks(before, modes, around_hz=modes_hz)
+            # Keep the command range: scale so that the largest gain is 1.
+            gains = result.section_gains / np.abs(result.section_gains).max()
+            self._apply(gains, "retune")
+            after_id, after = self._sweep(False, request.duration_s)
+            peaks_after = measured_peaks(after, modes, around_hz=modes_hz)
+        except TubeModalError as exc:
+            response.success = False
+            response.message = str(exc)
+            return response
+        response.success = True
+        response.gains = gains.tolist()
+        response.natural_frequency = peaks_before.natural_frequency_hz.tolist()
+        response.natural_frequency_after = peaks_after.natural_frequency_hz.tolist()
+        response.peak_before_db = peaks_before.peak_db.tolist()
+        response.peak_after_db = peaks_after.peak_db.tolist()
+        response.sweep_before = before_id
+        response.sweep_after = after_id
+        shift = peaks_after.natural_frequency_hz[0] / peaks_before.natural_frequency_hz[0] - 1
+        response.message = (
+            f"mode 2 peak {peaks_before.peak_db[1]:.1f} -> "
+            f"{peaks_after.peak_db[1]:.1f} dB, mode 1 moved {shift:+.3%}"
+        )
+        return response
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run tube_modal_ros gain_optimizer``."""
+    return main_for(GainOptimizerNode, args)

@@ -1,0 +1,70 @@
+"""``plant_sim`` node: the scanner's modal model, streamed exactly at the sample rate.
+
+Subscribes ``section_voltages``; publishes ``displacement`` and the latched ``modes``. The
+model comes from the ``scanner.*`` parameters (``model.method``: fe, ritz, rod or radial;
+``model.modes``). A block with ``first_sample`` 0 starts a new stream at rest.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..devices.plant import Plant
+from ..errors import TubeModalError
+from ..physics.modal import modal_model
+from ..runtime import api
+from ..runtime.convert import block_samples, modal_summary, signal_block
+from ..runtime.interfaces import msg
+from .common import Health, declare, main_for, scanner_parameters
+
+__all__ = ["PlantSimNode", "main"]
+
+
+class PlantSimNode(api.Node):  # type: ignore[misc]
+    """The simulated tube as a ROS 2 node."""
+
+    def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
+        super().__init__("plant_sim", namespace=namespace, context=context)
+        scanner = scanner_parameters(self)
+        self.sample_rate_hz = declare(
+            self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
+        )
+        method = declare(self, "model.method", "fe", "fe, ritz, rod or radial", read_only=True)
+        modes = declare(self, "model.modes", 30, "modes kept", low=1, high=200, read_only=True)
+        self.model = modal_model(scanner, method, modes, channels=True)
+        self.plant = Plant(self.model, self.sample_rate_hz)
+        self.health = Health(self, "plant")
+        self.health.values = {"model": f"{method}, {modes} modes", "scanner": scanner.name}
+        self.displacement = self.create_publisher(msg.SignalBlock, "displacement", api.SIGNAL)
+        self.modes = self.create_publisher(msg.ModalSummary, "modes", api.LATCHED)
+        self.create_subscription(msg.SignalBlock, "section_voltages", self.on_voltages, api.SIGNAL)
+        self.create_timer(1.0, self.health.publish)
+        self.modes.publish(modal_summary(self.model, self.get_name()))
+
+    def on_voltages(self, block: Any) -> None:
+        """One block of section voltages in, one block of tip displacement out."""
+        try:
+            data = block_samples(block, self.model.n_inputs, self.sample_rate_hz)
+            if block.first_sample == 0:
+                self.plant.reset()
+            y = self.plant.process_samples(block.first_sample, data)
+        except TubeModalError as exc:
+            self.health.reject("section_voltages", exc)
+            return
+        self.health.count("blocks")
+        self.displacement.publish(
+            signal_block(
+                block.first_sample,
+                y,
+                self.sample_rate_hz,
+                names=("tip_displacement",),
+                unit="m",
+                sweep_id=block.sweep_id,
+                frame_id=self.get_name(),
+            )
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run tube_modal_ros plant_sim``."""
+    return main_for(PlantSimNode, args)

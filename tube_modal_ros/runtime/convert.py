@@ -1,0 +1,162 @@
+"""Conversions between messages and the core's objects, with the checks every node applies.
+
+Only this module and the nodes know message classes. ``block_samples`` validates a
+``SignalBlock`` (channel count, a whole number of samples per channel, finite data, the
+expected sample rate) before anything reaches a device.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InterfaceError
+from ..identification.frf import FrequencyResponse
+from ..physics.modal import ModalModel
+from .interfaces import builtin_interfaces, diagnostic_msgs, msg
+
+__all__ = [
+    "block_samples",
+    "diagnostics",
+    "frequency_response_from_msg",
+    "frequency_response_to_msg",
+    "modal_summary",
+    "signal_block",
+    "stamp",
+]
+
+Array = NDArray[np.float64]
+
+
+def stamp(first_sample: int, sample_rate_hz: float) -> Any:
+    """``builtin_interfaces/Time`` of a sample index in simulated time."""
+    nanoseconds = round(first_sample * 1e9 / sample_rate_hz)
+    sec, nanosec = divmod(nanoseconds, 1_000_000_000)
+    return builtin_interfaces.Time(sec=int(sec), nanosec=int(nanosec))
+
+
+def signal_block(
+    first_sample: int,
+    samples: Array,
+    sample_rate_hz: float,
+    *,
+    names: Sequence[str] = (),
+    unit: str = "V",
+    sweep_id: int = 0,
+    frame_id: str = "",
+) -> Any:
+    """A ``SignalBlock`` from sample-major samples (n, channels) or one channel (n,)."""
+    data = np.asarray(samples, dtype=float)
+    if data.ndim == 1:
+        data = data[:, None]
+    header = msg.SignalBlock().header
+    header.stamp = stamp(first_sample, sample_rate_hz)
+    header.frame_id = frame_id
+    return msg.SignalBlock(
+        header=header,
+        sweep_id=int(sweep_id),
+        first_sample=int(first_sample),
+        sample_rate=float(sample_rate_hz),
+        channels=int(data.shape[1]),
+        channel_names=list(names),
+        unit=unit,
+        data=data.ravel().tolist(),
+    )
+
+
+def block_samples(block: Any, channels: int, sample_rate_hz: float) -> Array:
+    """Validated samples of a ``SignalBlock``, sample-major (n, channels).
+
+    Raises
+    ------
+    InterfaceError
+        Wrong channel count, a partial sample, non-finite data or another sample rate.
+    """
+    if block.channels != channels:
+        message = f"block has {block.channels} channels, expected {channels}"
+        raise InterfaceError(message)
+    if channels < 1 or len(block.data) % channels:
+        message = f"len(data) = {len(block.data)} is not a multiple of channels = {block.channels}"
+        raise InterfaceError(message)
+    if not math.isclose(block.sample_rate, sample_rate_hz, rel_tol=1e-12):
+        message = f"block sample_rate {block.sample_rate} Hz, expected {sample_rate_hz} Hz"
+        raise InterfaceError(message)
+    data = np.asarray(block.data, dtype=float).reshape(-1, channels)
+    if not np.isfinite(data.sum()):
+        bad = int(np.nonzero(~np.isfinite(data))[0][0])
+        message = f"block sample {block.first_sample + bad} holds NaN or Inf"
+        raise InterfaceError(message)
+    return data
+
+
+def frequency_response_to_msg(
+    response: FrequencyResponse, sweep_id: int, frame_id: str = ""
+) -> Any:
+    """``FrequencyResponse`` message of output 0 (NaN where an input was not excited)."""
+    header = msg.FrequencyResponse().header
+    header.frame_id = frame_id
+    h = response.h[0]
+    return msg.FrequencyResponse(
+        header=header,
+        sweep_id=int(sweep_id),
+        frequency=response.frequency_hz.tolist(),
+        inputs=list(response.inputs),
+        output=response.outputs[0],
+        real=h.real.ravel().tolist(),
+        imag=h.imag.ravel().tolist(),
+        coherence=response.coherence[0].ravel().tolist(),
+        unit=response.unit,
+    )
+
+
+def frequency_response_from_msg(message: Any) -> FrequencyResponse:
+    """The core object of a ``FrequencyResponse`` message."""
+    f = np.asarray(message.frequency, dtype=float)
+    n_in = len(message.inputs)
+    shape = (n_in, f.size)
+    if n_in == 0 or len(message.real) != n_in * f.size or len(message.imag) != n_in * f.size:
+        text = f"frequency response arrays do not match {n_in} inputs x {f.size} lines"
+        raise InterfaceError(text)
+    h = (np.asarray(message.real) + 1j * np.asarray(message.imag)).reshape(shape)
+    coherence = np.asarray(message.coherence, dtype=float).reshape(shape)
+    return FrequencyResponse(
+        frequency_hz=f,
+        h=h[None],
+        coherence=coherence[None],
+        inputs=tuple(message.inputs),
+        outputs=(message.output or "output",),
+        unit=message.unit or "m/V",
+    )
+
+
+def modal_summary(model: ModalModel, frame_id: str = "") -> Any:
+    """``ModalSummary`` of a modal model."""
+    header = msg.ModalSummary().header
+    header.frame_id = frame_id
+    masses = model.modal_mass_kg if model.modal_mass_kg is not None else np.zeros(0)
+    return msg.ModalSummary(
+        header=header,
+        natural_frequency=model.natural_frequency_hz.tolist(),
+        damping_ratio=np.asarray(model.damping_ratio).tolist(),
+        modal_mass=masses.tolist(),
+        character=list(model.character),
+        model=model.method,
+    )
+
+
+def diagnostics(
+    name: str, hardware_id: str, level: int, message: str, values: dict[str, Any]
+) -> Any:
+    """A ``DiagnosticArray`` with one status (level 0 OK, 1 WARN, 2 ERROR)."""
+    status = diagnostic_msgs.DiagnosticStatus(
+        level=level,
+        name=name,
+        message=message,
+        hardware_id=hardware_id,
+        values=[diagnostic_msgs.KeyValue(key=k, value=str(v)) for k, v in values.items()],
+    )
+    return diagnostic_msgs.DiagnosticArray(status=[status])
