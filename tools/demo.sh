@@ -6,4 +6,4 @@ cd "$(dirname "$0")/.."
 python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q .
-exec .venv/bin/tube-modal model "$@"
+exec .venv/bin/tube-modal demo "$@"

@@ -1,13 +1,15 @@
 """The ``tube-modal`` command: one subcommand per job.
 
-``tube-modal model`` solves the scanner model and prints its modes and static gains;
-``tube-modal interfaces`` lists the package's messages and services with their DDS names.
+Commands: ``demo`` (the main job: start the nodes, sweep, retune, report), ``run NODE``
+(one node, as ``ros2 run``), ``sweep`` and ``retune`` (clients of a running suite),
+``model``, ``optimize`` and ``report`` (the models, no nodes) and ``interfaces``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -151,6 +153,187 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _domain(args: argparse.Namespace) -> int:
+    if args.domain_id is not None:
+        return int(args.domain_id)
+    return int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .config import default_config
+    from .suite import node_main, ros_arguments
+
+    main_of = node_main(args.node)
+    if args.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    params = args.params_file or str(default_config("pt130"))
+    return main_of(ros_arguments(params, args.namespace) + list(args.ros_args or []))
+
+
+def _progress(message: object) -> None:
+    state = getattr(message, "state", 0)
+    progress = float(getattr(message, "progress", 0.0))
+    bar = "#" * int(30 * progress)
+    end = "\n" if state in (2, 3, 4) else ""
+    label = {1: "running", 2: "done", 3: "FAILED", 4: "aborted"}.get(state, "")
+    sys.stderr.write(
+        f"\rsweep {getattr(message, 'sweep_id', 0)} [{bar:<30}] {progress:6.1%} {label}{end}"
+    )
+    sys.stderr.flush()
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .identification.fit import modal_fit
+    from .suite import SuiteClient
+
+    client = SuiteClient(namespace=args.namespace, domain_id=_domain(args))
+    if not args.json:
+        client.on_progress = _progress
+    try:
+        sweep, response = client.sweep(per_section=not args.command, duration_s=args.duration)
+    finally:
+        client.close()
+    fit = modal_fit(response, 2)
+    report = {
+        "sweep_id": sweep,
+        "inputs": list(response.inputs),
+        "frequency_hz": response.frequency_hz.tolist(),
+        "natural_frequency_hz": fit.natural_frequency_hz.tolist(),
+        "damping_ratio": fit.damping_ratio.tolist(),
+        "mean_coherence": float(response.coherence[response.excited].mean()),
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(
+        f"sweep {sweep}: {len(response.frequency_hz)} lines, inputs {', '.join(response.inputs)}"
+    )
+    for k, (f, z) in enumerate(
+        zip(fit.natural_frequency_hz, fit.damping_ratio, strict=True), start=1
+    ):
+        print(f"  mode {k}: {f / 1e3:9.3f} kHz, damping ratio {z:.5f}")
+    return 0
+
+
+def _retune(args: argparse.Namespace) -> int:
+    from .runtime.interfaces import srv
+    from .suite import SuiteClient
+
+    client = SuiteClient(namespace=args.namespace, domain_id=_domain(args))
+    if not args.json:
+        client.on_progress = _progress
+    try:
+        request = srv.Retune.Request(
+            suppress_modes=args.modes, positive=not args.free, duration_s=args.duration
+        )
+        reply = client.call("retune", request, args.timeout)
+    finally:
+        client.close()
+    report = {
+        "success": reply.success,
+        "message": reply.message,
+        "gains": list(reply.gains),
+        "natural_frequency_hz": list(reply.natural_frequency),
+        "peak_before_db": list(reply.peak_before_db),
+        "peak_after_db": list(reply.peak_after_db),
+        "peak_change_db": [
+            a - b for a, b in zip(reply.peak_after_db, reply.peak_before_db, strict=False)
+        ],
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(reply.message)
+        print("gains: " + "  ".join(f"{g:.4f}" for g in reply.gains))
+    return 0 if reply.success else 1
+
+
+def _demo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .config import default_config
+    from .devices.bench import Bench
+    from .identification.fit import modal_fit
+    from .physics.modal import modal_model
+    from .report import write_report
+    from .runtime.interfaces import srv
+    from .suite import Suite, SuiteClient
+
+    scanner, path, _ = _load_scanner(args.params_file)
+    params = args.params_file or str(default_config("pt130"))
+    domain = _domain(args) if args.domain_id is not None else 150 + os.getpid() % 80
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    say = (lambda *_: None) if args.json else print
+    say(
+        f"starting the five nodes ({'one process each' if args.processes else 'one process'},"
+        f" DDS domain {domain}) for {scanner.name}"
+    )
+    with Suite(params, domain_id=domain, processes=args.processes) as suite:
+        client = SuiteClient(domain_id=domain, context=None)
+        if not args.json:
+            client.on_progress = _progress
+        try:
+            _, response = client.sweep(per_section=True)
+            reply = client.call(
+                "retune", srv.Retune.Request(suppress_modes=[2], positive=True), 600.0
+            )
+        finally:
+            client.close()
+        del suite
+    model = modal_model(scanner, n_modes=30, channels=True)
+    exact = Bench(model).frequency_response(response.frequency_hz)[0]
+    band = (response.frequency_hz >= 1e3) & (response.frequency_hz <= 120e3)
+    good = response.excited[0] & (response.coherence[0] >= 0.99) & band[None, :]
+    ratio = response.h[0][good] / exact[good]
+    fit = modal_fit(response, 2)
+    figures = write_report(scanner, out)
+    change = [a - b for a, b in zip(reply.peak_after_db, reply.peak_before_db, strict=False)]
+    result = {
+        "scanner": scanner.name,
+        "params_file": path,
+        "processes": bool(args.processes),
+        "natural_frequency_hz": fit.natural_frequency_hz.tolist(),
+        "damping_ratio": fit.damping_ratio.tolist(),
+        "model_natural_frequency_hz": model.natural_frequency_hz[:2].tolist(),
+        "frf_lines": int(good.sum()),
+        "frf_max_error": float(np.abs(np.abs(ratio) - 1).max()),
+        "frf_max_phase_error_deg": float(np.degrees(np.abs(np.angle(ratio))).max()),
+        "retune_success": bool(reply.success),
+        "retune_message": reply.message,
+        "gains": list(reply.gains),
+        "peak_before_db": list(reply.peak_before_db),
+        "peak_after_db": list(reply.peak_after_db),
+        "peak_change_db": change,
+        "out": str(out),
+        "figures": figures["figures"],
+    }
+    (out / "demo.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0 if reply.success else 1
+    print(
+        f"identified {result['frf_lines']} lines with coherence >= 0.99: max |H| error "
+        f"{result['frf_max_error']:.2%}, max phase error "
+        f"{result['frf_max_phase_error_deg']:.2f} deg against the exact bench response"
+    )
+    print(
+        f"{'mode':>4}  {'measured':>12}  {'model':>12}  {'damping':>8}  {'peak before':>11}  "
+        f"{'peak after':>10}  {'change':>8}"
+    )
+    for k in range(len(fit.natural_frequency_hz)):
+        print(
+            f"{k + 1:>4}  {fit.natural_frequency_hz[k] / 1e3:8.3f} kHz  "
+            f"{model.natural_frequency_hz[k] / 1e3:8.3f} kHz  {fit.damping_ratio[k]:8.5f}  "
+            f"{reply.peak_before_db[k]:8.1f} dB  {reply.peak_after_db[k]:7.1f} dB  "
+            f"{change[k]:+6.1f} dB"
+        )
+    print("retuned gains (sections 1-5): " + "  ".join(f"{g:.4f}" for g in reply.gains))
+    print(f"{reply.message}")
+    print(f"figures and summary in {out}/ (summary.md, demo.json)")
+    return 0 if reply.success else 1
+
+
 def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Namespace], int]]]:
     parser = argparse.ArgumentParser(
         prog="tube-modal",
@@ -184,6 +367,46 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
     report.add_argument("--json", action="store_true", help="machine-readable output")
     handlers["report"] = _report
 
+    demo = commands.add_parser("demo", help="the main job: nodes, sweep, retune, report")
+    demo.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
+    demo.add_argument("--out", default="demo_out", help="folder for figures (demo_out)")
+    demo.add_argument("--processes", action="store_true", help="one process per node")
+    demo.add_argument("--domain-id", type=int, help="DDS domain (default: a private one)")
+    demo.add_argument("--json", action="store_true", help="machine-readable output")
+    handlers["demo"] = _demo
+
+    run = commands.add_parser("run", help="run one node (as ros2 run tube_modal_ros NODE)")
+    run.add_argument(
+        "node", choices=["amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer"]
+    )
+    run.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
+    run.add_argument("--namespace", default="tube", help="node namespace (default: tube)")
+    run.add_argument("--domain-id", type=int, help="DDS domain (default: ROS_DOMAIN_ID)")
+    run.epilog = "Anything from --ros-args on is passed to the node as ROS 2 arguments."
+    handlers["run"] = _run
+
+    for name, helptext in (
+        ("sweep", "run a sweep on a running suite"),
+        ("retune", "retune the gains of a running suite"),
+    ):
+        sub = commands.add_parser(name, help=helptext)
+        sub.add_argument("--namespace", default="tube", help="suite namespace (tube)")
+        sub.add_argument("--domain-id", type=int, help="DDS domain (default: ROS_DOMAIN_ID)")
+        sub.add_argument("--duration", type=float, default=0.0, help="sweep length in s")
+        sub.add_argument("--json", action="store_true", help="machine-readable output")
+    commands.choices["sweep"].add_argument(
+        "--command", action="store_true", help="drive the common command, not each section"
+    )
+    commands.choices["retune"].add_argument(
+        "--modes", type=int, nargs="+", default=[2], help="modes to suppress (default: 2)"
+    )
+    commands.choices["retune"].add_argument(
+        "--free", action="store_true", help="allow negative gains"
+    )
+    commands.choices["retune"].add_argument("--timeout", type=float, default=600.0)
+    handlers["sweep"] = _sweep
+    handlers["retune"] = _retune
+
     interfaces = commands.add_parser("interfaces", help="list messages and services")
     interfaces.add_argument("--json", action="store_true", help="machine-readable output")
     handlers["interfaces"] = _interfaces
@@ -192,8 +415,22 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``tube-modal``; returns the process exit code."""
+    import warnings
+
+    # Many small matrix products in node callbacks: one BLAS thread each is faster than a
+    # pool contending with the other nodes for the cores. Set before numpy loads.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from .physics.scanner import ThinShellWarning
+
+    warnings.filterwarnings("ignore", category=ThinShellWarning)  # reported as a note
     parser, handlers = _parser()
-    args = parser.parse_args(list(argv) if argv is not None else None)
+    items = list(sys.argv[1:] if argv is None else argv)
+    extra: list[str] = []
+    if "--ros-args" in items:
+        cut = items.index("--ros-args")
+        items, extra = items[:cut], items[cut:]
+    args = parser.parse_args(items)
+    args.ros_args = extra
     try:
         return handlers[args.command](args)
     except TubeModalError as exc:

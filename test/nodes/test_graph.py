@@ -14,7 +14,7 @@ from tube_modal_ros.nodes.frf_identifier import FrfIdentifierNode
 from tube_modal_ros.nodes.gain_optimizer import GainOptimizerNode
 from tube_modal_ros.nodes.plant_sim import PlantSimNode
 from tube_modal_ros.nodes.sensor import SensorNode
-from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
+from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.convert import frequency_response_from_msg, signal_block
 from tube_modal_ros.runtime.interfaces import msg, srv
@@ -40,7 +40,7 @@ def suite():
 
 def _call(graph, client, srv_type, name, request, timeout=120.0):
     c = client.create_client(srv_type, name)
-    assert graph.spin_until(lambda: c.service_is_ready(), 10.0), name
+    assert graph.spin_until(c.service_is_ready, 10.0), name
     return graph.spin_until_future_complete(c.call_async(request), timeout)
 
 

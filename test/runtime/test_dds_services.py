@@ -46,7 +46,7 @@ def test_two_clients_fifty_concurrent_calls_each_get_their_own_replies(graph_mt)
         assert graph_mt.spin_until(lambda: all(f.done() for f in futures.values()), 30)
         for (i, k), future in futures.items():
             assert future.result().message == f"{i}:{k}"
-            assert future.result().gains == [2.0 * i, 2.0 * k]
+            assert list(future.result().gains) == [2.0 * i, 2.0 * k]
     finally:
         other.context.shutdown()
         other.executor.shutdown()
@@ -76,7 +76,7 @@ def test_blocking_call_while_another_thread_spins(graph) -> None:
     finally:
         done.set()
         spinner.join()
-    assert reply.gains == [3.0]
+    assert list(reply.gains) == [3.0]
 
 
 def test_service_callback_that_raises_does_not_kill_the_server(graph, caplog) -> None:
@@ -93,7 +93,7 @@ def test_service_callback_that_raises_does_not_kill_the_server(graph, caplog) ->
     failed = client.call_async(srv.SetGains.Request(source="boom"))
     good = client.call_async(srv.SetGains.Request(gains=[1.0], source="fine"))
     graph.spin_until_future_complete(good, 10.0)
-    assert good.result().gains == [2.0]
+    assert list(good.result().gains) == [2.0]
     assert not failed.done()
     assert any("cannot do that" in r.getMessage() for r in caplog.records)
 
@@ -116,7 +116,7 @@ def test_long_service_does_not_block_other_callbacks(graph_mt) -> None:
     pending = slow_client.call_async(srv.SetGains.Request(gains=[1.0]))
     quick = fast_client.call_async(srv.SetGains.Request(gains=[4.0]))
     graph_mt.spin_until_future_complete(quick, 10.0)
-    assert quick.result().gains == [8.0] and not pending.done()
+    assert list(quick.result().gains) == [8.0] and not pending.done()
     release.set()
     graph_mt.spin_until_future_complete(pending, 10.0)
-    assert pending.result().gains == [2.0]
+    assert list(pending.result().gains) == [2.0]

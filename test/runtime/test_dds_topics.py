@@ -41,7 +41,7 @@ def test_publish_subscribe_in_one_process(graph) -> None:
         pub.publish(_block(k))
     assert graph.spin_until(lambda: len(received) == 20, 10)
     assert [b.first_sample for b in received] == [4 * k for k in range(20)]
-    assert received[3] == _block(3)
+    assert bytes(received[3].serialize()) == bytes(_block(3).serialize())
 
 
 def test_latched_topic_reaches_a_late_subscriber(graph) -> None:
@@ -148,4 +148,4 @@ def test_publish_subscribe_across_two_processes(graph, python, caplog) -> None:
     graph.spin_until(lambda: False, 0.3)
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
     assert [b.first_sample for b in got] == list(range(50))
-    assert got[7].data == [7.0] * 100
+    assert list(got[7].data) == [7.0] * 100

@@ -69,7 +69,8 @@ def test_message_bytes_equal_rosbags_cdr(typename: str, seed: int) -> None:
     sample = _message(typename, random.Random(seed))
     ours = bytes(sample.serialize(use_version_2=False))
     assert ours == _rosbags_bytes(sample, typename)
-    assert type(sample).deserialize(ours) == sample
+    back = type(sample).deserialize(ours)
+    assert bytes(back.serialize(use_version_2=False)) == ours
 
 
 @pytest.mark.parametrize("service", sorted(definitions.services))

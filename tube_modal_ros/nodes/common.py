@@ -5,11 +5,12 @@ from __future__ import annotations
 import logging
 import signal
 import threading
+import warnings
 from collections.abc import Callable
 from typing import Any
 
 from ..errors import ParameterError, ServiceTimeoutError
-from ..physics.scanner import SCANNER_PARAMETER_DEFAULTS, Scanner
+from ..physics.scanner import SCANNER_PARAMETER_DEFAULTS, Scanner, ThinShellWarning
 from ..runtime import api
 from ..runtime.convert import diagnostics
 from ..runtime.interfaces import diagnostic_msgs
@@ -63,7 +64,12 @@ def scanner_parameters(node: Any) -> Scanner:
             values[name] = [] if value == typed and not default else value
         else:
             values[name] = declare(node, name, default, name)
-    return Scanner.from_parameters(values)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ThinShellWarning)
+        scanner = Scanner.from_parameters(values)
+    for warning in caught:
+        node.get_logger().warning("%s", warning.message)
+    return scanner
 
 
 class Health:

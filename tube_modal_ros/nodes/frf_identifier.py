@@ -47,7 +47,7 @@ class FrfIdentifierNode(api.Node):  # type: ignore[misc]
             self, "sweep.transient_periods", 10, "periods discarded", low=0, high=10000
         )
         self.block = declare(
-            self, "sweep.block_samples", 1000, "samples per block", low=16, high=1_000_000
+            self, "sweep.block_samples", 5000, "samples per block", low=16, high=1_000_000
         )
         self.in_flight = declare(
             self, "sweep.in_flight", 8, "blocks ahead of measurements", low=1, high=1000
@@ -55,6 +55,15 @@ class FrfIdentifierNode(api.Node):  # type: ignore[misc]
         self.timeout = declare(
             self, "sweep.timeout_s", 5.0, "seconds without progress", low=0.01, high=3600.0
         )
+        self.start_retry = declare(
+            self,
+            "sweep.start_retry_s",
+            0.5,
+            "resend the first blocks after this long without an answer",
+            low=0.01,
+            high=60.0,
+        )
+        self.last_restart = 0.0
         self.health = Health(self, "frf_identifier")
         self.group = api.MutuallyExclusiveCallbackGroup()
         self.lock = threading.RLock()
@@ -103,6 +112,7 @@ class FrfIdentifierNode(api.Node):  # type: ignore[misc]
             self.next_id += 1
             self.last_progress = time.monotonic()
             self.reported = -1.0
+            self.last_restart = self.last_progress
             self._status(msg.SweepStatus.RUNNING, 0.0, "started")
             self._send()
             response.success = True
@@ -201,12 +211,28 @@ class FrfIdentifierNode(api.Node):  # type: ignore[misc]
             self._finish(msg.SweepStatus.DONE, f"{len(estimate.frequency_hz)} lines")
 
     def check_timeout(self) -> None:
-        """End a sweep that made no progress for ``timeout_s``."""
+        """Restart a sweep whose first blocks found nobody listening yet (discovery still
+        under way); end a sweep that made no progress for ``timeout_s``."""
         with self.lock:
-            if self.session is not None and time.monotonic() - self.last_progress > self.timeout:
+            session = self.session
+            if session is None:
+                return
+            now = time.monotonic()
+            idle = now - self.last_progress
+            if (
+                session.measured == 0
+                and idle <= self.timeout
+                and now - self.last_restart > self.start_retry
+            ):
+                self.last_restart = now
+                self.health.count("sweep_restarts")
+                session.sent = 0
+                self._send()
+                return
+            if idle > self.timeout:
                 self._finish(
                     msg.SweepStatus.FAILED,
-                    f"no measurement for {self.timeout} s at {self.session.progress:.0%}",
+                    f"no measurement for {self.timeout} s at {session.progress:.0%}",
                 )
 
     def _finish(self, state: int, text: str) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 import threading
 import weakref
 from typing import Any
@@ -231,7 +232,12 @@ def init(
     context: Context | None = None,
     domain_id: int | None = None,
 ) -> Context:
-    """Initialise ``context`` (the default one if none) and return it."""
+    """Initialise ``context`` (the default one if none) and return it.
+
+    ``args=None`` reads the process's command line, as ``rclpy.init`` does.
+    """
+    if args is None:
+        args = sys.argv[1:]
     target = context if context is not None else _default
     if target is _default and not target.ok() and target.generation:
         target.__init__()  # type: ignore[misc]

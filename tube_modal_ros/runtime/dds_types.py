@@ -6,6 +6,9 @@ DDS type name is ``pkg::msg::dds_::Name_``, as rmw_cyclonedds_cpp names it. Stru
 ``serialize_cdr`` produces. Every field has a default (zero, empty string, empty sequence,
 default nested message), so classes construct from keywords like rosidl classes do.
 
+Received ``float64[]`` fields are numpy arrays (sent ones may be lists or arrays); the bytes
+are those of the plain CDR either way.
+
 A service ``pkg/srv/Name`` has user classes ``Request`` and ``Response`` and two wire types,
 ``pkg::srv::dds_::Name_Request_`` and ``..._Response_``, that prefix the body with the 16-byte
 request header of rmw_cyclonedds (``uint64 guid``, ``int64 seq``).
@@ -20,6 +23,7 @@ from typing import Any
 import numpy as np
 from cyclonedds.idl import IdlStruct, make_idl_struct
 from cyclonedds.idl import types as _idl_types
+from cyclonedds.idl._machinery import PlainCdrV2SequenceOfPrimitiveMachine, StructMachine
 from rosbags.typesys.store import Nodetype
 
 from ..errors import InterfaceError
@@ -60,6 +64,48 @@ _NUMPY: dict[str, Any] = {
     "float32": np.float32,
     "float64": np.float64,
 }
+
+
+class _Float64Sequence(PlainCdrV2SequenceOfPrimitiveMachine):
+    """``float64[]`` written from and read into numpy arrays in one copy (same CDR bytes).
+
+    Cyclone's own machine packs and unpacks the values one by one into Python floats; for
+    blocks of thousands of samples that dominates the cost of a message.
+    """
+
+    def serialize(self, buffer: Any, value: Any, *args: Any, **kwargs: Any) -> None:
+        array = np.ascontiguousarray(value, dtype=buffer._endian + "f8")
+        buffer.align(4)
+        buffer.write("I", 4, array.size)
+        if array.size:
+            buffer.align(8)
+            buffer.write_bytes(array.tobytes())
+
+    def deserialize(self, buffer: Any, *args: Any, **kwargs: Any) -> Any:
+        buffer.align(4)
+        count = buffer.read("I", 4)
+        if not count:
+            return np.zeros(0)
+        buffer.align(8)
+        array = np.frombuffer(
+            buffer._bytes, dtype=buffer._endian + "f8", count=count, offset=buffer._pos
+        ).astype(float)
+        buffer._pos += 8 * count
+        return array
+
+
+def _numpy_sequences(cls: type[IdlStruct]) -> None:
+    """Give every ``float64[]`` member of ``cls`` the numpy machine (XCDR1 and XCDR2)."""
+    idl_info = cls.__idl__  # type: ignore[attr-defined]
+    idl_info.populate()
+    for machine in (idl_info.v1_machine, idl_info.v2_machine):
+        if not isinstance(machine, StructMachine):
+            continue
+        for name, member in list(machine.members_machines.items()):
+            if isinstance(member, PlainCdrV2SequenceOfPrimitiveMachine) and member.code == "d":
+                replacement = _Float64Sequence.__new__(_Float64Sequence)
+                replacement.__dict__.update(member.__dict__)
+                machine.members_machines[name] = replacement
 
 
 def dds_typename(ros_typename: str, suffix: str = "_") -> str:
@@ -197,6 +243,7 @@ class DdsInterfaces:
         for const_name, _, value in self.definitions.constants(typename):
             setattr(cls, const_name, value)
         cls.__ros_typename__ = typename  # type: ignore[attr-defined]
+        _numpy_sequences(cls)
         return cls
 
     def to_rosbags(self, value: Any, typename: str) -> Any:

@@ -1,0 +1,11 @@
+# The PT130 with the thick 1.56 mm steel disk of the paper's load-balancing experiment
+# (about 1.4 g); everything else as config/pt130.yaml.
+/**:
+  ros__parameters:
+    scanner:
+      name: pt130_thick_disk
+      material: PIC151
+      tube: {length_mm: 30.0, inner_diameter_mm: 9.0, outer_diameter_mm: 10.0}
+      sections: {count: 5, gap_mm: 0.5}
+      load: {kind: disk, material: steel, disk_radius_mm: 6.0, disk_thickness_mm: 1.56}
+      damping: {quality_factor: 88.0}

@@ -1,0 +1,27 @@
+"""Each node in its own ``tube-modal run`` process: a sweep and a retune succeed."""
+
+from __future__ import annotations
+
+import os
+
+from tube_modal_ros.config import default_config
+from tube_modal_ros.runtime.interfaces import srv
+from tube_modal_ros.suite import Suite, SuiteClient
+
+
+def test_sweep_and_retune_across_processes() -> None:
+    domain = 200 + os.getpid() % 30
+    with Suite(default_config("pt130"), domain_id=domain, processes=True) as suite:
+        assert len(suite.children) == 5
+        client = SuiteClient(domain_id=domain)
+        try:
+            sweep, response = client.sweep(per_section=True, timeout_sec=120)
+            assert sweep > 0 and len(response.inputs) == 5
+            reply = client.call(
+                "retune", srv.Retune.Request(suppress_modes=[2], positive=True), 300.0
+            )
+        finally:
+            client.close()
+        assert all(child.poll() is None for child in suite.children)  # nobody died
+    assert reply.success, reply.message
+    assert reply.peak_before_db[1] - reply.peak_after_db[1] >= 20
