@@ -17,6 +17,8 @@ import time
 import warnings
 from pathlib import Path
 
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as tube-modal run does for its nodes
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from tube_modal_ros.config import default_config

@@ -71,9 +71,16 @@ def write_plain(domain_id: int, blocks: int, history: str) -> None:
     while not writer.get_matched_subscriptions() and time.monotonic() < deadline:
         time.sleep(0.01)
     sample = block(first_sample=0, channels=CHANNELS, sample_rate=1e6, data=PAYLOAD)
+    from cyclonedds.core import DDSException
+
     for k in range(blocks):
         sample.first_sample = k * SAMPLES
-        writer.write(sample)
+        while True:  # a reliable writer blocked past max_blocking_time: try again
+            try:
+                writer.write(sample)
+                break
+            except DDSException:
+                continue
     writer.wait_for_acks(int(20e9))
 
 
@@ -115,9 +122,16 @@ def write_ours(domain_id: int, blocks: int, history: str) -> None:
     while not publisher.get_subscription_count() and time.monotonic() < deadline:
         time.sleep(0.01)
     block = msg.SignalBlock(channels=CHANNELS, sample_rate=1e6, unit="V", data=PAYLOAD)
+    from tube_modal_ros.errors import InterfaceError
+
     for k in range(blocks):
         block.first_sample = k * SAMPLES
-        publisher.publish(block)
+        while True:  # a reliable writer blocked past max_blocking_time: try again
+            try:
+                publisher.publish(block)
+                break
+            except InterfaceError:
+                continue
     publisher.wait_for_acknowledgments(20.0)
     context.shutdown()
 

@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
+from cyclonedds.core import DDSException, InstanceState, ReadCondition, SampleState, ViewState
 from cyclonedds.internal import InvalidSample
 from cyclonedds.pub import DataWriter
 from cyclonedds.qos import Policy
@@ -200,7 +200,11 @@ class Publisher:
                 f"got {type(msg).__name__}"
             )
             raise InterfaceError(message)
-        self._writer.write(msg)
+        try:
+            self._writer.write(msg)
+        except DDSException as exc:
+            message = f"publishing on {self.topic_name} failed: {exc}"
+            raise InterfaceError(message) from exc
 
     def get_subscription_count(self) -> int:
         """Number of matched subscriptions (from DDS discovery)."""
