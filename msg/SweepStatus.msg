@@ -11,3 +11,8 @@ uint32 sweep_id          # sweep this status belongs to, > 0
 uint8 state              # one of the constants above
 float32 progress         # fraction of the excitation acknowledged by measurements, in [0, 1]
 string message           # human-readable detail, empty when there is nothing to say
+string excitation        # multisine or chirp: what the sweep plays
+uint32 channels          # number of driven inputs
+uint32 cycle_samples     # samples of one excitation cycle (multisine period, one chirp)
+uint32 transient_periods # leading cycles the estimate discards
+uint64 total_samples     # samples of the whole sweep

@@ -269,7 +269,7 @@ def _demo(args: argparse.Namespace) -> int:
         f"starting the five nodes ({'one process each' if args.processes else 'one process'},"
         f" DDS domain {domain}) for {scanner.name}"
     )
-    with Suite(params, domain_id=domain, processes=args.processes) as suite:
+    with Suite(params, domain_id=domain, processes=args.processes, record=out / "bags") as suite:
         client = SuiteClient(domain_id=domain, context=None)
         if not args.json:
             client.on_progress = _progress
@@ -307,6 +307,7 @@ def _demo(args: argparse.Namespace) -> int:
         "peak_change_db": change,
         "out": str(out),
         "figures": figures["figures"],
+        "bags": sorted(str(p) for p in (out / "bags").glob("sweep_*")),
     }
     (out / "demo.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     if args.json:
@@ -332,6 +333,49 @@ def _demo(args: argparse.Namespace) -> int:
     print(f"{reply.message}")
     print(f"figures and summary in {out}/ (summary.md, demo.json)")
     return 0 if reply.success else 1
+
+
+def _analyze(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .identification.fit import modal_fit
+    from .identification.frf import per_line
+    from .runtime.bags import sweep_from_bag
+    from .tuning.retune import gains_from_measurement
+
+    sweep = sweep_from_bag(args.bag, args.sweep_id)
+    response = per_line(sweep.excitation, sweep.measured, inputs=sweep.inputs or None)
+    fit = modal_fit(response, 2)
+    report: dict[str, object] = {
+        "bag": str(args.bag),
+        "sweep_id": sweep.sweep_id,
+        "inputs": list(response.inputs),
+        "lines": len(response.frequency_hz),
+        "natural_frequency_hz": fit.natural_frequency_hz.tolist(),
+        "damping_ratio": fit.damping_ratio.tolist(),
+    }
+    if sweep.live_response is not None:
+        live = sweep.live_response.h
+        both = np.isfinite(live) & np.isfinite(response.h)
+        report["max_difference_to_live"] = float(
+            np.abs(response.h[both] - live[both]).max() / np.abs(live[both]).max()
+        )
+    if len(response.inputs) > 1:
+        gains = gains_from_measurement(response, (2,), positive=True)
+        report["gains"] = gains.section_gains.tolist()
+        report["normalized_gains"] = gains.normalized.tolist()
+        report["peak_change_db"] = gains.peak_change_db.tolist()
+        report["residual"] = gains.residual
+    if args.out:
+        from .plots import measured_bode
+
+        report["figure"] = str(measured_bode(response, fit, Path(args.out) / "analysis.png"))
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    for key, value in report.items():
+        print(f"{key}: {value}")
+    return 0
 
 
 def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Namespace], int]]]:
@@ -377,7 +421,15 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
 
     run = commands.add_parser("run", help="run one node (as ros2 run tube_modal_ros NODE)")
     run.add_argument(
-        "node", choices=["amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer"]
+        "node",
+        choices=[
+            "amplifier",
+            "plant_sim",
+            "sensor",
+            "frf_identifier",
+            "gain_optimizer",
+            "bag_recorder",
+        ],
     )
     run.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
     run.add_argument("--namespace", default="tube", help="node namespace (default: tube)")
@@ -406,6 +458,13 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
     commands.choices["retune"].add_argument("--timeout", type=float, default=600.0)
     handlers["sweep"] = _sweep
     handlers["retune"] = _retune
+
+    analyze = commands.add_parser("analyze", help="identify and tune from a recorded bag")
+    analyze.add_argument("bag", help="rosbag2 folder (mcap or sqlite3)")
+    analyze.add_argument("--sweep-id", type=int, help="sweep to analyse (default: the last)")
+    analyze.add_argument("--out", help="folder for the figure")
+    analyze.add_argument("--json", action="store_true", help="machine-readable output")
+    handlers["analyze"] = _analyze
 
     interfaces = commands.add_parser("interfaces", help="list messages and services")
     interfaces.add_argument("--json", action="store_true", help="machine-readable output")

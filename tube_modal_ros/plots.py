@@ -24,11 +24,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
+from .identification.fit import ModalFit
+from .identification.frf import FrequencyResponse
 from .physics.modal import ModalModel
 from .tuning.gains import GainResult
 from .tuning.load_balance import LoadSweep
 
-__all__ = ["frequency_chart", "load_sweep", "modal_cases", "section_bode"]
+__all__ = ["frequency_chart", "load_sweep", "measured_bode", "modal_cases", "section_bode"]
 
 Array = NDArray[np.float64]
 
@@ -157,4 +159,18 @@ def frequency_chart(full: Array, characters: Sequence[str], rod: Array, path: Pa
     ax.set_title("Natural frequencies of the tube with its rigid load")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def measured_bode(response: FrequencyResponse, fit: ModalFit, path: Path) -> Path:
+    """Measured lines of every input with the modal fit through them."""
+    fig, mag, phase = _bode_axes("Measured responses (points) and modal fit (lines)")
+    f = np.linspace(response.frequency_hz.min(), response.frequency_hz.max(), 4000)
+    model = fit.frequency_response(f)[0]
+    for j, name in enumerate(response.inputs):
+        lines, h, _ = response.for_input(j)
+        mag.plot(lines / 1e3, np.abs(h) * 1e9, ".", markersize=3, color=f"C{j}", label=name)
+        phase.plot(lines / 1e3, np.degrees(np.angle(h)), ".", markersize=3, color=f"C{j}")
+        mag.plot(f / 1e3, np.abs(model[j]) * 1e9, color=f"C{j}", linewidth=0.8)
+    mag.legend(fontsize=8, ncol=2)
     return _save(fig, path)

@@ -25,7 +25,7 @@ from .runtime import api
 from .runtime.convert import frequency_response_from_msg
 from .runtime.interfaces import msg, srv
 
-__all__ = ["NODES", "Suite", "SuiteClient", "node_main"]
+__all__ = ["NODES", "RUNNABLE", "Suite", "SuiteClient", "node_main"]
 
 NODES = {
     "amplifier": ("tube_modal_ros.nodes.amplifier", "AmplifierNode"),
@@ -34,14 +34,15 @@ NODES = {
     "frf_identifier": ("tube_modal_ros.nodes.frf_identifier", "FrfIdentifierNode"),
     "gain_optimizer": ("tube_modal_ros.nodes.gain_optimizer", "GainOptimizerNode"),
 }
+RUNNABLE = {**NODES, "bag_recorder": ("tube_modal_ros.nodes.bag_recorder", "BagRecorderNode")}
 
 
 def node_main(name: str) -> Callable[[list[str] | None], int]:
     """The ``main(args)`` of node ``name``."""
-    if name not in NODES:
-        message = f"unknown node {name!r}; nodes: {', '.join(NODES)}"
+    if name not in RUNNABLE:
+        message = f"unknown node {name!r}; nodes: {', '.join(RUNNABLE)}"
         raise InterfaceError(message)
-    module = importlib.import_module(NODES[name][0])
+    module = importlib.import_module(RUNNABLE[name][0])
     return module.main  # type: ignore[no-any-return]
 
 
@@ -89,6 +90,8 @@ class Suite:
         DDS domain.
     processes
         One ``tube-modal run`` child process per node instead of this process.
+    record
+        Also run a ``bag_recorder`` writing one bag per sweep into this folder.
     """
 
     def __init__(
@@ -98,21 +101,31 @@ class Suite:
         namespace: str = "tube",
         domain_id: int = 0,
         processes: bool = False,
+        record: str | Path | None = None,
     ) -> None:
         self.params_file = str(params_file)
         self.namespace = namespace
         self.domain_id = domain_id
         self.processes = processes
+        self.record = None if record is None else Path(record)
         self.children: list[subprocess.Popen[bytes]] = []
         self.nodes: dict[str, Any] = {}
         self.context: Any = None
         self._spinner: _Spinner | None = None
 
+    def _recording(self) -> list[str]:
+        if self.record is None:
+            return []
+        return ["-p", f"bag.path:={self.record}", "-p", "bag.per_sweep:=true"]
+
     def start(self) -> Suite:
         """Start every node."""
+        chosen = dict(NODES)
+        if self.record is not None:
+            chosen["bag_recorder"] = RUNNABLE["bag_recorder"]
         if self.processes:
             env = {"OPENBLAS_NUM_THREADS": "1", **os.environ, "ROS_DOMAIN_ID": str(self.domain_id)}
-            for name in NODES:
+            for name in chosen:
                 command = [
                     sys.executable,
                     "-m",
@@ -124,11 +137,15 @@ class Suite:
                     "--namespace",
                     self.namespace,
                 ]
+                if name == "bag_recorder":
+                    command += ["--ros-args", *self._recording()]
                 self.children.append(subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL))
             return self
         self.context = api.Context()
-        self.context.init(ros_arguments(self.params_file, None), domain_id=self.domain_id)
-        for name, (module, cls) in NODES.items():
+        self.context.init(
+            ros_arguments(self.params_file, None) + self._recording(), domain_id=self.domain_id
+        )
+        for name, (module, cls) in chosen.items():
             node_class = getattr(importlib.import_module(module), cls)
             self.nodes[name] = node_class(context=self.context, namespace=self.namespace)
         self._spinner = _Spinner(self.context)

@@ -243,10 +243,20 @@ class FrfIdentifierNode(api.Node):  # type: ignore[misc]
         self.session = None
 
     def _status(self, state: int, progress: float, text: str) -> None:
-        assert self.session is not None
+        session = self.session
+        assert session is not None
+        excitation = session.excitation
         self.status.publish(
             msg.SweepStatus(
-                sweep_id=self.session.sweep_id, state=state, progress=float(progress), message=text
+                sweep_id=session.sweep_id,
+                state=state,
+                progress=float(progress),
+                message=text,
+                excitation=excitation.kind,
+                channels=excitation.channels,
+                cycle_samples=excitation.cycle_samples,
+                transient_periods=excitation.transient_periods,
+                total_samples=excitation.total_samples,
             )
         )
 

@@ -1,0 +1,177 @@
+"""Bags: a live sweep recorded and analysed offline, stored definitions, faults, SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from tube_modal_ros.errors import BagError
+from tube_modal_ros.identification.frf import per_line
+from tube_modal_ros.nodes.amplifier import AmplifierNode
+from tube_modal_ros.nodes.bag_recorder import BagRecorderNode
+from tube_modal_ros.nodes.frf_identifier import FrfIdentifierNode
+from tube_modal_ros.nodes.plant_sim import PlantSimNode
+from tube_modal_ros.nodes.sensor import SensorNode
+from tube_modal_ros.physics.scanner import ThinShellWarning
+from tube_modal_ros.runtime import api
+from tube_modal_ros.runtime.bags import bag_topics, sweep_from_bag
+from tube_modal_ros.runtime.convert import frequency_response_from_msg, signal_block
+from tube_modal_ros.runtime.interfaces import msg, srv
+from tube_modal_ros.runtime.testing import TestGraph
+from tube_modal_ros.tuning.retune import gains_from_measurement
+
+warnings.simplefilter("ignore", ThinShellWarning)
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _record_sweep(tmp_path: Path, storage: str) -> tuple[Path, object]:
+    bag = tmp_path / f"bag_{storage}"
+    args = [
+        "--ros-args",
+        "-p",
+        f"bag.path:={bag}",
+        "-p",
+        f"bag.storage:={storage}",
+        "-p",
+        "sweep.periods:=60",
+        "-p",
+        "sweep.transient_periods:=5",
+    ]
+    with TestGraph(threads=4, args=args) as graph:
+        for cls in (AmplifierNode, PlantSimNode, SensorNode, FrfIdentifierNode):
+            graph.add(cls(context=graph.context, namespace="tube"))
+        recorder = graph.add(BagRecorderNode(context=graph.context, namespace="tube"))
+        client = graph.node("client", "tube")
+        live: list = []
+        statuses: list = []
+        client.create_subscription(
+            msg.FrequencyResponse, "frequency_response", live.append, api.LATCHED
+        )
+        client.create_subscription(msg.SweepStatus, "sweep_status", statuses.append, 50)
+        run = client.create_client(srv.RunSweep, "run_sweep")
+        assert graph.spin_until(run.service_is_ready, 10)
+        reply = graph.spin_until_future_complete(
+            run.call_async(srv.RunSweep.Request(per_section=True)), 30
+        )
+        assert reply.success
+        counts = recorder.recorder.counts
+        assert graph.spin_until(lambda: bool(live) and any(s.state == 2 for s in statuses), 60)
+        assert graph.spin_until(
+            lambda: (
+                counts["/tube/frequency_response"] >= 1
+                and counts["/tube/sweep_status"] >= len(statuses)
+            ),
+            10,
+        )
+        recorder.destroy_node()  # closes the bag
+    return bag, frequency_response_from_msg(live[-1])
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_recorded_sweep_analysed_offline_equals_live(tmp_path: Path, storage: str) -> None:
+    bag, live = _record_sweep(tmp_path, storage)
+    sweep = sweep_from_bag(bag)
+    offline = per_line(sweep.excitation, sweep.measured, inputs=sweep.inputs)
+    both = np.isfinite(live.h)
+    assert np.array_equal(both, np.isfinite(offline.h))
+    assert np.abs(offline.h[both] - live.h[both]).max() <= 1e-9 * np.abs(live.h[both]).max()
+    assert np.allclose(offline.coherence, live.coherence, atol=1e-12)
+    g_live = gains_from_measurement(live, (2,)).section_gains
+    g_off = gains_from_measurement(offline, (2,)).section_gains
+    assert np.abs(g_live - g_off).max() <= 1e-9 * np.abs(g_live).max()
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_bag_decodes_with_only_its_stored_definitions(tmp_path: Path, storage: str) -> None:
+    bag, _ = _record_sweep(tmp_path, storage)
+    with AnyReader([bag]) as reader:  # nothing registered: definitions come from the bag
+        kinds = {c.topic: c.msgtype for c in reader.connections}
+        assert kinds["/tube/section_command"] == "tube_modal_ros/msg/SignalBlock"
+        seen = 0
+        for connection, _, raw in reader.messages():
+            message = reader.deserialize(raw, connection.msgtype)
+            seen += 1
+            if connection.topic == "/tube/measured_displacement":
+                assert message.channels == 1 and message.unit == "m"
+        assert seen == sum(info.msgcount for info in reader.topics.values()) > 50
+        qos = [c.ext.offered_qos_profiles for c in reader.connections]
+        assert all(qos)
+
+
+def test_truncated_corrupt_and_incomplete_bags_give_bag_errors(tmp_path: Path) -> None:
+    bag, _ = _record_sweep(tmp_path, "mcap")
+    broken = tmp_path / "broken"
+    shutil.copytree(bag, broken)
+    data = next(broken.glob("*.mcap"))
+    data.write_bytes(data.read_bytes()[: data.stat().st_size // 3])
+    with pytest.raises(BagError, match=r"broken"):
+        sweep_from_bag(broken)
+    garbage = tmp_path / "garbage"
+    shutil.copytree(bag, garbage)
+    next(garbage.glob("*.mcap")).write_bytes(b"not an mcap file at all" * 10)
+    with pytest.raises(BagError, match="garbage.*cannot be read"):
+        sweep_from_bag(garbage)
+    with pytest.raises(BagError, match="does not exist"):
+        sweep_from_bag(tmp_path / "nowhere")
+
+
+def test_missing_topic_lists_the_topics_present(tmp_path: Path) -> None:
+    from tube_modal_ros.runtime.bags import BagRecorder
+
+    path = tmp_path / "partial"
+    recorder = BagRecorder(path, {"/tube/section_gains": "tube_modal_ros/msg/SectionGains"})
+    recorder.write("/tube/section_gains", msg.SectionGains(gains=[1.0]))
+    recorder.close()
+    assert bag_topics(path) == {"/tube/section_gains": ("tube_modal_ros/msg/SectionGains", 1)}
+    with pytest.raises(
+        BagError,
+        match=r"no sweep_status topic; topics present: "
+        r"\['/tube/section_gains'\]",
+    ):
+        sweep_from_bag(path)
+
+
+def test_recorder_killed_with_sigterm_keeps_every_reliable_message(tmp_path: Path) -> None:
+    bag = tmp_path / "killed"
+    domain = 230 - os.getpid() % 20
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "PYTHONPATH": str(ROOT)}
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tube_modal_ros.cli",
+            "run",
+            "bag_recorder",
+            "--namespace",
+            "tube",
+            "--ros-args",
+            "-p",
+            f"bag.path:={bag}",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    sent = 0
+    with TestGraph(domain_id=domain) as graph:
+        node = graph.node("talker", "tube")
+        pub = node.create_publisher(msg.SignalBlock, "measured_displacement", api.SIGNAL)
+        assert graph.spin_until(lambda: pub.get_subscription_count() > 0, 30)
+        for k in range(300):
+            pub.publish(signal_block(k * 1000, np.full(1000, float(k)), 1e6, unit="m", sweep_id=7))
+            sent += 1
+        assert pub.wait_for_acknowledgments(20.0)
+        child.send_signal(signal.SIGTERM)
+        _, err = child.communicate(timeout=30)
+    assert child.returncode == 0, err
+    topics = bag_topics(bag)
+    assert topics["/tube/measured_displacement"][1] == sent

@@ -1,0 +1,116 @@
+"""``bag_recorder`` node: records sweeps (or a whole session) into rosbag2 files.
+
+Parameters: ``bag.path`` (a bag folder for a session, or the folder that receives one bag
+per sweep named ``sweep_<id>``), ``bag.storage`` (mcap or sqlite3), ``bag.topics``,
+``bag.per_sweep``. SIGINT and SIGTERM close the bag cleanly (metadata and index written).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from ..errors import TubeModalError
+from ..runtime import api
+from ..runtime.bags import DEFAULT_TOPICS, BagRecorder
+from ..runtime.interfaces import msg
+from .common import Health, declare, main_for
+
+__all__ = ["BagRecorderNode", "main"]
+
+_TYPES = {
+    "tube_modal_ros/msg/SignalBlock": msg.SignalBlock,
+    "tube_modal_ros/msg/FrequencyResponse": msg.FrequencyResponse,
+    "tube_modal_ros/msg/SectionGains": msg.SectionGains,
+    "tube_modal_ros/msg/SweepStatus": msg.SweepStatus,
+}
+_LATCHED = {"frequency_response", "section_gains"}
+
+
+class BagRecorderNode(api.Node):  # type: ignore[misc]
+    """Recorder of the suite's topics."""
+
+    def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
+        super().__init__("bag_recorder", namespace=namespace, context=context)
+        default = f"bags/session_{time.strftime('%Y%m%d_%H%M%S')}"
+        self.path = Path(declare(self, "bag.path", default, "bag folder", read_only=True))
+        self.storage = declare(self, "bag.storage", "mcap", "mcap or sqlite3", read_only=True)
+        names = declare(
+            self, "bag.topics", list(DEFAULT_TOPICS), "topics to record", read_only=True
+        )
+        self.per_sweep = declare(self, "bag.per_sweep", False, "one bag per sweep", read_only=True)
+        unknown = sorted(set(names) - set(DEFAULT_TOPICS))
+        if unknown:
+            message = f"bag.topics: unknown topics {unknown}; known: {sorted(DEFAULT_TOPICS)}"
+            raise TubeModalError(message)
+        self.health = Health(self, "bag_recorder")
+        self.topics = {self.resolve_name(name): DEFAULT_TOPICS[name] for name in names}
+        self.latched = frozenset(self.resolve_name(n) for n in names if n in _LATCHED)
+        self.recorder: BagRecorder | None = None
+        self.sweep = 0
+        if not self.per_sweep:
+            self.recorder = self._open(self.path)
+        group = api.MutuallyExclusiveCallbackGroup()
+        for name in names:
+            topic = self.resolve_name(name)
+            # Keep everything a reliable writer delivers, however long a write takes.
+            qos = api.LATCHED if name in _LATCHED else api.QoSProfile(
+                history=api.HistoryPolicy.KEEP_ALL, depth=1000,
+                reliability=api.ReliabilityPolicy.RELIABLE)
+            self.create_subscription(
+                _TYPES[DEFAULT_TOPICS[name]],
+                name,
+                lambda m, t=topic: self.on_message(t, m),
+                qos,
+                callback_group=group,
+            )
+        self.create_timer(1.0, self.publish_health)
+
+    def _open(self, path: Path) -> BagRecorder:
+        return BagRecorder(path, self.topics, storage=self.storage, latched=self.latched)
+
+    def on_message(self, topic: str, message: Any) -> None:
+        """Write one message (opening the next per-sweep bag when a sweep starts)."""
+        if (
+            self.per_sweep
+            and topic.endswith("sweep_status")
+            and message.state == 1
+            and message.sweep_id != self.sweep
+        ):
+            if self.recorder is not None:
+                self.recorder.close()
+            self.sweep = int(message.sweep_id)
+            self.recorder = self._open(self.path / f"sweep_{self.sweep}")
+        if self.recorder is None:
+            self.health.count("skipped_messages")
+            return
+        try:
+            self.recorder.write(topic, message)
+        except TubeModalError as exc:
+            self.health.reject(topic, exc)
+
+    def publish_health(self) -> None:
+        """Diagnostics: messages written per topic."""
+        if self.recorder is not None:
+            self.health.values = {k.rsplit("/", 1)[-1]: v for k, v in self.recorder.counts.items()}
+        self.health.publish()
+
+    def destroy_node(self) -> None:
+        """Write what the readers still hold, close the bag, then the node."""
+        for subscription in list(getattr(self, "subscriptions", [])):
+            drain = getattr(subscription, "take", None)  # the DDS runtime's readers
+            while drain is not None:
+                samples = drain()
+                if not samples:
+                    break
+                for sample in samples:
+                    subscription.handle(sample)
+        if self.recorder is not None:
+            self.recorder.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run tube_modal_ros bag_recorder``."""
+    return main_for(BagRecorderNode, args)

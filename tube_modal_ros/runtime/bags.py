@@ -1,0 +1,331 @@
+"""rosbag2 recording and reading of sweeps, with rosbags.
+
+Bags are rosbag2 version 8 (ROS 2 Humble reads it), mcap by default or sqlite3, with the
+message definitions of every topic stored (so ``AnyReader`` decodes them with nothing
+registered) and the offered QoS profiles recorded. Messages are stored as the CDR bytes
+the middleware carries.
+
+:func:`sweep_from_bag` rebuilds a recorded sweep: the drive on ``section_command`` (or
+``command``), the measured displacement and the sweep's layout from ``sweep_status``, so
+that the offline estimate is computed from exactly the samples the live one used.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from ..errors import BagError
+from ..identification.excitation import Excitation
+from ..identification.frf import FrequencyResponse
+from .definitions import PACKAGE
+from .interfaces import definitions
+
+__all__ = [
+    "DEFAULT_TOPICS",
+    "BagRecorder",
+    "RecordedSweep",
+    "bag_topics",
+    "sweep_from_bag",
+]
+
+Array = NDArray[np.float64]
+
+SIGNAL = f"{PACKAGE}/msg/SignalBlock"
+DEFAULT_TOPICS: Mapping[str, str] = {
+    "section_command": SIGNAL,
+    "command": SIGNAL,
+    "section_voltages": SIGNAL,
+    "measured_displacement": SIGNAL,
+    "frequency_response": f"{PACKAGE}/msg/FrequencyResponse",
+    "section_gains": f"{PACKAGE}/msg/SectionGains",
+    "sweep_status": f"{PACKAGE}/msg/SweepStatus",
+}
+STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+
+
+def _qos(latched: bool, depth: int) -> Qos:
+    never = QosTime(2147483647, 4294967295)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        QosReliability.RELIABLE,
+        QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+        never,
+        never,
+        QosLiveliness.AUTOMATIC,
+        never,
+        False,
+    )
+
+
+def serialize(message: Any) -> bytes:
+    """CDR bytes of a message of either runtime."""
+    if hasattr(message, "serialize"):
+        return bytes(message.serialize(use_version_2=False))
+    from rclpy.serialization import serialize_message  # pragma: no cover - ROS 2 only
+
+    return bytes(serialize_message(message))  # pragma: no cover
+
+
+class BagRecorder:
+    """Writes messages of named topics into one rosbag2, from any thread.
+
+    The storage is used by one writer thread only (sqlite3 demands it); callers serialise
+    the message and queue it. :meth:`close` drains the queue, then writes the metadata.
+
+    Parameters
+    ----------
+    path
+        Bag folder to create (must not exist).
+    topics
+        Fully qualified topic name to ROS type name.
+    storage
+        ``mcap`` or ``sqlite3``.
+    latched
+        Topics recorded with transient-local QoS.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        topics: Mapping[str, str],
+        *,
+        storage: str = "mcap",
+        latched: frozenset[str] = frozenset(),
+    ) -> None:
+        if storage not in STORAGES:
+            message = f"storage must be mcap or sqlite3, got {storage!r}"
+            raise BagError(message)
+        self.path = Path(path)
+        self.topics = dict(topics)
+        self.counts = dict.fromkeys(topics, 0)
+        self.closed = False
+        self._queue: queue.Queue[tuple[str, int, bytes] | None] = queue.Queue()
+        self._ready = threading.Event()
+        self._error: Exception | None = None
+        self._thread = threading.Thread(
+            target=self._run, args=(storage, latched), name=f"bag {self.path.name}", daemon=True
+        )
+        self._thread.start()
+        self._ready.wait()
+        if self._error is not None:
+            message = f"cannot create bag {self.path}: {self._error}"
+            raise BagError(message) from self._error
+
+    def _run(self, storage: str, latched: frozenset[str]) -> None:
+        try:
+            writer = Writer(self.path, version=8, storage_plugin=STORAGES[storage])
+            writer.open()
+            connections = {}
+            for topic, typename in self.topics.items():
+                depth = 1 if topic in latched else 50
+                connections[topic] = writer.add_connection(
+                    topic,
+                    typename,
+                    typestore=definitions.typestore,
+                    offered_qos_profiles=[_qos(topic in latched, depth)],
+                )
+        except Exception as exc:  # reported to the constructor
+            self._error = exc
+            self._ready.set()
+            return
+        self._ready.set()
+        while True:
+            item = self._queue.get()
+            if item is None:
+                break
+            topic, stamp, data = item
+            writer.write(connections[topic], stamp, data)
+        writer.close()
+
+    def write(self, topic: str, message: Any, timestamp_ns: int | None = None) -> None:
+        """Queue one message of ``topic`` for writing."""
+        if self.closed:
+            text = f"bag {self.path} is closed"
+            raise BagError(text)
+        if topic not in self.counts:
+            text = (
+                f"topic {topic!r} is not recorded in {self.path}; recorded: {sorted(self.counts)}"
+            )
+            raise BagError(text)
+        stamp = time.time_ns() if timestamp_ns is None else timestamp_ns
+        self._queue.put((topic, stamp, serialize(message)))
+        self.counts[topic] += 1
+
+    def close(self) -> None:
+        """Write what is queued, then the metadata and index; safe to call twice."""
+        if not self.closed:
+            self.closed = True
+            self._queue.put(None)
+            self._thread.join()
+
+
+def _open(path: Path) -> AnyReader:
+    if not path.exists():
+        message = f"bag {path} does not exist"
+        raise BagError(message)
+    try:
+        reader = AnyReader([path])
+        reader.open()
+    except Exception as exc:
+        message = f"bag {path} cannot be read: {type(exc).__name__}: {exc}"
+        raise BagError(message) from exc
+    return reader
+
+
+def bag_topics(path: str | Path) -> dict[str, tuple[str, int]]:
+    """Topic -> (type name, message count) of a bag."""
+    reader = _open(Path(path))
+    try:
+        return {
+            topic: (info.msgtype or "", info.msgcount) for topic, info in reader.topics.items()
+        }
+    finally:
+        reader.close()
+
+
+@dataclass(frozen=True)
+class RecordedSweep:
+    """One sweep read back from a bag."""
+
+    sweep_id: int
+    excitation: Excitation
+    measured: Array
+    inputs: tuple[str, ...]
+    live_response: FrequencyResponse | None
+
+
+def _messages(reader: AnyReader, topic: str) -> list[Any]:
+    connections = [c for c in reader.connections if c.topic == topic]
+    out = []
+    for connection, _, raw in reader.messages(connections=connections):
+        out.append(reader.deserialize(raw, connection.msgtype))
+    return out
+
+
+def _find(topics: Mapping[str, Any], name: str) -> str | None:
+    for topic in topics:
+        if topic == name or topic.endswith("/" + name):
+            return topic
+    return None
+
+
+def sweep_from_bag(path: str | Path, sweep_id: int | None = None) -> RecordedSweep:
+    """The last complete sweep (or ``sweep_id``) recorded in a bag.
+
+    Raises
+    ------
+    BagError
+        The bag cannot be read, lacks a topic the analysis needs (the message lists the
+        topics present), or holds no complete sweep.
+    """
+    bag = Path(path)
+    reader = _open(bag)
+    try:
+        present = sorted(reader.topics)
+        status_topic = _find(reader.topics, "sweep_status")
+        measured_topic = _find(reader.topics, "measured_displacement")
+        for name, topic in (
+            ("sweep_status", status_topic),
+            ("measured_displacement", measured_topic),
+        ):
+            if topic is None:
+                message = f"bag {bag} has no {name} topic; topics present: {present}"
+                raise BagError(message)
+        assert status_topic is not None and measured_topic is not None
+        statuses = _messages(reader, status_topic)
+        done = [
+            s for s in statuses if s.state == 2 and (sweep_id is None or s.sweep_id == sweep_id)
+        ]
+        if not done:
+            message = f"bag {bag} holds no complete sweep" + (
+                f" with id {sweep_id}" if sweep_id is not None else ""
+            )
+            raise BagError(message)
+        layout = done[-1]
+        chosen = int(layout.sweep_id)
+        drive_name = "section_command" if layout.channels > 1 else "command"
+        drive_topic = _find(reader.topics, drive_name)
+        if layout.channels == 1 and drive_topic is not None:
+            blocks = [b for b in _messages(reader, drive_topic) if b.sweep_id == chosen]
+            if not blocks:
+                drive_topic = _find(reader.topics, "section_command")
+        if drive_topic is None:
+            message = f"bag {bag} has no {drive_name} topic; topics present: {present}"
+            raise BagError(message)
+        total = int(layout.total_samples)
+        drive = np.zeros((int(layout.channels), total))
+        measured = np.zeros(total)
+        seen = 0
+        names: tuple[str, ...] = ()
+        rate = 0.0
+        for block in _messages(reader, drive_topic):
+            if block.sweep_id != chosen:
+                continue
+            data = np.asarray(block.data, dtype=float).reshape(-1, block.channels)
+            drive[:, block.first_sample : block.first_sample + data.shape[0]] = data.T
+            names = tuple(block.channel_names)
+            rate = float(block.sample_rate)
+        for block in _messages(reader, measured_topic):
+            if block.sweep_id != chosen:
+                continue
+            values = np.asarray(block.data, dtype=float)
+            measured[block.first_sample : block.first_sample + values.size] = values
+            seen = max(seen, block.first_sample + values.size)
+        if seen < total:
+            message = f"bag {bag}: sweep {chosen} has {seen} of {total} measured samples"
+            raise BagError(message)
+        live = None
+        response_topic = _find(reader.topics, "frequency_response")
+        if response_topic is not None:
+            from .convert import frequency_response_from_msg
+
+            for item in _messages(reader, response_topic):
+                if item.sweep_id == chosen:
+                    live = frequency_response_from_msg(item)
+    finally:
+        reader.close()
+    excitation = _excitation(layout, drive, rate)
+    return RecordedSweep(chosen, excitation, measured, names, live)
+
+
+def _excitation(layout: Any, drive: Array, sample_rate_hz: float) -> Excitation:
+    """The excitation of a recorded drive: its layout and the bins each channel carries."""
+    n = int(layout.cycle_samples)
+    transient = int(layout.transient_periods)
+    kind = str(layout.excitation)
+    if kind == "multisine":
+        period = drive[:, transient * n : (transient + 1) * n]
+        spectrum = np.abs(np.fft.rfft(period, axis=1))
+        lines = tuple(np.nonzero(row > 1e-9 * row.max())[0] for row in spectrum)
+        return Excitation(
+            kind=kind,
+            sample_rate_hz=sample_rate_hz,
+            period=period,
+            repeats=drive.shape[1] // n,
+            transient_periods=transient,
+            cycle_samples=n,
+            lines=lines,
+            detection=np.zeros(0, dtype=np.int64),
+        )
+    message = f"offline analysis handles multisine sweeps, this one is a {kind}"
+    raise BagError(message)
