@@ -378,6 +378,46 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _record(args: argparse.Namespace) -> int:
+    from .suite import node_main, ros_arguments
+
+    if args.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    extra = [
+        "-p",
+        f"bag.path:={args.bag}",
+        "-p",
+        f"bag.storage:={args.storage}",
+        "-p",
+        f"bag.per_sweep:={'true' if args.per_sweep else 'false'}",
+    ]
+    if args.topics:
+        extra += ["-p", f"bag.topics:=[{','.join(args.topics)}]"]
+    return node_main("bag_recorder")(ros_arguments(None, args.namespace) + extra)
+
+
+def _play(args: argparse.Namespace) -> int:
+    from .suite import node_main, ros_arguments
+
+    if args.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    extra = [
+        "-p",
+        f"play.bag:={args.bag}",
+        "-p",
+        f"play.mode:={args.mode}",
+        "-p",
+        f"play.rate:={float(args.rate)}",
+        "-p",
+        f"play.start_s:={float(args.start)}",
+        "-p",
+        f"play.end_s:={float(args.end)}",
+    ]
+    if args.remap:
+        extra += ["-p", f"play.remap:=[{','.join(args.remap)}]"]
+    return node_main("bag_player")(ros_arguments(None, args.namespace) + extra)
+
+
 def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Namespace], int]]]:
     parser = argparse.ArgumentParser(
         prog="tube-modal",
@@ -458,6 +498,26 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
     commands.choices["retune"].add_argument("--timeout", type=float, default=600.0)
     handlers["sweep"] = _sweep
     handlers["retune"] = _retune
+
+    record = commands.add_parser("record", help="record the suite's topics (bag_recorder)")
+    record.add_argument("bag", help="bag folder to create (or parent of per-sweep bags)")
+    record.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
+    record.add_argument("--per-sweep", action="store_true", help="one bag per sweep")
+    record.add_argument("--topics", nargs="+", help="topics (default: the sweep topics)")
+    record.add_argument("--namespace", default="tube")
+    record.add_argument("--domain-id", type=int)
+    handlers["record"] = _record
+
+    play = commands.add_parser("play", help="publish a bag back (bag_player)")
+    play.add_argument("bag", help="bag folder")
+    play.add_argument("--mode", choices=["timed", "respond"], default="timed")
+    play.add_argument("--rate", type=float, default=1.0, help="pace factor (0: fastest)")
+    play.add_argument("--start", type=float, default=0.0, help="start, s into the bag")
+    play.add_argument("--end", type=float, default=0.0, help="end, s into the bag (0: all)")
+    play.add_argument("--remap", nargs="+", help="rules from:=to")
+    play.add_argument("--namespace", default="tube")
+    play.add_argument("--domain-id", type=int)
+    handlers["play"] = _play
 
     analyze = commands.add_parser("analyze", help="identify and tune from a recorded bag")
     analyze.add_argument("bag", help="rosbag2 folder (mcap or sqlite3)")

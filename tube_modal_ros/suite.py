@@ -34,7 +34,11 @@ NODES = {
     "frf_identifier": ("tube_modal_ros.nodes.frf_identifier", "FrfIdentifierNode"),
     "gain_optimizer": ("tube_modal_ros.nodes.gain_optimizer", "GainOptimizerNode"),
 }
-RUNNABLE = {**NODES, "bag_recorder": ("tube_modal_ros.nodes.bag_recorder", "BagRecorderNode")}
+RUNNABLE = {
+    **NODES,
+    "bag_recorder": ("tube_modal_ros.nodes.bag_recorder", "BagRecorderNode"),
+    "bag_player": ("tube_modal_ros.nodes.bag_player", "BagPlayerNode"),
+}
 
 
 def node_main(name: str) -> Callable[[list[str] | None], int]:

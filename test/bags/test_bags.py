@@ -175,3 +175,67 @@ def test_recorder_killed_with_sigterm_keeps_every_reliable_message(tmp_path: Pat
     assert child.returncode == 0, err
     topics = bag_topics(bag)
     assert topics["/tube/measured_displacement"][1] == sent
+
+
+def test_replay_through_frf_identifier_reproduces_the_live_response(tmp_path: Path) -> None:
+    from tube_modal_ros.nodes.bag_player import BagPlayerNode
+
+    bag, live = _record_sweep(tmp_path, "mcap")
+    args = [
+        "--ros-args",
+        "-p",
+        f"play.bag:={bag}",
+        "-p",
+        "play.mode:=respond",
+        "-p",
+        "sweep.periods:=60",
+        "-p",
+        "sweep.transient_periods:=5",
+    ]
+    with TestGraph(threads=4, args=args) as graph:
+        graph.add(FrfIdentifierNode(context=graph.context, namespace="replay"))
+        player = graph.add(BagPlayerNode(context=graph.context, namespace="replay"))
+        client = graph.node("client", "replay")
+        replayed: list = []
+        client.create_subscription(
+            msg.FrequencyResponse, "frequency_response", replayed.append, api.LATCHED
+        )
+        run = client.create_client(srv.RunSweep, "run_sweep")
+        assert graph.spin_until(run.service_is_ready, 10)
+        reply = graph.spin_until_future_complete(
+            run.call_async(srv.RunSweep.Request(per_section=True)), 30
+        )
+        assert reply.success
+        assert graph.spin_until(lambda: bool(replayed), 60)
+        assert player.health.counts["answered_blocks"] > 0
+    again = frequency_response_from_msg(replayed[-1])
+    both = np.isfinite(live.h)
+    assert np.abs(again.h[both] - live.h[both]).max() <= 1e-9 * np.abs(live.h[both]).max()
+
+
+def test_timed_playback_with_remapping_and_time_range(tmp_path: Path) -> None:
+    from tube_modal_ros.nodes.bag_player import BagPlayerNode
+
+    bag, _ = _record_sweep(tmp_path, "sqlite3")
+    recorded = bag_topics(bag)["/tube/measured_displacement"][1]
+    args = [
+        "--ros-args",
+        "-p",
+        f"play.bag:={bag}",
+        "-p",
+        "play.rate:=0.0",
+        "-p",
+        "play.remap:=[/tube/measured_displacement:=/copy/measured]",
+    ]
+    with TestGraph(args=args) as graph:
+        player = graph.add(BagPlayerNode(context=graph.context, namespace="tube"))
+        listener = graph.node("listener")
+        got: list = []
+        listener.create_subscription(
+            msg.SignalBlock,
+            "/copy/measured",
+            got.append,
+            api.QoSProfile(history=api.HistoryPolicy.KEEP_ALL),
+        )
+        assert graph.spin_until(lambda: player.done and len(got) == recorded, 30)
+    assert [b.first_sample for b in got] == sorted(b.first_sample for b in got)

@@ -55,9 +55,15 @@ class BagRecorderNode(api.Node):  # type: ignore[misc]
         for name in names:
             topic = self.resolve_name(name)
             # Keep everything a reliable writer delivers, however long a write takes.
-            qos = api.LATCHED if name in _LATCHED else api.QoSProfile(
-                history=api.HistoryPolicy.KEEP_ALL, depth=1000,
-                reliability=api.ReliabilityPolicy.RELIABLE)
+            qos = (
+                api.LATCHED
+                if name in _LATCHED
+                else api.QoSProfile(
+                    history=api.HistoryPolicy.KEEP_ALL,
+                    depth=1000,
+                    reliability=api.ReliabilityPolicy.RELIABLE,
+                )
+            )
             self.create_subscription(
                 _TYPES[DEFAULT_TOPICS[name]],
                 name,

@@ -44,6 +44,8 @@ __all__ = [
     "BagRecorder",
     "RecordedSweep",
     "bag_topics",
+    "deserialize",
+    "read_messages",
     "sweep_from_bag",
 ]
 
@@ -190,6 +192,45 @@ def _open(path: Path) -> AnyReader:
         message = f"bag {path} cannot be read: {type(exc).__name__}: {exc}"
         raise BagError(message) from exc
     return reader
+
+
+def deserialize(raw: bytes, message_type: Any) -> Any:
+    """A message of either runtime from its CDR bytes."""
+    if hasattr(message_type, "deserialize"):
+        return message_type.deserialize(bytes(raw))
+    from rclpy.serialization import deserialize_message  # pragma: no cover - ROS 2 only
+
+    return deserialize_message(bytes(raw), message_type)  # pragma: no cover
+
+
+def read_messages(path: str | Path) -> list[tuple[str, str, int, Any]]:
+    """Every message of a bag as (topic, type name, timestamp ns, message), in time order.
+
+    Raises
+    ------
+    BagError
+        The bag cannot be read or holds a type this package does not know.
+    """
+    from .interfaces import msg
+
+    reader = _open(Path(path))
+    out = []
+    try:
+        for connection, stamp, raw in reader.messages():
+            name = connection.msgtype
+            short = name.rsplit("/", 1)[-1]
+            if not name.startswith(f"{PACKAGE}/msg/") or not hasattr(msg, short):
+                message = f"bag {path}: topic {connection.topic} has unknown type {name}"
+                raise BagError(message)
+            out.append((connection.topic, name, int(stamp), deserialize(raw, getattr(msg, short))))
+    except BagError:
+        raise
+    except Exception as exc:
+        message = f"bag {path} cannot be read: {type(exc).__name__}: {exc}"
+        raise BagError(message) from exc
+    finally:
+        reader.close()
+    return out
 
 
 def bag_topics(path: str | Path) -> dict[str, tuple[str, int]]:
