@@ -30,11 +30,10 @@ def test_two_clients_fifty_concurrent_calls_each_get_their_own_replies(graph_mt)
     ]
     # A third client in another participant (its own context) also receives every reply.
     other = TestGraph(domain_id=graph_mt.domain_id)
+    stop = threading.Event()
+    spinner = threading.Thread(target=other.spin_until, args=(stop.is_set, 30.0), daemon=True)
     try:
         clients.append(other.node("client_2", "tube").create_client(srv.SetGains, "set_gains"))
-        spinner = threading.Thread(
-            target=other.spin_until, args=(lambda: False, 30.0), daemon=True
-        )
         spinner.start()
         for client in clients:
             assert client.wait_for_service(10.0)
@@ -48,8 +47,9 @@ def test_two_clients_fifty_concurrent_calls_each_get_their_own_replies(graph_mt)
             assert future.result().message == f"{i}:{k}"
             assert list(future.result().gains) == [2.0 * i, 2.0 * k]
     finally:
-        other.context.shutdown()
-        other.executor.shutdown()
+        stop.set()
+        spinner.join()
+        other.close()
 
 
 def test_call_to_absent_service_times_out_with_a_clear_error(graph) -> None:

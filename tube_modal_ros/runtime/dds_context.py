@@ -115,6 +115,7 @@ class Context:
         self._guard: GuardCondition | None = None
         self._domain: Domain | None = None
         self._nodes: weakref.WeakSet[Any] = weakref.WeakSet()
+        self._executors: weakref.WeakSet[Any] = weakref.WeakSet()
         self._topics: dict[str, Any] = {}
         self.domain_id = 0
         self.ros_arguments = RosArguments()
@@ -185,6 +186,10 @@ class Context:
             self._topics[name] = topic
             return topic
 
+    def register_executor(self, executor: Any) -> None:
+        """Track ``executor`` so that shutdown waits for its running spin and callbacks."""
+        self._executors.add(executor)
+
     def register_node(self, node: Any) -> None:
         """Track ``node`` so that shutdown destroys it."""
         self._nodes.add(node)
@@ -208,6 +213,10 @@ class Context:
                 return
             self._ok = False
             self.wake()
+        # Endpoints are deleted only once no executor is inside a wait or a callback.
+        for executor in list(self._executors):
+            executor.quiesce(2.0)
+        with self._lock:
             for node in list(self._nodes):
                 node.destroy_node()
             self._topics.clear()

@@ -51,6 +51,8 @@ class Executor:
         self._waitables: list[Any] = []
         self._timers: list[tuple[Timer, Node]] = []
         self._is_shutdown = False
+        self.spin_lock = threading.Lock()
+        self._context.register_executor(self)
 
     @property
     def context(self) -> Context:
@@ -131,6 +133,15 @@ class Executor:
 
     def spin_once(self, timeout_sec: float | None = None) -> None:
         """Wait for work (at most ``timeout_sec`` s, ``None`` = until some arrives) and do it."""
+        with self.spin_lock:
+            self._spin_once(timeout_sec)
+
+    def quiesce(self, timeout_sec: float) -> None:
+        """Wait until no spin and no callback of this executor is running."""
+        if self.spin_lock.acquire(timeout=timeout_sec):
+            self.spin_lock.release()
+
+    def _spin_once(self, timeout_sec: float | None) -> None:
         if not self._context.ok() or self._is_shutdown:
             return
         self._sync()
@@ -245,6 +256,16 @@ class MultiThreadedExecutor(Executor):
                 node, what, call = queue.popleft()
             self._run(node, what, call)
             self._context.wake()
+
+    def quiesce(self, timeout_sec: float) -> None:
+        """Wait until no spin and no callback of this executor is running."""
+        super().quiesce(timeout_sec)
+        deadline = time.monotonic() + timeout_sec
+        while time.monotonic() < deadline:
+            with self._group_lock:
+                if not self._busy:
+                    return
+            threading.Event().wait(0.005)
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         """Stop spinning and wait for running callbacks."""
