@@ -428,7 +428,9 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
 
     model = commands.add_parser("model", help="modes and static gains of the scanner model")
     model.add_argument("--params-file", help="ROS 2 parameter file (default: config/pt130.yaml)")
-    model.add_argument("--method", choices=["fe", "ritz", "rod", "radial"], default="fe")
+    model.add_argument(
+        "--method", choices=["fe", "ritz", "rod", "radial", "axisymmetric"], default="fe"
+    )
     model.add_argument("--modes", type=int, default=10, help="number of modes (default 10)")
     model.add_argument(
         "--elements", type=int, default=80, help="finite elements (fe, rod, radial)"

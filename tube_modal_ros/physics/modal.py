@@ -262,14 +262,20 @@ def modal_model(
     Parameters
     ----------
     method
-        ``fe``, ``ritz``, ``rod`` or ``radial``.
+        ``fe``, ``ritz``, ``rod``, ``radial`` (1D shell model) or ``axisymmetric`` (2D solid
+        with the flexible disk and base).
     n_modes
         Modes kept; the static residual keeps the static gain exact.
     channels
         Tie sections into the scanner's amplifier channels (``channel_of_section``).
     """
-    modes = solve_modes(discretize(scanner, method, elements=elements, terms=terms), n_modes)
-    model = ModalModel.from_shell(scanner, modes)
+    if method == "axisymmetric":
+        from .axisymmetric import solve_axisymmetric
+
+        model = solve_axisymmetric(scanner, n_modes=n_modes).modal_model(scanner)
+    else:
+        modes = solve_modes(discretize(scanner, method, elements=elements, terms=terms), n_modes)
+        model = ModalModel.from_shell(scanner, modes)
     if channels and scanner.n_channels != scanner.n_sections:
         return model.grouped(scanner.groups, scanner.channel_names)
     return model
