@@ -257,7 +257,7 @@ def _solve(scanner: Scanner, n_modes: int, size: float) -> AxisymmetricModel:
 
     @BilinearForm
     def axial_mass(u, v, w):  # type: ignore[no-untyped-def]
-        return 2 * math.pi * w.x[0] * u.value[1] * v.value[1]
+        return 2 * math.pi * w.x[0] * u[1] * v[1]
 
     tube_basis = Basis(mesh, element, elements=regions["tube"])
     tube_axial = asm(axial_mass, tube_basis) * scanner.material.density_kg_m3
@@ -330,7 +330,7 @@ def _solve(scanner: Scanner, n_modes: int, size: float) -> AxisymmetricModel:
 
 def _strain(u, radius):  # type: ignore[no-untyped-def]
     """(eps_rr, eps_tt, eps_zz, gamma_rz) of an axisymmetric displacement field."""
-    return [u.grad[0][0], u.value[0] / radius, u.grad[1][1], u.grad[0][1] + u.grad[1][0]]
+    return [u.grad[0][0], u[0] / radius, u.grad[1][1], u.grad[0][1] + u.grad[1][0]]
 
 
 def _assemble(mesh, element, regions, materials):  # type: ignore[no-untyped-def]
@@ -360,7 +360,7 @@ def _assemble(mesh, element, regions, materials):  # type: ignore[no-untyped-def
 
         @BilinearForm
         def m_form(u, v, w, rho=rho):  # type: ignore[no-untyped-def]
-            return 2 * math.pi * w.x[0] * rho * (u.value[0] * v.value[0] + u.value[1] * v.value[1])
+            return 2 * math.pi * w.x[0] * rho * (u[0] * v[0] + u[1] * v[1])
 
         stiffness = stiffness + asm(k_form, basis)
         region_mass = asm(m_form, basis)
