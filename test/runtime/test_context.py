@@ -48,5 +48,5 @@ def test_invalid_names_are_refused(graph) -> None:
         api.Node("9lives", context=graph.context)
     node = graph.node("named")
     with pytest.raises(InterfaceError, match="invalid topic or service name"):
-        node.resolve_name("bad-topic")
-    assert node.resolve_name("~/status") == "/named/status"
+        node.resolve_topic_name("bad-topic")
+    assert node.resolve_topic_name("~/status") == "/named/status"

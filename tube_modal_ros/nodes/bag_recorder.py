@@ -45,15 +45,15 @@ class BagRecorderNode(api.Node):  # type: ignore[misc]
             message = f"bag.topics: unknown topics {unknown}; known: {sorted(DEFAULT_TOPICS)}"
             raise TubeModalError(message)
         self.health = Health(self, "bag_recorder")
-        self.topics = {self.resolve_name(name): DEFAULT_TOPICS[name] for name in names}
-        self.latched = frozenset(self.resolve_name(n) for n in names if n in _LATCHED)
+        self.topics = {self.resolve_topic_name(name): DEFAULT_TOPICS[name] for name in names}
+        self.latched = frozenset(self.resolve_topic_name(n) for n in names if n in _LATCHED)
         self.recorder: BagRecorder | None = None
         self.sweep = 0
         if not self.per_sweep:
             self.recorder = self._open(self.path)
         group = api.MutuallyExclusiveCallbackGroup()
         for name in names:
-            topic = self.resolve_name(name)
+            topic = self.resolve_topic_name(name)
             # Keep everything a reliable writer delivers, however long a write takes.
             qos = (
                 api.LATCHED

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from ..errors import InterfaceError
 from ..identification.frf import FrequencyResponse
 from ..physics.modal import ModalModel
-from .interfaces import builtin_interfaces, diagnostic_msgs, msg
+from .interfaces import RUNTIME, builtin_interfaces, diagnostic_msgs, msg
 
 __all__ = [
     "block_samples",

@@ -9,6 +9,7 @@ replies that carry its own handle.
 The implemented API: ``create_publisher``, ``create_subscription``, ``create_service``,
 ``create_client`` (``call_async``, ``call``, ``wait_for_service``), ``create_timer``,
 ``declare_parameter``, ``get_parameter``, ``set_parameters``, ``has_parameter``,
+``resolve_topic_name``, ``resolve_service_name``,
 ``add_on_set_parameters_callback``, ``get_logger``, ``get_clock``, ``get_name``,
 ``get_namespace``, ``get_fully_qualified_name``, ``count_subscribers``,
 ``count_publishers``, ``destroy_node``.
@@ -547,9 +548,19 @@ class Node:
         return self._namespace.rstrip("/") + "/" + self._name
 
     def resolve_name(self, name: str) -> str:
-        """Fully qualified name of a topic or service as seen by this node."""
+        """Fully qualified name of a topic or service as seen by this node (remaps applied)."""
         resolved = expand_topic_name(name, self._name, self._namespace)
         return self.context.ros_arguments.remaps.get(resolved, resolved)
+
+    def resolve_topic_name(self, topic: str, *, only_expand: bool = False) -> str:
+        """As ``rclpy.node.Node.resolve_topic_name``."""
+        if only_expand:
+            return expand_topic_name(topic, self._name, self._namespace)
+        return self.resolve_name(topic)
+
+    def resolve_service_name(self, service: str, *, only_expand: bool = False) -> str:
+        """As ``rclpy.node.Node.resolve_service_name``."""
+        return self.resolve_topic_name(service, only_expand=only_expand)
 
     def get_logger(self) -> logging.Logger:
         """Logger named after the node (``warn`` is ``warning``)."""
