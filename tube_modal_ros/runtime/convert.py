@@ -152,8 +152,10 @@ def diagnostics(
     name: str, hardware_id: str, level: int, message: str, values: dict[str, Any]
 ) -> Any:
     """A ``DiagnosticArray`` with one status (level 0 OK, 1 WARN, 2 ERROR)."""
+    # ``byte`` fields are bytes under rosidl and integers in the DDS classes.
+    level_value: Any = bytes([level]) if RUNTIME == "rclpy" else level
     status = diagnostic_msgs.DiagnosticStatus(
-        level=level,
+        level=level_value,
         name=name,
         message=message,
         hardware_id=hardware_id,
