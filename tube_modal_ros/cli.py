@@ -190,7 +190,9 @@ def _sweep(args: argparse.Namespace) -> int:
     if not args.json:
         client.on_progress = _progress
     try:
-        sweep, response = client.sweep(per_section=not args.command, duration_s=args.duration)
+        sweep, response = client.sweep(
+            per_section=not args.drive_command, duration_s=args.duration
+        )
     finally:
         client.close()
     fit = modal_fit(response, 2)
@@ -489,7 +491,10 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
         sub.add_argument("--duration", type=float, default=0.0, help="sweep length in s")
         sub.add_argument("--json", action="store_true", help="machine-readable output")
     commands.choices["sweep"].add_argument(
-        "--command", action="store_true", help="drive the common command, not each section"
+        "--command",
+        dest="drive_command",
+        action="store_true",
+        help="drive the common command, not each section",
     )
     commands.choices["retune"].add_argument(
         "--modes", type=int, nargs="+", default=[2], help="modes to suppress (default: 2)"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 from tube_modal_ros.config import default_config
 from tube_modal_ros.runtime.interfaces import srv
 from tube_modal_ros.suite import Suite, SuiteClient
@@ -25,3 +27,44 @@ def test_sweep_and_retune_across_processes() -> None:
         assert all(child.poll() is None for child in suite.children)  # nobody died
     assert reply.success, reply.message
     assert reply.peak_before_db[1] - reply.peak_after_db[1] >= 20
+
+
+def test_sweep_and_retune_commands_against_running_nodes(tmp_path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    domain = 170 + os.getpid() % 30
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
+    with Suite(default_config("pt130"), domain_id=domain, processes=True):
+        sweep = subprocess.run(
+            [sys.executable, "-m", "tube_modal_ros.cli", "sweep", "--json"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=180,
+            check=False,
+        )
+        assert sweep.returncode == 0, sweep.stderr
+        report = json.loads(sweep.stdout)
+        assert report["natural_frequency_hz"][0] == pytest.approx(19.43e3, rel=1e-3)
+        command = subprocess.run(
+            [sys.executable, "-m", "tube_modal_ros.cli", "sweep", "--command", "--json"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=180,
+            check=False,
+        )
+        assert command.returncode == 0, command.stderr
+        assert json.loads(command.stdout)["inputs"] == ["command"]
+        retune = subprocess.run(
+            [sys.executable, "-m", "tube_modal_ros.cli", "retune", "--json"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=False,
+        )
+        assert retune.returncode == 0, retune.stderr
+        assert json.loads(retune.stdout)["peak_change_db"][1] < -20
