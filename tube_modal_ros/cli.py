@@ -380,44 +380,38 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-def _record(args: argparse.Namespace) -> int:
+def _node_with(name: str, args: argparse.Namespace, parameters: dict[str, str]) -> int:
+    """Run node ``name`` in the namespace and domain of ``args`` with ``-p`` overrides."""
     from .suite import node_main, ros_arguments
 
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
-    extra = [
-        "-p",
-        f"bag.path:={args.bag}",
-        "-p",
-        f"bag.storage:={args.storage}",
-        "-p",
-        f"bag.per_sweep:={'true' if args.per_sweep else 'false'}",
-    ]
+    extra = [item for key, value in parameters.items() for item in ("-p", f"{key}:={value}")]
+    return node_main(name)(ros_arguments(None, args.namespace) + extra)
+
+
+def _record(args: argparse.Namespace) -> int:
+    parameters = {
+        "bag.path": str(args.bag),
+        "bag.storage": args.storage,
+        "bag.per_sweep": "true" if args.per_sweep else "false",
+    }
     if args.topics:
-        extra += ["-p", f"bag.topics:=[{','.join(args.topics)}]"]
-    return node_main("bag_recorder")(ros_arguments(None, args.namespace) + extra)
+        parameters["bag.topics"] = f"[{','.join(args.topics)}]"
+    return _node_with("bag_recorder", args, parameters)
 
 
 def _play(args: argparse.Namespace) -> int:
-    from .suite import node_main, ros_arguments
-
-    if args.domain_id is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
-    extra = [
-        "-p",
-        f"play.bag:={args.bag}",
-        "-p",
-        f"play.mode:={args.mode}",
-        "-p",
-        f"play.rate:={float(args.rate)}",
-        "-p",
-        f"play.start_s:={float(args.start)}",
-        "-p",
-        f"play.end_s:={float(args.end)}",
-    ]
+    parameters = {
+        "play.bag": str(args.bag),
+        "play.mode": args.mode,
+        "play.rate": str(float(args.rate)),
+        "play.start_s": str(float(args.start)),
+        "play.end_s": str(float(args.end)),
+    }
     if args.remap:
-        extra += ["-p", f"play.remap:=[{','.join(args.remap)}]"]
-    return node_main("bag_player")(ros_arguments(None, args.namespace) + extra)
+        parameters["play.remap"] = f"[{','.join(args.remap)}]"
+    return _node_with("bag_player", args, parameters)
 
 
 def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Namespace], int]]]:

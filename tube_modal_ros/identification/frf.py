@@ -227,6 +227,34 @@ def _spectra(
     )
 
 
+def _welch(
+    inputs: ArrayLike,
+    outputs: ArrayLike,
+    sample_rate_hz: float,
+    nperseg: int,
+    noverlap: int | None,
+    window: str,
+    band_hz: tuple[float, float] | None,
+) -> tuple[Array, Array, Array, Complex, Complex, Array]:
+    """Checked signals and their spectra inside the band: x, y, f, S_uu, S_yu, S_yy."""
+    x, y = _as_rows(inputs, "inputs"), _as_rows(outputs, "outputs")
+    if x.shape[1] != y.shape[1]:
+        message = f"inputs have {x.shape[1]} samples, outputs {y.shape[1]}"
+        raise IdentificationError(message)
+    if not 8 <= nperseg <= x.shape[1]:
+        message = f"nperseg must be in [8, {x.shape[1]}], got {nperseg}"
+        raise IdentificationError(message)
+    f, suu, syu, syy = _spectra(x, y, sample_rate_hz, window, nperseg, noverlap)
+    keep = np.ones(len(f), dtype=bool)
+    if band_hz is not None:
+        keep &= (f >= band_hz[0]) & (f <= band_hz[1])
+    keep &= np.abs(np.linalg.det(suu)) > 0
+    if not keep.any():
+        message = "the inputs carry no power in the requested band"
+        raise IdentificationError(message)
+    return x, y, f[keep], suu[keep], syu[keep], syy[keep]
+
+
 def welch_h1(
     inputs: ArrayLike,
     outputs: ArrayLike,
@@ -241,30 +269,16 @@ def welch_h1(
     unit: str = "m/V",
 ) -> FrequencyResponse:
     """H1 = S_yu S_uu^-1 with Welch averaging, and the multiple coherence."""
-    x, y = _as_rows(inputs, "inputs"), _as_rows(outputs, "outputs")
-    if x.shape[1] != y.shape[1]:
-        message = f"inputs have {x.shape[1]} samples, outputs {y.shape[1]}"
-        raise IdentificationError(message)
-    if not 8 <= nperseg <= x.shape[1]:
-        message = f"nperseg must be in [8, {x.shape[1]}], got {nperseg}"
-        raise IdentificationError(message)
-    f, suu, syu, syy = _spectra(x, y, sample_rate_hz, window, nperseg, noverlap)
-    keep = (
-        np.ones(len(f), dtype=bool) if band_hz is None else ((f >= band_hz[0]) & (f <= band_hz[1]))
+    x, y, f, suu, syu, syy = _welch(
+        inputs, outputs, sample_rate_hz, nperseg, noverlap, window, band_hz
     )
-    keep &= np.abs(np.linalg.det(suu)) > 0
-    if not keep.any():
-        message = "the inputs carry no power in the requested band"
-        raise IdentificationError(message)
-    suu, syu, syy, f = suu[keep], syu[keep], syy[keep], f[keep]
     h = np.linalg.solve(suu.transpose(0, 2, 1), syu.transpose(0, 2, 1)).transpose(0, 2, 1)
     explained = np.real(np.einsum("foi,fio->fo", h, np.conj(syu).transpose(0, 2, 1)))
     multiple = np.clip(explained / syy, 0.0, 1.0)  # (F, outputs)
-    h_out = h.transpose(1, 2, 0)
     coherence = np.repeat(multiple.T[:, None, :], x.shape[0], axis=1)
     return FrequencyResponse(
         frequency_hz=f,
-        h=h_out,
+        h=h.transpose(1, 2, 0),
         coherence=coherence,
         inputs=_names(input_names, x.shape[0], "input"),
         outputs=_names(output_names, y.shape[0], "output"),
@@ -283,20 +297,20 @@ def welch_h2(
     band_hz: tuple[float, float] | None = None,
     unit: str = "m/V",
 ) -> FrequencyResponse:
-    """H2 = S_yy / S_uy for one input (robust to output-side noise at resonances: no)."""
-    x, y = _as_rows(inputs, "inputs"), _as_rows(outputs, "outputs")
-    if x.shape[0] != 1:
-        message = f"H2 is defined for one input, got {x.shape[0]}"
+    """H2 = S_yy / S_uy for one input (unbiased by input-side noise, biased by output noise)."""
+    if _as_rows(inputs, "inputs").shape[0] != 1:
+        message = f"H2 is defined for one input, got {_as_rows(inputs, 'inputs').shape[0]}"
         raise IdentificationError(message)
-    f, suu, syu, syy = _spectra(x, y, sample_rate_hz, window, nperseg, noverlap)
-    keep = (
-        np.ones(len(f), dtype=bool) if band_hz is None else ((f >= band_hz[0]) & (f <= band_hz[1]))
+    _, y, f, suu, syu, syy = _welch(
+        inputs, outputs, sample_rate_hz, nperseg, noverlap, window, band_hz
     )
-    keep &= np.abs(syu[:, :, 0]).min(axis=1) > 0
-    h = (syy[keep] / np.conj(syu[keep, :, 0])).T[:, None, :]
-    coherence = (np.abs(syu[keep, :, 0]) ** 2 / (suu[keep, 0, 0].real[:, None] * syy[keep])).T
+    cross = syu[:, :, 0]
+    usable = np.abs(cross).min(axis=1) > 0
+    f, suu, cross, syy = f[usable], suu[usable], cross[usable], syy[usable]
+    h = np.asarray((syy / np.conj(cross)).T[:, None, :], dtype=complex)
+    coherence = (np.abs(cross) ** 2 / (suu[:, 0, 0].real[:, None] * syy)).T
     return FrequencyResponse(
-        frequency_hz=f[keep],
+        frequency_hz=f,
         h=h,
         coherence=np.clip(coherence, 0, 1)[:, None, :],
         inputs=("input_1",),
