@@ -278,7 +278,7 @@ def welch_h1(
     coherence = np.repeat(multiple.T[:, None, :], x.shape[0], axis=1)
     return FrequencyResponse(
         frequency_hz=f,
-        h=h.transpose(1, 2, 0),
+        h=np.asarray(h.transpose(1, 2, 0), dtype=complex),
         coherence=coherence,
         inputs=_names(input_names, x.shape[0], "input"),
         outputs=_names(output_names, y.shape[0], "output"),
