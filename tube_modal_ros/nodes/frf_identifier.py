@@ -131,8 +131,8 @@ class FrfIdentifierNode(api.Node):  # type: ignore[misc]
         channels = len(self.channel_names) if request.per_section else 1
         periods = self.periods
         if request.duration_s:
-            cycle = self.sample_rate_hz / self.resolution / self.sample_rate_hz
-            periods = max(1, round(request.duration_s / cycle) - self.transient)
+            cycle_s = 1.0 / self.resolution  # one excitation cycle
+            periods = max(1, round(request.duration_s / cycle_s) - self.transient)
         if kind == "multisine":
             excitation = multisine(
                 channels,
