@@ -8,6 +8,12 @@ middleware (Cyclone DDS or rclpy); ``nodes`` wraps the core as ROS 2 nodes; ``cl
 
 from __future__ import annotations
 
+from pkgutil import extend_path
+
+# Under ROS 2 the rosidl-generated ``msg`` and ``srv`` modules may live in another copy of
+# this package (an install prefix on PYTHONPATH); a source checkout then finds them there.
+__path__ = extend_path(__path__, __name__)
+
 __all__ = ["__version__"]
 
 __version__ = "0.1.0"

@@ -18,16 +18,16 @@ from ..errors import TubeModalError
 from ..runtime import api
 from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg, srv
-from .common import Health, declare, main_for, safe_service, scanner_parameters
+from .common import SuiteNode, declare, main_for, scanner_parameters
 
 __all__ = ["AmplifierNode", "main"]
 
 
-class AmplifierNode(api.Node):  # type: ignore[misc]
+class AmplifierNode(SuiteNode):
     """The amplifier as a ROS 2 node."""
 
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
-        super().__init__("amplifier", namespace=namespace, context=context)
+        super().__init__("amplifier", "amplifier", namespace=namespace, context=context)
         scanner = scanner_parameters(self)
         channels = scanner.n_channels
         self.sample_rate_hz = declare(
@@ -102,7 +102,6 @@ class AmplifierNode(api.Node):  # type: ignore[misc]
         )
         gains = declare(self, "gains", [1.0] * channels, "initial section gains in V/V")
         self.device = Amplifier(config, gains=gains)
-        self.health = Health(self, "amplifier")
         self.group = api.MutuallyExclusiveCallbackGroup()
         self.voltages = self.create_publisher(msg.SignalBlock, "section_voltages", api.SIGNAL)
         self.gains_publisher = self.create_publisher(
@@ -119,7 +118,7 @@ class AmplifierNode(api.Node):  # type: ignore[misc]
             callback_group=self.group,
         )
         self.create_service(
-            srv.SetGains, "set_gains", safe_service(self.on_set_gains), callback_group=self.group
+            srv.SetGains, "set_gains", self.on_set_gains, callback_group=self.group
         )
         self.create_timer(1.0, self.publish_health)
         self._publish_gains("default", 0.0)

@@ -27,7 +27,7 @@ from ..runtime import api
 from ..runtime.bags import read_messages, sweep_from_bag
 from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg
-from .common import Health, declare, main_for
+from .common import SuiteNode, declare, main_for
 
 __all__ = ["BagPlayerNode", "main"]
 
@@ -39,11 +39,11 @@ _TYPES = {
 }
 
 
-class BagPlayerNode(api.Node):  # type: ignore[misc]
+class BagPlayerNode(SuiteNode):
     """Replays a bag, on a clock or in answer to sweep blocks."""
 
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
-        super().__init__("bag_player", namespace=namespace, context=context)
+        super().__init__("bag_player", "bag_player", namespace=namespace, context=context)
         self.bag = Path(declare(self, "play.bag", "", "bag folder to play", read_only=True))
         self.mode = declare(self, "play.mode", "timed", "timed or respond", read_only=True)
         self.rate = declare(
@@ -65,7 +65,6 @@ class BagPlayerNode(api.Node):  # type: ignore[misc]
             high=3600.0,
         )
         self.remap = dict(rule.split(":=", 1) for rule in rules if ":=" in rule)
-        self.health = Health(self, "bag_player")
         self.done = False
         if self.mode == "respond":
             sweep = sweep_from_bag(self.bag)

@@ -15,7 +15,7 @@ from ..errors import TubeModalError
 from ..runtime import api
 from ..runtime.bags import DEFAULT_TOPICS, BagRecorder
 from ..runtime.interfaces import msg
-from .common import Health, declare, main_for
+from .common import SuiteNode, declare, main_for
 
 __all__ = ["BagRecorderNode", "main"]
 
@@ -28,11 +28,11 @@ _TYPES = {
 _LATCHED = {"frequency_response", "section_gains"}
 
 
-class BagRecorderNode(api.Node):  # type: ignore[misc]
+class BagRecorderNode(SuiteNode):
     """Recorder of the suite's topics."""
 
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
-        super().__init__("bag_recorder", namespace=namespace, context=context)
+        super().__init__("bag_recorder", "bag_recorder", namespace=namespace, context=context)
         default = f"bags/session_{time.strftime('%Y%m%d_%H%M%S')}"
         self.path = Path(declare(self, "bag.path", default, "bag folder", read_only=True))
         self.storage = declare(self, "bag.storage", "mcap", "mcap or sqlite3", read_only=True)
@@ -44,7 +44,6 @@ class BagRecorderNode(api.Node):  # type: ignore[misc]
         if unknown:
             message = f"bag.topics: unknown topics {unknown}; known: {sorted(DEFAULT_TOPICS)}"
             raise TubeModalError(message)
-        self.health = Health(self, "bag_recorder")
         self.topics = {self.resolve_topic_name(name): DEFAULT_TOPICS[name] for name in names}
         self.latched = frozenset(self.resolve_topic_name(n) for n in names if n in _LATCHED)
         self.recorder: BagRecorder | None = None

@@ -1,15 +1,25 @@
-"""What every node shares: parameter declaration, the scanner parameters, health, main()."""
+"""What every node shares: the base class, parameter declaration, health, main().
+
+:class:`SuiteNode` is the base of every node under both runtimes. It wraps each
+subscription, timer and service callback so that an exception never leaves the callback:
+it is logged with the node's logger, counted in ``/diagnostics`` (``callback_errors``,
+``last_error``) and, for a service, answered with ``success: false``. Logging uses the
+node's logger with one message string, as rclpy's ``RcutilsLogger`` takes it.
+"""
 
 from __future__ import annotations
 
+import functools
 import logging
 import signal
+import sys
 import threading
+import traceback
 import warnings
 from collections.abc import Callable
 from typing import Any
 
-from ..errors import ParameterError, ServiceTimeoutError
+from ..errors import ServiceTimeoutError, TubeModalError
 from ..physics.scanner import SCANNER_PARAMETER_DEFAULTS, Scanner, ThinShellWarning
 from ..runtime import api
 from ..runtime.convert import diagnostics
@@ -17,9 +27,9 @@ from ..runtime.interfaces import diagnostic_msgs
 
 __all__ = [
     "Health",
+    "SuiteNode",
     "declare",
     "main_for",
-    "safe_service",
     "scanner_parameters",
     "wait_for",
 ]
@@ -37,6 +47,7 @@ def declare(
 ) -> Any:
     """Declare a parameter with a descriptor (and a range for numbers); return its value."""
     descriptor = api.ParameterDescriptor(description=description, read_only=read_only)
+    api.widen_override(node, name, default)
     if low is not None and high is not None:
         if isinstance(default, int) and not isinstance(default, bool):
             descriptor.integer_range = [
@@ -46,7 +57,10 @@ def declare(
             descriptor.floating_point_range = [
                 api.FloatingPointRange(from_value=float(low), to_value=float(high))
             ]
-    return node.declare_parameter(name, default, descriptor).value
+    value = node.declare_parameter(name, default, descriptor).value
+    if value is None and isinstance(default, list):
+        return []  # rcl gives an empty YAML list as a parameter without a value
+    return value
 
 
 def scanner_parameters(node: Any) -> Scanner:
@@ -61,14 +75,16 @@ def scanner_parameters(node: Any) -> Scanner:
                 default or typed,
                 api.ParameterDescriptor(description=name, dynamic_typing=True),
             ).value
-            values[name] = [] if value == typed and not default else value
+            if value is None:
+                value = []  # rcl gives an empty YAML list as a parameter without a value
+            values[name] = [] if list(value) == typed and not default else list(value)
         else:
             values[name] = declare(node, name, default, name)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ThinShellWarning)
         scanner = Scanner.from_parameters(values)
     for warning in caught:
-        node.get_logger().warning("%s", warning.message)
+        node.get_logger().warning(str(warning.message))
     return scanner
 
 
@@ -93,13 +109,23 @@ class Health:
         """Count and log a refused input; the node goes on."""
         self.count("rejected_blocks")
         self.last_error = f"{what}: {error}"
-        self.node.get_logger().warning("rejected %s: %s", what, error)
+        self.node.get_logger().warning(f"rejected {what}: {error}")
+
+    def fault(self, what: str, error: BaseException) -> None:
+        """Count and log an unexpected error in a callback; the node goes on."""
+        self.count("callback_errors")
+        self.last_error = f"{what}: {type(error).__name__}: {error}"
+        logger = self.node.get_logger()
+        logger.error(f"{what} failed: {type(error).__name__}: {error}")
+        logger.debug(traceback.format_exc())
 
     def publish(self) -> None:
         """Publish the current status."""
         with self._lock:
             values = {**self.counts, **self.values, "last_error": self.last_error}
-        level = 1 if self.counts.get("rejected_blocks") else 0
+        level = (
+            1 if self.counts.get("rejected_blocks") or self.counts.get("callback_errors") else 0
+        )
         text = self.last_error or "ok"
         self.publisher.publish(
             diagnostics(
@@ -112,21 +138,91 @@ class Health:
         )
 
 
-def safe_service(callback: Callable[[Any, Any], Any]) -> Callable[[Any, Any], Any]:
-    """Wrap a service callback so that an unexpected error still answers (success false)."""
+class SuiteNode(api.Node):  # type: ignore[misc]
+    """Base of the suite's nodes: callbacks that never raise, and a :class:`Health`.
 
-    def wrapped(request: Any, response: Any) -> Any:
-        try:
-            return callback(request, response)
-        except Exception as exc:
-            owner = getattr(callback, "__self__", None)
-            logger = owner.get_logger() if owner is not None else logging.getLogger(__name__)
-            logger.exception("service callback failed")
-            response.success = False
-            response.message = f"internal error: {type(exc).__name__}: {exc}"
-            return response
+    Parameters
+    ----------
+    name
+        Node name.
+    component
+        What the node is, for ``/diagnostics``.
+    context, namespace
+        As for ``Node``.
+    """
 
-    return wrapped
+    def __init__(
+        self, name: str, component: str, *, context: Any = None, namespace: str | None = None
+    ) -> None:
+        super().__init__(name, namespace=namespace, context=context)
+        self.health = Health(self, component)
+
+    def _fault(self, what: str, error: BaseException) -> None:
+        health = getattr(self, "health", None)
+        if health is not None:
+            health.fault(what, error)
+        else:
+            self.get_logger().error(f"{what} failed: {type(error).__name__}: {error}")
+
+    def create_subscription(
+        self,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[Any], None],
+        qos_profile: Any,
+        **kwargs: Any,
+    ) -> Any:
+        """As ``Node.create_subscription``; an exception in ``callback`` is contained."""
+        what = f"subscription on {topic}"
+
+        @functools.wraps(callback)
+        def guarded(message: Any) -> None:
+            try:
+                callback(message)
+            except Exception as exc:
+                self._fault(what, exc)
+
+        return super().create_subscription(msg_type, topic, guarded, qos_profile, **kwargs)
+
+    def create_timer(
+        self, timer_period_sec: float, callback: Callable[[], None], *args: Any, **kwargs: Any
+    ) -> Any:
+        """As ``Node.create_timer``; an exception in ``callback`` is contained."""
+
+        @functools.wraps(callback)
+        def guarded() -> None:
+            try:
+                callback()
+            except Exception as exc:
+                self._fault("timer", exc)
+
+        return super().create_timer(timer_period_sec, guarded, *args, **kwargs)
+
+    def create_service(
+        self, srv_type: Any, srv_name: str, callback: Callable[[Any, Any], Any], **kwargs: Any
+    ) -> Any:
+        """As ``Node.create_service``; an exception in ``callback`` still answers, with
+        ``success: false`` and the error in ``message`` where the response has them."""
+        what = f"service {srv_name}"
+
+        @functools.wraps(callback)
+        def guarded(request: Any, response: Any) -> Any:
+            try:
+                result = callback(request, response)
+            except Exception as exc:
+                self._fault(what, exc)
+                if hasattr(response, "success"):
+                    response.success = False
+                if hasattr(response, "message"):
+                    response.message = f"internal error: {type(exc).__name__}: {exc}"
+                return response
+            if not isinstance(result, type(response)):
+                error = TypeError(f"callback returned {type(result).__name__}")
+                self._fault(what, error)
+                return response
+            return result
+
+        return super().create_service(srv_type, srv_name, guarded, **kwargs)
 
 
 def wait_for(future: Any, timeout_sec: float, what: str) -> Any:
@@ -142,9 +238,10 @@ def wait_for(future: Any, timeout_sec: float, what: str) -> Any:
 
 def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads: int = 4) -> int:
     """Run one node until SIGINT or SIGTERM (rclpy-style main with try/finally)."""
-    logging.basicConfig(
-        level=logging.INFO, format="[%(levelname)s] [%(asctime)s] [%(name)s]: %(message)s"
-    )
+    if api.RUNTIME == "dds":
+        logging.basicConfig(
+            level=logging.INFO, format="[%(levelname)s] [%(asctime)s] [%(name)s]: %(message)s"
+        )
     api.init(args=args)
     node = None
     executor = api.MultiThreadedExecutor(threads)
@@ -157,12 +254,16 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
     try:
         try:
             node = factory()
-        except ParameterError as exc:
-            logging.getLogger("tube_modal").error("%s", exc)
+        except (TubeModalError, *api.PARAMETER_ERRORS) as exc:
+            print(f"[ERROR] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
             return 2
         executor.add_node(node)
+        logger = node.get_logger()
         while not stop.is_set() and api.ok():
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception as exc:  # the executor itself failed: report, keep serving
+                logger.error(f"executor: {type(exc).__name__}: {exc}")
         return 0
     finally:
         for number, handler in previous.items():

@@ -20,16 +20,16 @@ from ..identification.session import SweepSession
 from ..runtime import api
 from ..runtime.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime.interfaces import msg, srv
-from .common import Health, declare, main_for, safe_service, scanner_parameters
+from .common import SuiteNode, declare, main_for, scanner_parameters
 
 __all__ = ["FrfIdentifierNode", "main"]
 
 
-class FrfIdentifierNode(api.Node):  # type: ignore[misc]
+class FrfIdentifierNode(SuiteNode):
     """The identification sweeps as a ROS 2 node."""
 
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
-        super().__init__("frf_identifier", namespace=namespace, context=context)
+        super().__init__("frf_identifier", "frf_identifier", namespace=namespace, context=context)
         scanner = scanner_parameters(self)
         self.channel_names = scanner.channel_names
         self.sample_rate_hz = declare(self, "sample_rate_hz", 1e6, "Hz", low=1e3, high=1e8)
@@ -64,7 +64,6 @@ class FrfIdentifierNode(api.Node):  # type: ignore[misc]
             high=60.0,
         )
         self.last_restart = 0.0
-        self.health = Health(self, "frf_identifier")
         self.group = api.MutuallyExclusiveCallbackGroup()
         self.lock = threading.RLock()
         self.session: SweepSession | None = None
@@ -88,7 +87,7 @@ class FrfIdentifierNode(api.Node):  # type: ignore[misc]
             callback_group=self.group,
         )
         self.create_service(
-            srv.RunSweep, "run_sweep", safe_service(self.on_run_sweep), callback_group=self.group
+            srv.RunSweep, "run_sweep", self.on_run_sweep, callback_group=self.group
         )
         self.create_timer(0.05, self.check_timeout, callback_group=self.group)
         self.create_timer(1.0, self.health.publish)

@@ -22,16 +22,16 @@ from ..runtime.convert import frequency_response_from_msg
 from ..runtime.interfaces import msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains
 from ..tuning.retune import gains_from_measurement, measured_peaks
-from .common import Health, declare, main_for, safe_service, scanner_parameters, wait_for
+from .common import SuiteNode, declare, main_for, scanner_parameters, wait_for
 
 __all__ = ["GainOptimizerNode", "main"]
 
 
-class GainOptimizerNode(api.Node):  # type: ignore[misc]
+class GainOptimizerNode(SuiteNode):
     """Gain optimisation and retuning as a ROS 2 node."""
 
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
-        super().__init__("gain_optimizer", namespace=namespace, context=context)
+        super().__init__("gain_optimizer", "gain_optimizer", namespace=namespace, context=context)
         self.scanner = scanner_parameters(self)
         self.sweep_timeout = declare(
             self,
@@ -49,7 +49,6 @@ class GainOptimizerNode(api.Node):  # type: ignore[misc]
             low=0.1,
             high=3600.0,
         )
-        self.health = Health(self, "gain_optimizer")
         self.calls = api.ReentrantCallbackGroup()
         self.events = api.ReentrantCallbackGroup()
         self.lock = threading.Condition()
@@ -72,12 +71,10 @@ class GainOptimizerNode(api.Node):  # type: ignore[misc]
         self.create_service(
             srv.OptimizeGains,
             "optimize_gains",
-            safe_service(self.on_optimize),
+            self.on_optimize,
             callback_group=self.calls,
         )
-        self.create_service(
-            srv.Retune, "retune", safe_service(self.on_retune), callback_group=self.calls
-        )
+        self.create_service(srv.Retune, "retune", self.on_retune, callback_group=self.calls)
         self.create_timer(1.0, self.health.publish)
 
     # events -----------------------------------------------------------------------------

@@ -15,16 +15,16 @@ from ..physics.modal import modal_model
 from ..runtime import api
 from ..runtime.convert import block_samples, modal_summary, signal_block
 from ..runtime.interfaces import msg
-from .common import Health, declare, main_for, scanner_parameters
+from .common import SuiteNode, declare, main_for, scanner_parameters
 
 __all__ = ["PlantSimNode", "main"]
 
 
-class PlantSimNode(api.Node):  # type: ignore[misc]
+class PlantSimNode(SuiteNode):
     """The simulated tube as a ROS 2 node."""
 
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
-        super().__init__("plant_sim", namespace=namespace, context=context)
+        super().__init__("plant_sim", "plant", namespace=namespace, context=context)
         scanner = scanner_parameters(self)
         self.sample_rate_hz = declare(
             self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
@@ -33,7 +33,6 @@ class PlantSimNode(api.Node):  # type: ignore[misc]
         modes = declare(self, "model.modes", 30, "modes kept", low=1, high=200, read_only=True)
         self.model = modal_model(scanner, method, modes, channels=True)
         self.plant = Plant(self.model, self.sample_rate_hz)
-        self.health = Health(self, "plant")
         self.health.values = {"model": f"{method}, {modes} modes", "scanner": scanner.name}
         self.displacement = self.create_publisher(msg.SignalBlock, "displacement", api.SIGNAL)
         self.modes = self.create_publisher(msg.ModalSummary, "modes", api.LATCHED)

@@ -13,16 +13,16 @@ from ..errors import TubeModalError
 from ..runtime import api
 from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg
-from .common import Health, declare, main_for
+from .common import SuiteNode, declare, main_for
 
 __all__ = ["SensorNode", "main"]
 
 
-class SensorNode(api.Node):  # type: ignore[misc]
+class SensorNode(SuiteNode):
     """The capacitive sensor as a ROS 2 node."""
 
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
-        super().__init__("sensor", namespace=namespace, context=context)
+        super().__init__("sensor", "sensor", namespace=namespace, context=context)
         self.sample_rate_hz = declare(
             self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
         )
@@ -42,7 +42,6 @@ class SensorNode(api.Node):  # type: ignore[misc]
             seed=declare(self, "sensor.seed", 0, "noise seed", low=0, high=2**31 - 1),
         )
         self.device = Sensor(config)
-        self.health = Health(self, "sensor")
         self.measured = self.create_publisher(msg.SignalBlock, "measured_displacement", api.SIGNAL)
         self.create_subscription(msg.SignalBlock, "displacement", self.on_displacement, api.SIGNAL)
         self.create_timer(1.0, self.publish_health)

@@ -1,7 +1,10 @@
 """Runtime-independent names for node code: ``from tube_modal_ros.runtime import api``.
 
 Everything here comes from :mod:`.rclpy_api` under ROS 2 and from :mod:`.dds_api` otherwise
-(:func:`.selection.runtime_name`). Beyond rclpy's names it adds the suite's QoS profiles:
+(:func:`.selection.runtime_name`). Beyond rclpy's names both give ``PARAMETER_ERRORS`` (the
+exceptions a refused parameter declaration raises) and ``widen_override(node, name,
+default)`` (an integer from a parameter file or ``-p`` for a double parameter is taken as a
+double, under rclpy too). This module adds the suite's QoS profiles:
 ``LATCHED`` (reliable, transient local, depth 1) for state that late joiners need, and
 ``SIGNAL`` (reliable, volatile, depth 50) for sample streams under flow control.
 """
@@ -15,7 +18,7 @@ from .selection import runtime_name
 
 RUNTIME = runtime_name()
 
-if RUNTIME == "rclpy":  # pragma: no cover - needs a ROS 2 installation
+if RUNTIME == "rclpy":
     try:
         from .rclpy_api import *  # noqa: F403
         from .rclpy_api import DurabilityPolicy, QoSProfile, ReliabilityPolicy

@@ -7,6 +7,7 @@ expected sample rate) before anything reaches a device.
 
 from __future__ import annotations
 
+import array
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -22,6 +23,7 @@ from .interfaces import RUNTIME, builtin_interfaces, diagnostic_msgs, msg
 __all__ = [
     "block_samples",
     "diagnostics",
+    "float64_array",
     "frequency_response_from_msg",
     "frequency_response_to_msg",
     "modal_summary",
@@ -30,6 +32,20 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
+
+
+def float64_array(values: Any) -> Any:
+    """A ``float64[]`` field value in the form the runtime takes fastest (same bytes).
+
+    rosidl's setters accept an ``array.array('d')`` without a check per element (a list or an
+    ndarray is checked value by value); the DDS runtime writes an ndarray in one copy.
+    """
+    data = np.ascontiguousarray(values, dtype=np.float64).ravel()
+    if RUNTIME == "rclpy":
+        out = array.array("d")
+        out.frombytes(data.tobytes())
+        return out
+    return data
 
 
 def stamp(first_sample: int, sample_rate_hz: float) -> Any:
@@ -64,7 +80,7 @@ def signal_block(
         channels=int(data.shape[1]),
         channel_names=list(names),
         unit=unit,
-        data=data.ravel().tolist(),
+        data=float64_array(data),
     )
 
 
@@ -103,12 +119,12 @@ def frequency_response_to_msg(
     return msg.FrequencyResponse(
         header=header,
         sweep_id=int(sweep_id),
-        frequency=response.frequency_hz.tolist(),
+        frequency=float64_array(response.frequency_hz),
         inputs=list(response.inputs),
         output=response.outputs[0],
-        real=h.real.ravel().tolist(),
-        imag=h.imag.ravel().tolist(),
-        coherence=response.coherence[0].ravel().tolist(),
+        real=float64_array(h.real),
+        imag=float64_array(h.imag),
+        coherence=float64_array(response.coherence[0]),
         unit=response.unit,
     )
 

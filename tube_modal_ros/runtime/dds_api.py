@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..errors import ParameterError
 from .dds_context import Context, default_context, init, ok, shutdown
 from .dds_executor import (
     Executor,
@@ -40,7 +41,15 @@ from .parameters import (
     SetParametersResult,
 )
 
+PARAMETER_ERRORS: tuple[type[Exception], ...] = (ParameterError,)
+
+
+def widen_override(node: Node, name: str, default: object) -> None:
+    """Nothing to do: the DDS runtime widens integers for double parameters itself."""
+
+
 __all__ = [
+    "PARAMETER_ERRORS",
     "CallbackGroup",
     "Client",
     "Context",
@@ -74,4 +83,5 @@ __all__ = [
     "spin",
     "spin_once",
     "spin_until_future_complete",
+    "widen_override",
 ]

@@ -1,10 +1,15 @@
 """Process-wide entry of the Cyclone DDS runtime: contexts, domains and name rules.
 
 A :class:`Context` owns one DDS domain participant (as a ROS 2 context does since Humble),
-the parsed ``--ros-args`` and a guard condition that wakes executors. Unless the user sets
-``CYCLONEDDS_URI``, the domain is created from a generated configuration that keeps all
-traffic on the loopback interface without multicast, with the local host as the only peer.
-``ROS_DOMAIN_ID`` selects the domain (Cyclone itself does not read it).
+the parsed ``--ros-args``, a guard condition that wakes executors and the participant's
+``ros_discovery_info`` writer (:mod:`.dds_graph`). ``ROS_DOMAIN_ID`` selects the domain
+(Cyclone itself does not read it).
+
+Discovery is configured as rmw_cyclonedds_cpp configures it (:func:`discovery_config`):
+``ROS_LOCALHOST_ONLY=1`` (Humble and later), ``ROS_AUTOMATIC_DISCOVERY_RANGE`` and
+``ROS_STATIC_PEERS`` (Iron and later) give the same Cyclone configuration fragments, followed
+by ``CYCLONEDDS_URI``. Where none of these is set, all traffic stays on the loopback interface
+without multicast, with the local host as the only peer.
 """
 
 from __future__ import annotations
@@ -18,14 +23,18 @@ from typing import Any
 
 from cyclonedds.core import GuardCondition
 from cyclonedds.domain import Domain, DomainParticipant
+from cyclonedds.qos import Policy, Qos
 
 from ..errors import ConfigError, InterfaceError
+from .dds_graph import ENCLAVE_USER_DATA, GraphInfo
+from .distro import ros_distro
 from .parameters import RosArguments, parse_ros_arguments
 
 __all__ = [
     "LOOPBACK_CONFIG",
     "Context",
     "default_context",
+    "discovery_config",
     "expand_topic_name",
     "init",
     "ok",
@@ -58,14 +67,74 @@ _domains_lock = threading.Lock()
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
+_RANGES = ("OFF", "LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
+
+
+def discovery_config(environ: dict[str, str] | None = None, distro: str | None = None) -> str:
+    """Cyclone DDS configuration of a domain, from the environment as rmw_cyclonedds_cpp.
+
+    Returns the configuration text (XML fragments and ``CYCLONEDDS_URI``, comma separated);
+    ``""`` means Cyclone's own defaults. Humble's ``ROS_LOCALHOST_ONLY=1`` gives the
+    loopback configuration: rmw_cyclonedds_cpp names only the interface 127.0.0.1, and the
+    Cyclone DDS 0.10 under it finds ``lo`` unable to multicast and falls back to unicast to
+    localhost with participant indices; the Cyclone DDS 11 of this runtime would multicast
+    on ``lo``, so it is told the same explicitly.
+    """
+    env = dict(os.environ if environ is None else environ)
+    distro = distro or ros_distro()
+    uri = env.get("CYCLONEDDS_URI", "")
+    localhost_only = env.get("ROS_LOCALHOST_ONLY", "").strip()
+    range_text = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip()
+    peers_text = env.get("ROS_STATIC_PEERS", "").strip()
+    loopback = LOOPBACK_CONFIG.format(
+        max_participants=int(env.get("TUBE_MODAL_MAX_PARTICIPANTS", "32"))
+    )
+    if distro == "humble":
+        if localhost_only == "1":
+            return loopback + ("," + uri if uri else "")
+        return uri if (localhost_only or uri) else loopback
+    if localhost_only == "1":
+        return _range_config("LOCALHOST", "") + uri
+    if range_text or peers_text or localhost_only or uri:
+        return _range_config(range_text or "SUBNET", peers_text) + uri
+    return loopback
+
+
+def _range_config(range_text: str, peers_text: str) -> str:
+    kind = range_text.upper()
+    if kind not in _RANGES:
+        kind = "LOCALHOST"  # rcl warns and assumes localhost only
+    peers = [p.strip() for p in peers_text.split(";") if p.strip()]
+    localhost = kind == "LOCALHOST"
+    static = kind in ("LOCALHOST", "SUBNET")
+    no_multicast = kind in ("LOCALHOST", "OFF")
+    if not (localhost or static or no_multicast):
+        return ""
+    config = "<CycloneDDS><Domain>"
+    if no_multicast:
+        config += "<General><AllowMulticast>false</AllowMulticast></General>"
+    if no_multicast and not localhost and not static:
+        config += (
+            "<Discovery><ParticipantIndex>none</ParticipantIndex>"
+            f"<Tag>ros_discovery_off_{os.getpid()}</Tag>"
+        )
+    else:
+        config += (
+            "<Discovery><ParticipantIndex>auto</ParticipantIndex>"
+            "<MaxAutoParticipantIndex>32</MaxAutoParticipantIndex>"
+        )
+    listed = (["localhost"] if localhost else []) + (peers if static else [])
+    if listed:
+        config += "<Peers>" + "".join(f'<Peer address="{p}"/>' for p in listed) + "</Peers>"
+    return config + "</Discovery></Domain></CycloneDDS>,"
+
+
 def _domain(domain_id: int) -> Domain | None:
-    if os.environ.get("CYCLONEDDS_URI"):
+    config = discovery_config()
+    if not config:
         return None
     with _domains_lock:
         if domain_id not in _domains:
-            config = LOOPBACK_CONFIG.format(
-                max_participants=int(os.environ.get("TUBE_MODAL_MAX_PARTICIPANTS", "32"))
-            )
             _domains[domain_id] = Domain(domain_id, config)
         return _domains[domain_id]
 
@@ -117,6 +186,8 @@ class Context:
         self._nodes: weakref.WeakSet[Any] = weakref.WeakSet()
         self._executors: weakref.WeakSet[Any] = weakref.WeakSet()
         self._topics: dict[str, Any] = {}
+        self._graph: GraphInfo | None = None
+        self._csid = 0
         self.domain_id = 0
         self.ros_arguments = RosArguments()
         self.remaining_arguments: list[str] = []
@@ -157,9 +228,28 @@ class Context:
                 raise InterfaceError(message)
             if self._participant is None:
                 self._domain = _domain(self.domain_id)
-                self._participant = DomainParticipant(self.domain_id)
+                self._participant = DomainParticipant(
+                    self.domain_id, qos=Qos(Policy.Userdata(data=ENCLAVE_USER_DATA))
+                )
                 self._guard = GuardCondition(self._participant)
+                self._graph = GraphInfo(self._participant, self.topic)
             return self._participant
+
+    def next_client_service_id(self) -> bytes:
+        """A new 16-byte client/service id: GUID prefix of the participant and a counter."""
+        with self._lock:
+            self._csid += 1
+            prefix = self.participant.guid.bytes[:12]
+            return prefix + self._csid.to_bytes(4, "big")
+
+    def publish_graph(self) -> None:
+        """Write ``ros_discovery_info`` with every live node of this context."""
+        with self._lock:
+            graph = self._graph
+            if graph is None or not self._ok:
+                return
+            nodes = [node.graph_entry() for node in list(self._nodes)]
+            graph.publish([entry for entry in nodes if entry is not None])
 
     @property
     def guard(self) -> GuardCondition:
@@ -219,6 +309,9 @@ class Context:
         with self._lock:
             for node in list(self._nodes):
                 node.destroy_node()
+            graph, self._graph = self._graph, None
+            if graph is not None:
+                graph.destroy()
             self._topics.clear()
             participant, self._participant = self._participant, None
             guard, self._guard = self._guard, None

@@ -16,6 +16,7 @@ import functools
 import os
 import threading
 import time
+import traceback
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -115,13 +116,9 @@ class Executor:
         try:
             call()
         except Exception as exc:
-            node.get_logger().error(
-                "%s raised %s: %s",
-                what,
-                type(exc).__name__,
-                exc,
-                exc_info=node.get_logger().isEnabledFor(10),
-            )
+            logger = node.get_logger()
+            logger.error(f"{what} raised {type(exc).__name__}: {exc}")
+            logger.debug(traceback.format_exc())
 
     def _dispatch(
         self, group: CallbackGroup, node: Node, what: str, call: Callable[[], None]
@@ -161,9 +158,7 @@ class Executor:
             try:
                 samples = waitable.take()
             except Exception as exc:
-                waitable.node.get_logger().error(
-                    "cannot take from %s: %s", waitable.description, exc
-                )
+                waitable.node.get_logger().error(f"cannot take from {waitable.description}: {exc}")
                 continue
             for sample in samples:
                 self._dispatch(

@@ -4,7 +4,16 @@ Names on the wire follow ROS 2: topic ``/ns/name`` is DDS topic ``rt/ns/name``; 
 ``/ns/name`` is ``rq/ns/nameRequest`` and ``rr/ns/nameReply``. A service request carries the
 client's request-writer instance handle and a sequence number ahead of the body (16 bytes,
 as rmw_cyclonedds_cpp); the server copies them into the reply and each client keeps the
-replies that carry its own handle.
+replies that carry its own handle. Client and service endpoints carry rmw_cyclonedds_cpp's
+``clientid``/``serviceid`` user data (:mod:`.dds_graph`), so a server answers as soon as the
+reply reader of the requesting client is matched, whichever implementation wrote it.
+
+A node is a ROS node for the ROS 2 tools: it is listed in its context's
+``ros_discovery_info`` with all its readers and writers, offers the ``rcl_interfaces``
+parameter services (:mod:`.dds_parameter_service`) and logs to ``/rosout``
+(:mod:`.dds_logging`). Topic and service names are remapped as rcl does: each ``from:=to``
+rule (optionally ``node:from:=to``) has both sides expanded in the node's namespace, and the
+first rule whose ``from`` equals the expanded name wins.
 
 The implemented API: ``create_publisher``, ``create_subscription``, ``create_service``,
 ``create_client`` (``call_async``, ``call``, ``wait_for_service``), ``create_timer``,
@@ -12,13 +21,13 @@ The implemented API: ``create_publisher``, ``create_subscription``, ``create_ser
 ``resolve_topic_name``, ``resolve_service_name``,
 ``add_on_set_parameters_callback``, ``get_logger``, ``get_clock``, ``get_name``,
 ``get_namespace``, ``get_fully_qualified_name``, ``count_subscribers``,
-``count_publishers``, ``destroy_node``.
+``count_publishers``, ``describe_parameter``, ``set_parameters_atomically``,
+``destroy_node``.
 """
 
 from __future__ import annotations
 
 import itertools
-import logging
 import threading
 import time
 from collections.abc import Callable
@@ -27,7 +36,6 @@ from typing import Any
 from cyclonedds.core import DDSException, InstanceState, ReadCondition, SampleState, ViewState
 from cyclonedds.internal import InvalidSample
 from cyclonedds.pub import DataWriter
-from cyclonedds.qos import Policy
 from cyclonedds.sub import DataReader
 
 from ..errors import InterfaceError, ParameterError, ServiceTimeoutError
@@ -38,7 +46,10 @@ from .dds_context import (
     normalize_namespace,
     validate_node_name,
 )
+from .dds_graph import csid_to_string, user_data_value
+from .dds_logging import RcutilsLogger
 from .dds_qos import (
+    DurabilityPolicy,
     HistoryPolicy,
     QoSProfile,
     as_profile,
@@ -69,6 +80,7 @@ __all__ = [
 _ANY_NEW = SampleState.NotRead | ViewState.Any | InstanceState.Any
 _TAKE_BATCH = 64
 _REPLY_READER_WAIT_S = 0.5
+_ROSOUT_QOS = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class CallbackGroup:
@@ -207,6 +219,10 @@ class Publisher:
             message = f"publishing on {self.topic_name} failed: {exc}"
             raise InterfaceError(message) from exc
 
+    def guids(self) -> tuple[list[Any], list[Any]]:
+        """GUIDs of the endpoint's (readers, writers), for ``ros_discovery_info``."""
+        return [], [self._writer.guid]
+
     def get_subscription_count(self) -> int:
         """Number of matched subscriptions (from DDS discovery)."""
         return len(self._writer.get_matched_subscriptions())
@@ -245,6 +261,10 @@ class Subscription(_Waitable):
 
     def handle(self, sample: Any) -> None:
         self.callback(sample)
+
+    def guids(self) -> tuple[list[Any], list[Any]]:
+        """GUIDs of the endpoint's (readers, writers), for ``ros_discovery_info``."""
+        return [self.reader.guid], []
 
     def get_publisher_count(self) -> int:
         """Number of matched publishers (from DDS discovery)."""
@@ -285,26 +305,37 @@ class Service(_Waitable):
         self.callback_group = callback_group
         self.description = f"service {name}"
         context = node.context
-        profile = to_cyclone(_service_qos(qos))
+        self.service_id = csid_to_string(context.next_client_service_id())
+        profile = to_cyclone(_service_qos(qos), user_data=f"serviceid={self.service_id};".encode())
         request_topic = context.topic("rq" + name + "Request", srv_type.request_wire)
         reply_topic = context.topic("rr" + name + "Reply", srv_type.response_wire)
         self.reader = DataReader(context.participant, request_topic, profile)
         self._writer = DataWriter(context.participant, reply_topic, profile)
         self.condition = ReadCondition(self.reader, _ANY_NEW)
 
-    def _client_present(self, guid: int) -> bool:
-        tag = f"clientid={guid:016x};".encode()
+    def guids(self) -> tuple[list[Any], list[Any]]:
+        """GUIDs of the endpoint's (readers, writers), for ``ros_discovery_info``."""
+        return [self.reader.guid], [self._writer.guid]
+
+    def _client_state(self, writer_handle: int) -> str:
+        """``yes``, ``maybe`` (reply reader not matched yet) or ``gone``, as rmw_cyclonedds."""
+        try:
+            writer = self.reader.get_matched_publication_data(writer_handle)
+        except DDSException:
+            writer = None
+        if writer is None:
+            return "gone"
+        client_id = user_data_value(writer.qos, "clientid")
+        if client_id is None:
+            return "yes"  # a client without an id: nothing to wait for
         for handle in self._writer.get_matched_subscriptions():
-            data = self._writer.get_matched_subscription_data(handle)
-            if data is None:
-                continue
             try:
-                user_data = data.qos[Policy.Userdata].data
-            except (KeyError, AttributeError):
+                reader = self._writer.get_matched_subscription_data(handle)
+            except DDSException:
                 continue
-            if tag in bytes(user_data or b""):
-                return True
-        return False
+            if reader is not None and user_data_value(reader.qos, "clientid") == client_id:
+                return "yes"
+        return "maybe"
 
     def handle(self, sample: Any) -> None:
         response = self.callback(sample.body, self.srv_type.Response())
@@ -315,9 +346,15 @@ class Service(_Waitable):
             )
             raise InterfaceError(message)
         # A reply written before the client's reply reader is discovered would be lost.
+        info = getattr(sample, "sample_info", None)
+        writer_handle = int(info.publication_handle) if info is not None else 0
         deadline = time.monotonic() + _REPLY_READER_WAIT_S
-        while not self._client_present(sample.guid) and time.monotonic() < deadline:
+        state = self._client_state(writer_handle)
+        while state == "maybe" and time.monotonic() < deadline:
             threading.Event().wait(0.001)
+            state = self._client_state(writer_handle)
+        if state == "gone":
+            return
         self._writer.write(
             self.srv_type.response_wire(guid=sample.guid, seq=sample.seq, body=response)
         )
@@ -346,23 +383,46 @@ class Client(_Waitable):
         self.callback_group = callback_group
         self.description = f"client of {name}"
         context = node.context
-        profile = to_cyclone(_service_qos(qos))
+        self.client_id = csid_to_string(context.next_client_service_id())
+        profile = to_cyclone(_service_qos(qos), user_data=f"clientid={self.client_id};".encode())
         request_topic = context.topic("rq" + name + "Request", srv_type.request_wire)
         reply_topic = context.topic("rr" + name + "Reply", srv_type.response_wire)
         self._writer = DataWriter(context.participant, request_topic, profile)
         self.guid = int(self._writer.get_instance_handle()) & 0xFFFFFFFFFFFFFFFF
-        tagged = to_cyclone(_service_qos(qos), user_data=f"clientid={self.guid:016x};".encode())
-        self.reader = DataReader(context.participant, reply_topic, tagged)
+        self.reader = DataReader(context.participant, reply_topic, profile)
         self.condition = ReadCondition(self.reader, _ANY_NEW)
         self._sequence = itertools.count(1)
         self._pending: dict[int, Future] = {}
         self._lock = threading.Lock()
 
+    def guids(self) -> tuple[list[Any], list[Any]]:
+        """GUIDs of the endpoint's (readers, writers), for ``ros_discovery_info``."""
+        return [self.reader.guid], [self._writer.guid]
+
     def service_is_ready(self) -> bool:
-        """True when a server's request reader and reply writer are both matched."""
-        return bool(self._writer.get_matched_subscriptions()) and bool(
-            self.reader.get_matched_publications()
-        )
+        """True when one server's request reader and reply writer are both matched (paired
+        by their ``serviceid``, as rmw_cyclonedds; servers without one by presence)."""
+        readers = self._writer.get_matched_subscriptions()
+        writers = self.reader.get_matched_publications()
+        ids = set()
+        for handle in readers:
+            try:
+                data = self._writer.get_matched_subscription_data(handle)
+            except DDSException:
+                continue
+            value = user_data_value(data.qos, "serviceid") if data is not None else None
+            if value is not None:
+                ids.add(value)
+        if not ids:
+            return bool(readers) and bool(writers)
+        for handle in writers:
+            try:
+                data = self.reader.get_matched_publication_data(handle)
+            except DDSException:
+                continue
+            if data is not None and user_data_value(data.qos, "serviceid") in ids:
+                return True
+        return False
 
     def wait_for_service(self, timeout_sec: float | None = None) -> bool:
         """Wait until :meth:`service_is_ready`; False after ``timeout_sec`` seconds."""
@@ -499,6 +559,10 @@ class Node:
         Context to use; the default context if none.
     parameter_overrides
         Values that win over parameter files and ``-p`` arguments.
+    enable_rosout
+        Publish the node's log on ``/rosout``.
+    start_parameter_services
+        Offer the ``rcl_interfaces`` parameter services and publish ``/parameter_events``.
     """
 
     def __init__(
@@ -508,16 +572,16 @@ class Node:
         namespace: str | None = None,
         context: Context | None = None,
         parameter_overrides: list[Parameter] | None = None,
+        enable_rosout: bool = True,
+        start_parameter_services: bool = True,
     ) -> None:
         self.context = context if context is not None else default_context()
         arguments = self.context.ros_arguments
-        self._name = validate_node_name(arguments.node_name or node_name)
-        self._namespace = normalize_namespace(
-            arguments.namespace if arguments.namespace is not None else namespace
-        )
-        self._logger = logging.getLogger(
-            self.get_fully_qualified_name().lstrip("/").replace("/", ".")
-        )
+        name, chosen_namespace = arguments.node_identity(node_name, namespace)
+        self._name = validate_node_name(name)
+        self._namespace = normalize_namespace(chosen_namespace)
+        self._remaps = arguments.remap_rules(node_name)
+        self._logger = RcutilsLogger(self.get_fully_qualified_name().lstrip("/").replace("/", "."))
         self._parameters: dict[str, Any] = {}
         self._descriptors: dict[str, ParameterDescriptor] = {}
         self._overrides = arguments.parameters(self.get_fully_qualified_name())
@@ -532,7 +596,49 @@ class Node:
         self.timers: list[Timer] = []
         self._destroyed = False
         _ = self.context.participant
+        self.parameter_callback_group = MutuallyExclusiveCallbackGroup()
+        self._parameter_service: Any = None
+        self._rosout: Publisher | None = None
         self.context.register_node(self)
+        if enable_rosout:
+            from .interfaces import dds_interfaces
+
+            self._log_type = dds_interfaces.message("rcl_interfaces/msg/Log")
+            self._rosout = self.create_publisher(self._log_type, "/rosout", _ROSOUT_QOS)
+            self._logger.set_sink(self._to_rosout)
+        if start_parameter_services:
+            from .dds_parameter_service import ParameterService
+
+            self._parameter_service = ParameterService(self)
+        self.context.publish_graph()
+
+    def _to_rosout(self, level: int, name: str, text: str, function: str, line: int) -> None:
+        rosout = self._rosout
+        if rosout is None or self._destroyed:
+            return
+        rosout.publish(
+            self._log_type(
+                stamp=self.get_clock().now().to_msg(),
+                level=level,
+                name=name,
+                msg=text,
+                file="",
+                function=function,
+                line=line,
+            )
+        )
+
+    def graph_entry(self) -> tuple[str, str, list[Any], list[Any]] | None:
+        """``(namespace, name, reader guids, writer guids)`` for ``ros_discovery_info``."""
+        if self._destroyed:
+            return None
+        readers: list[Any] = []
+        writers: list[Any] = []
+        for endpoint in [*self.publishers, *self.subscriptions, *self.services, *self.clients]:
+            r, w = endpoint.guids()
+            readers.extend(r)
+            writers.extend(w)
+        return self._namespace, self._name, readers, writers
 
     # names ------------------------------------------------------------------------------
     def get_name(self) -> str:
@@ -550,7 +656,10 @@ class Node:
     def resolve_name(self, name: str) -> str:
         """Fully qualified name of a topic or service as seen by this node (remaps applied)."""
         resolved = expand_topic_name(name, self._name, self._namespace)
-        return self.context.ros_arguments.remaps.get(resolved, resolved)
+        for match, replacement in self._remaps:
+            if expand_topic_name(match, self._name, self._namespace) == resolved:
+                return expand_topic_name(replacement, self._name, self._namespace)
+        return resolved
 
     def resolve_topic_name(self, topic: str, *, only_expand: bool = False) -> str:
         """As ``rclpy.node.Node.resolve_topic_name``."""
@@ -562,8 +671,8 @@ class Node:
         """As ``rclpy.node.Node.resolve_service_name``."""
         return self.resolve_topic_name(service, only_expand=only_expand)
 
-    def get_logger(self) -> logging.Logger:
-        """Logger named after the node (``warn`` is ``warning``)."""
+    def get_logger(self) -> RcutilsLogger:
+        """Logger named after the node, called as rclpy's (one message string)."""
         return self._logger
 
     def get_clock(self) -> _Clock:
@@ -590,6 +699,7 @@ class Node:
         self._check_alive()
         publisher = Publisher(self, msg_type, self.resolve_name(topic), as_profile(qos_profile))
         self.publishers.append(publisher)
+        self.context.publish_graph()
         return publisher
 
     def create_subscription(
@@ -613,6 +723,7 @@ class Node:
         )
         self.subscriptions.append(subscription)
         self.context.changed()
+        self.context.publish_graph()
         return subscription
 
     def create_service(
@@ -636,6 +747,7 @@ class Node:
         )
         self.services.append(service)
         self.context.changed()
+        self.context.publish_graph()
         return service
 
     def create_client(
@@ -657,6 +769,7 @@ class Node:
         )
         self.clients.append(client)
         self.context.changed()
+        self.context.publish_graph()
         return client
 
     def create_timer(
@@ -725,7 +838,20 @@ class Node:
         stored = check_value(name, chosen, descriptor, value if value is not None else chosen)
         self._parameters[name] = stored
         self._descriptors[name] = descriptor
+        if self._parameter_service is not None:
+            self._parameter_service.publish_event([Parameter(name, stored)], [])
         return Parameter(name, stored)
+
+    def parameter_names(self) -> list[str]:
+        """Names of the declared parameters, in declaration order."""
+        return list(self._parameters)
+
+    def describe_parameter(self, name: str) -> ParameterDescriptor:
+        """The descriptor of the declared parameter ``name``."""
+        if name not in self._descriptors:
+            message = f"parameter {name!r} of {self.get_fully_qualified_name()} is not declared"
+            raise ParameterError(message)
+        return self._descriptors[name]
 
     def has_parameter(self, name: str) -> bool:
         """True if ``name`` is declared."""
@@ -750,28 +876,31 @@ class Node:
 
     def set_parameters(self, parameters: list[Parameter]) -> list[SetParametersResult]:
         """Set declared parameters one by one; a refused one keeps its old value."""
-        results = []
-        for parameter in parameters:
-            results.append(self._set_one(parameter))
-        return results
+        return [self.set_parameters_atomically([parameter]) for parameter in parameters]
 
-    def _set_one(self, parameter: Parameter) -> SetParametersResult:
-        name = parameter.name
-        if name not in self._parameters:
-            return SetParametersResult(False, f"parameter {name!r} is not declared")
-        descriptor = self._descriptors[name]
-        if descriptor.read_only:
-            return SetParametersResult(False, f"parameter {name!r} is read-only")
-        try:
-            value = check_value(name, parameter.value, descriptor, self._parameters[name])
-        except ParameterError as exc:
-            return SetParametersResult(False, str(exc))
-        checked = Parameter(name, value)
+    def set_parameters_atomically(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Set all of ``parameters`` or, if any is refused, none of them."""
+        checked = []
+        for parameter in parameters:
+            name = parameter.name
+            if name not in self._parameters:
+                return SetParametersResult(False, f"parameter {name!r} is not declared")
+            descriptor = self._descriptors[name]
+            if descriptor.read_only:
+                return SetParametersResult(False, f"parameter {name!r} is read-only")
+            try:
+                value = check_value(name, parameter.value, descriptor, self._parameters[name])
+            except ParameterError as exc:
+                return SetParametersResult(False, str(exc))
+            checked.append(Parameter(name, value))
         for callback in self._set_callbacks:
-            result = callback([checked])
+            result = callback(checked)
             if not result.successful:
                 return result
-        self._parameters[name] = value
+        for parameter in checked:
+            self._parameters[parameter.name] = parameter.value
+        if self._parameter_service is not None:
+            self._parameter_service.publish_event([], checked)
         return SetParametersResult(True, "")
 
     # life cycle -------------------------------------------------------------------------
@@ -787,10 +916,12 @@ class Node:
             try:
                 endpoint.destroy()
             except Exception as exc:  # a context shut down first already deleted them
-                self._logger.debug("destroying %s: %r", endpoint, exc)
+                self._logger.debug(f"destroying {endpoint}: {exc!r}")
         self.subscriptions.clear()
         self.services.clear()
         self.clients.clear()
         self.publishers.clear()
         self.timers.clear()
+        self._rosout = None
         self.context.changed()
+        self.context.publish_graph()

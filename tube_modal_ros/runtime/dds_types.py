@@ -158,16 +158,19 @@ class DdsInterfaces:
         return self._classes[typename]
 
     def service(self, name: str) -> ServiceType:
-        """Service type ``pkg/srv/Name``."""
-        try:
+        """Service type ``pkg/srv/Name`` (the package's or a standard one)."""
+        if name in self.services:
             return self.services[name]
-        except KeyError:
-            known = ", ".join(sorted(self.services))
-            message = f"unknown service type {name!r}; known: {known}"
-            raise InterfaceError(message) from None
+        if name in self.definitions.standard_services:
+            self.services[name] = self._service(name)
+            return self.services[name]
+        known = ", ".join(sorted({*self.services, *self.definitions.standard_services}))
+        message = f"unknown service type {name!r}; known: {known}"
+        raise InterfaceError(message)
 
     def _service(self, name: str) -> ServiceType:
-        request_name, response_name = self.definitions.services[name]
+        table = {**self.definitions.services, **self.definitions.standard_services}
+        request_name, response_name = table[name]
         request = self._build(request_name, request_name.replace("/", "::"))
         response = self._build(response_name, response_name.replace("/", "::"))
         self._classes[request_name] = request

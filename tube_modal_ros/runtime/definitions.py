@@ -42,12 +42,15 @@ class InterfaceDefinitions:
         response bodies (``..._Request``, ``..._Response``).
     texts
         Definition text of each package type (messages, request and response bodies).
+    standard_services
+        The ``rcl_interfaces`` parameter services every node offers, as ``services``.
     """
 
     typestore: Typestore
     messages: tuple[str, ...]
     services: dict[str, tuple[str, str]]
     texts: dict[str, str]
+    standard_services: dict[str, tuple[str, str]]
 
     def fields(self, typename: str) -> list[tuple[str, Any]]:
         """Field list of ``typename`` in rosbags' form ``[(name, (nodetype, detail))]``."""
@@ -64,13 +67,41 @@ class InterfaceDefinitions:
 
 def _parse(text: str, typename: str, path: Path) -> dict[str, Any]:
     try:
-        parsed = get_types_from_msg(text, typename)
+        # Relative names resolve against pkg/msg/, also inside a service body.
+        parsed = get_types_from_msg(text, typename.replace("/srv/", "/msg/"))
     except Exception as exc:  # rosbags raises its own parser errors
         message = f"cannot parse {path}: {exc}"
         raise InterfaceError(message) from exc
     # rosbags files every name under pkg/msg/; service bodies belong under pkg/srv/.
     (value,) = parsed.values()
     return {typename: value}
+
+
+STANDARD_SERVICES = Path(__file__).resolve().parent / "standard_srv"
+
+
+def _services(
+    root: Path, package: str, found: dict[str, Any], texts: dict[str, str]
+) -> dict[str, tuple[str, str]]:
+    services: dict[str, tuple[str, str]] = {}
+    for path in sorted(root.glob("*.srv")):
+        text = path.read_text(encoding="utf-8")
+        parts = [part for part in text.split("\n") if part.strip() == "---"]
+        if len(parts) != 1:
+            message = f"{path} must contain exactly one '---' line, found {len(parts)}"
+            raise InterfaceError(message)
+        lines = text.split("\n")
+        cut = next(i for i, line in enumerate(lines) if line.strip() == "---")
+        request_text = "\n".join(lines[:cut]) + "\n"
+        response_text = "\n".join(lines[cut + 1 :])
+        request = f"{package}/srv/{path.stem}_Request"
+        response = f"{package}/srv/{path.stem}_Response"
+        found.update(_parse(request_text, request, path))
+        found.update(_parse(response_text, response, path))
+        texts[request] = request_text
+        texts[response] = response_text
+        services[f"{package}/srv/{path.stem}"] = (request, response)
+    return services
 
 
 def load_definitions(directory: Path | None = None) -> InterfaceDefinitions:
@@ -91,32 +122,19 @@ def load_definitions(directory: Path | None = None) -> InterfaceDefinitions:
     found: dict[str, Any] = {}
     texts: dict[str, str] = {}
     messages: list[str] = []
-    services: dict[str, tuple[str, str]] = {}
     for path in sorted((root / "msg").glob("*.msg")):
         name = f"{PACKAGE}/msg/{path.stem}"
         text = path.read_text(encoding="utf-8")
         found.update(_parse(text, name, path))
         texts[name] = text
         messages.append(name)
-    for path in sorted((root / "srv").glob("*.srv")):
-        text = path.read_text(encoding="utf-8")
-        parts = [part for part in text.split("\n") if part.strip() == "---"]
-        if len(parts) != 1:
-            message = f"{path} must contain exactly one '---' line, found {len(parts)}"
-            raise InterfaceError(message)
-        lines = text.split("\n")
-        cut = next(i for i, line in enumerate(lines) if line.strip() == "---")
-        request_text = "\n".join(lines[:cut]) + "\n"
-        response_text = "\n".join(lines[cut + 1 :])
-        request = f"{PACKAGE}/srv/{path.stem}_Request"
-        response = f"{PACKAGE}/srv/{path.stem}_Response"
-        found.update(_parse(request_text, request, path))
-        found.update(_parse(response_text, response, path))
-        texts[request] = request_text
-        texts[response] = response_text
-        services[f"{PACKAGE}/srv/{path.stem}"] = (request, response)
+    services = _services(root / "srv", PACKAGE, found, texts)
+    standard: dict[str, tuple[str, str]] = {}
+    standard_texts: dict[str, str] = {}
+    for folder in sorted(p for p in STANDARD_SERVICES.iterdir() if p.is_dir()):
+        standard.update(_services(folder, folder.name, found, standard_texts))
     if not messages:
         message = f"no .msg files in {root / 'msg'}"
         raise InterfaceError(message)
     typestore.register(found)
-    return InterfaceDefinitions(typestore, tuple(messages), services, texts)
+    return InterfaceDefinitions(typestore, tuple(messages), services, texts, standard)

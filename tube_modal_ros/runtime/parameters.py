@@ -151,7 +151,24 @@ class RosArguments:
     overrides: dict[str, Any] = field(default_factory=dict)
     namespace: str | None = None
     node_name: str | None = None
-    remaps: dict[str, str] = field(default_factory=dict)
+    remaps: list[tuple[str | None, str, str]] = field(default_factory=list)
+    node_renames: list[tuple[str, str, str]] = field(default_factory=list)
+
+    def node_identity(self, name: str, namespace: str | None) -> tuple[str, str | None]:
+        """Name and namespace of node ``name`` after ``__node`` / ``__ns`` rules (rcl order:
+        node-specific rules first, then the global ones)."""
+        new_name, new_namespace = self.node_name, self.namespace
+        for target, key, value in self.node_renames:
+            if target == name:
+                if key == "__node":
+                    new_name = value
+                else:
+                    new_namespace = value
+        return (new_name or name), (new_namespace if new_namespace is not None else namespace)
+
+    def remap_rules(self, node_name: str) -> list[tuple[str, str]]:
+        """``(from, to)`` topic and service rules that apply to ``node_name``, in order."""
+        return [(a, b) for target, a, b in self.remaps if target is None or target == node_name]
 
     def parameters(self, fully_qualified_name: str) -> dict[str, Any]:
         """Parameter values for a node: files in order, then ``-p`` overrides."""
@@ -202,12 +219,19 @@ def parse_ros_arguments(args: list[str] | None) -> tuple[RosArguments, list[str]
             name, text = value.split(":=", 1)
             if item in ("-p", "--param"):
                 parsed.overrides[name] = load_yaml(text) if text else ""
-            elif name == "__ns":
-                parsed.namespace = text
-            elif name in ("__node", "__name"):
-                parsed.node_name = text
+                continue
+            # rcl: an optional ``node:`` prefix limits a rule to one node.
+            target, _, name = name.rpartition(":")
+            key = "__node" if name == "__name" else name
+            if key in ("__ns", "__node"):
+                if target:
+                    parsed.node_renames.append((target, key, text))
+                elif key == "__ns":
+                    parsed.namespace = text
+                else:
+                    parsed.node_name = text
             else:
-                parsed.remaps[name] = text
+                parsed.remaps.append((target or None, name, text))
         else:
             message = f"unsupported --ros-args option {item!r}"
             raise ConfigError(message)

@@ -1,11 +1,13 @@
 """The same names as :mod:`tube_modal_ros.runtime.dds_api`, taken from rclpy.
 
-This module only re-exports rclpy; it runs on a machine with ROS 2 (Humble or newer) and the
-package built with colcon, so that the rosidl-generated ``tube_modal_ros.msg`` and
-``tube_modal_ros.srv`` exist. It cannot be exercised where rclpy is not installed.
+It runs on a machine with ROS 2 (Humble or newer) and the package's interfaces built (colcon
+or CMake), so that the rosidl-generated ``tube_modal_ros.msg`` and ``tube_modal_ros.srv``
+exist; the ROS 2 tests run it against a real Humble.
 """
 
 from __future__ import annotations
+
+import array
 
 from rcl_interfaces.msg import (  # type: ignore[import-not-found]
     FloatingPointRange,
@@ -21,6 +23,7 @@ from rclpy.callback_groups import (  # type: ignore[import-not-found]
 )
 from rclpy.client import Client  # type: ignore[import-not-found]
 from rclpy.context import Context  # type: ignore[import-not-found]
+from rclpy.exceptions import ParameterException  # type: ignore[import-not-found]
 from rclpy.executors import (  # type: ignore[import-not-found]
     Executor,
     MultiThreadedExecutor,
@@ -44,7 +47,34 @@ from rclpy.task import Future  # type: ignore[import-not-found]
 from rclpy.timer import Timer  # type: ignore[import-not-found]
 from rclpy.utilities import get_default_context as default_context  # type: ignore[import-not-found]
 
+PARAMETER_ERRORS: tuple[type[Exception], ...] = (ParameterException,)
+
+
+def widen_override(node: Node, name: str, default: object) -> None:
+    """Take an integer override of a double parameter (``1000000`` for ``1e6``) as a double.
+
+    rcl types a value from a parameter file or ``-p`` by how it is written, and rclpy refuses
+    an integer for a parameter declared with a float default; users write both.
+    """
+    overrides = getattr(node, "_parameter_overrides", None)
+    if not isinstance(overrides, dict) or name not in overrides:
+        return
+    value = overrides[name].value
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(value))
+    elif (
+        isinstance(default, list)
+        and default
+        and all(isinstance(v, float) for v in default)
+        and isinstance(value, (list, tuple, array.array))
+        and value
+        and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+    ):
+        overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in value])
+
+
 __all__ = [
+    "PARAMETER_ERRORS",
     "CallbackGroup",
     "Client",
     "Context",
@@ -78,4 +108,5 @@ __all__ = [
     "spin",
     "spin_once",
     "spin_until_future_complete",
+    "widen_override",
 ]

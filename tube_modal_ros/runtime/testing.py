@@ -7,13 +7,15 @@
         assert graph.spin_until(lambda: node.done, timeout_sec=5.0)
 
 No sleeps and no launch files: the graph spins its executor until the condition holds or the
-timeout passes. :func:`private_domain_id` picks a domain that other test processes on this
-machine are unlikely to use.
+timeout passes. It runs on either runtime (``TUBE_MODAL_RUNTIME=dds`` or ``rclpy``).
+:func:`private_domain_id` picks a domain that other test processes on this machine are
+unlikely to use.
 """
 
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable
 from types import TracebackType
 from typing import Any, TypeVar
@@ -75,7 +77,13 @@ class TestGraph:
 
     def spin_until(self, condition: Callable[[], bool], timeout_sec: float = 10.0) -> bool:
         """Spin until ``condition()``; False if ``timeout_sec`` passed first."""
-        return bool(self.executor.spin_until(condition, timeout_sec))
+        deadline = time.monotonic() + timeout_sec
+        while not condition():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not self.context.ok():
+                return bool(condition())
+            self.executor.spin_once(timeout_sec=min(remaining, 0.05))
+        return True
 
     def spin_until_future_complete(self, future: Any, timeout_sec: float = 10.0) -> Any:
         """Spin until ``future`` is done; returns its result (raises on timeout)."""

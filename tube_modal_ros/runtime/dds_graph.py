@@ -1,0 +1,157 @@
+"""The ROS 2 graph protocol of the Cyclone DDS runtime: ``ros_discovery_info`` and ids.
+
+ROS 2 tools learn which nodes exist, and which readers and writers belong to which node,
+from two things that rmw_cyclonedds_cpp writes and that this module writes the same way:
+
+- the participant's user data ``enclave=/;`` (a participant without it is not a ROS one);
+- a latched ``rmw_dds_common/msg/ParticipantEntitiesInfo`` on the DDS topic
+  ``ros_discovery_info`` (no ``rt/`` prefix; reliable, transient local, keep last 1), listing
+  every node of the participant with the GUIDs of its readers and writers as ``Gid``
+  (24 bytes on Humble, 16 from Iron on; :mod:`.distro`).
+
+Service endpoints carry ``clientid=<id>;`` / ``serviceid=<id>;`` in their user data: 16 bytes,
+the participant's GUID prefix and a big-endian counter, written as rmw_cyclonedds_cpp's
+``csid_to_string`` does (hex, dot separated, the first byte padded to two characters). A
+server answers a request once it has matched the reply reader whose id equals that of the
+request's writer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import uuid
+from typing import Any
+
+from cyclonedds.idl import IdlStruct, make_idl_struct
+from cyclonedds.idl import types as _idl_types
+from cyclonedds.pub import DataWriter
+from cyclonedds.qos import Policy
+
+from .dds_qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, to_cyclone
+from .distro import gid_size
+
+__all__ = ["ENCLAVE_USER_DATA", "GraphInfo", "csid_to_string", "gid_bytes", "user_data_value"]
+
+idl: Any = _idl_types
+
+ENCLAVE_USER_DATA = b"enclave=/;"
+DISCOVERY_TOPIC = "ros_discovery_info"
+
+
+def csid_to_string(data: bytes) -> str:
+    """rmw_cyclonedds_cpp's text form of a client or service id."""
+    return f"{data[0]:2x}" + "".join(f".{b:x}" for b in data[1:])
+
+
+def user_data_value(qos: Any, key: str) -> str | None:
+    """The value of ``key=value;`` in an endpoint's user data, if present."""
+    try:
+        raw = qos[Policy.Userdata].data
+    except (KeyError, AttributeError, TypeError):
+        return None
+    text = bytes(raw or b"").decode("utf-8", "replace")
+    for item in text.split(";"):
+        name, sep, value = item.partition("=")
+        if sep and name == key:
+            return value
+    return None
+
+
+def gid_bytes(guid: uuid.UUID, size: int) -> list[int]:
+    """A DDS GUID as the ``data`` of ``rmw_dds_common/msg/Gid`` (zero padded)."""
+    raw = guid.bytes
+    return list(raw[:size].ljust(size, b"\0"))
+
+
+def _struct(name: str, fields: dict[str, Any], defaults: dict[str, Any]) -> type[IdlStruct]:
+    cls = make_idl_struct(name, f"rmw_dds_common.msg.dds_.{name}_", fields, dataclassify=False)
+    for field_name, factory in defaults.items():
+        setattr(cls, field_name, dataclasses.field(default_factory=factory))
+    return dataclasses.dataclass(cls)
+
+
+def discovery_types(size: int) -> tuple[type[IdlStruct], type[IdlStruct], type[IdlStruct]]:
+    """``Gid``, ``NodeEntitiesInfo`` and ``ParticipantEntitiesInfo`` with ``size``-byte Gids."""
+    gid = _struct("Gid", {"data": idl.array[idl.uint8, size]}, {"data": lambda: [0] * size})
+    node = _struct(
+        "NodeEntitiesInfo",
+        {
+            "node_namespace": idl.bounded_str[256],
+            "node_name": idl.bounded_str[256],
+            "reader_gid_seq": idl.sequence[gid],
+            "writer_gid_seq": idl.sequence[gid],
+        },
+        {"node_namespace": str, "node_name": str, "reader_gid_seq": list, "writer_gid_seq": list},
+    )
+    participant = _struct(
+        "ParticipantEntitiesInfo",
+        {"gid": gid, "node_entities_info_seq": idl.sequence[node]},
+        {"gid": gid, "node_entities_info_seq": list},
+    )
+    return gid, node, participant
+
+
+_TYPES: dict[int, tuple[type[IdlStruct], type[IdlStruct], type[IdlStruct]]] = {}
+_TYPES_LOCK = threading.Lock()
+
+
+def _types(size: int) -> tuple[type[IdlStruct], type[IdlStruct], type[IdlStruct]]:
+    with _TYPES_LOCK:
+        if size not in _TYPES:
+            _TYPES[size] = discovery_types(size)
+        return _TYPES[size]
+
+
+_DISCOVERY_QOS = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+class GraphInfo:
+    """The ``ros_discovery_info`` writer of one participant.
+
+    Parameters
+    ----------
+    participant
+        The context's domain participant.
+    topic
+        Callable ``(name, data_type) -> Topic`` of the context.
+    """
+
+    def __init__(self, participant: Any, topic: Any, distro: str | None = None) -> None:
+        self.size = gid_size(distro)
+        self.gid_type, self.node_type, self.info_type = _types(self.size)
+        self.participant_gid = gid_bytes(participant.guid, self.size)
+        self._writer = DataWriter(
+            participant, topic(DISCOVERY_TOPIC, self.info_type), to_cyclone(_DISCOVERY_QOS)
+        )
+        self._lock = threading.Lock()
+
+    def writer_guid(self) -> uuid.UUID:
+        """GUID of the discovery writer itself."""
+        return self._writer.guid
+
+    def publish(self, nodes: list[tuple[str, str, list[uuid.UUID], list[uuid.UUID]]]) -> None:
+        """Write the participant's nodes: ``(namespace, name, reader guids, writer guids)``."""
+        gid = self.gid_type
+        entries = [
+            self.node_type(
+                node_namespace=namespace,
+                node_name=name,
+                reader_gid_seq=[gid(data=gid_bytes(g, self.size)) for g in readers],
+                writer_gid_seq=[gid(data=gid_bytes(g, self.size)) for g in writers],
+            )
+            for namespace, name, readers, writers in nodes
+        ]
+        sample = self.info_type(
+            gid=gid(data=list(self.participant_gid)), node_entities_info_seq=entries
+        )
+        with self._lock:
+            self._writer.write(sample)
+
+    def destroy(self) -> None:
+        """Delete the writer."""
+        self._writer.__del__()
