@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..devices.amplifier import Amplifier, AmplifierConfig
-from ..errors import TubeModalError
+from ..errors import ParameterError, TubeModalError
 from ..runtime import api
 from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg, srv
@@ -99,9 +99,21 @@ class AmplifierNode(SuiteNode):
             "command amplitude set_gains must keep within limits",
             low=0.0,
             high=1e3,
+            apply=self._new_command_range,
         )
-        gains = declare(self, "gains", [1.0] * channels, "initial section gains in V/V")
-        self.device = Amplifier(config, gains=gains)
+        gains = declare(
+            self,
+            "gains",
+            [1.0] * channels,
+            "section gains in V/V (checked as set_gains checks them)",
+            apply=self._new_gains,
+        )
+        self.device = Amplifier(config, gains=np.ones(channels))
+        try:
+            self.device.set_gains(np.asarray(gains, dtype=float), self.command_range_v)
+        except TubeModalError as exc:
+            message = f"parameter gains = {gains!r} refused: {exc}"
+            raise ParameterError(message) from exc
         self.group = api.MutuallyExclusiveCallbackGroup()
         self.voltages = self.create_publisher(msg.SignalBlock, "section_voltages", api.SIGNAL)
         self.gains_publisher = self.create_publisher(
@@ -122,6 +134,25 @@ class AmplifierNode(SuiteNode):
         )
         self.create_timer(1.0, self.publish_health)
         self._publish_gains("default", 0.0)
+
+    def _new_gains(self, value: Any) -> Any:
+        gains = self.device.check_gains(np.asarray(value, dtype=float), self.command_range_v)
+
+        def put() -> None:
+            if np.array_equal(gains, self.device.gains):
+                return
+            self.device.set_gains(gains, self.command_range_v)
+            self._publish_gains("parameter", 0.0)
+
+        return put
+
+    def _new_command_range(self, value: Any) -> Any:
+        self.device.check_gains(self.device.gains, float(value))
+
+        def put() -> None:
+            self.command_range_v = float(value)
+
+        return put
 
     def _publish_gains(self, source: str, residual: float) -> None:
         self.gains_publisher.publish(
@@ -180,6 +211,7 @@ class AmplifierNode(SuiteNode):
             self.health.count("refused_set_gains")
             return response
         self._publish_gains(request.source or "set_gains", 0.0)
+        self.set_parameters([api.Parameter("gains", value=self.device.gains.tolist())])
         response.success = True
         response.message = "gains set"
         response.gains = self.device.gains.tolist()

@@ -31,6 +31,7 @@ __all__ = [
     "declare",
     "main_for",
     "scanner_parameters",
+    "setter",
     "wait_for",
 ]
 
@@ -44,9 +45,17 @@ def declare(
     low: float | None = None,
     high: float | None = None,
     read_only: bool = False,
+    apply: Callable[[Any], Callable[[], None]] | None = None,
 ) -> Any:
-    """Declare a parameter with a descriptor (and a range for numbers); return its value."""
-    descriptor = api.ParameterDescriptor(description=description, read_only=read_only)
+    """Declare a parameter with a descriptor (and a range for numbers); return its value.
+
+    A parameter is writable only with ``apply``: called with a new value (after the type and
+    range checks), it raises :class:`TubeModalError` to refuse it or returns the function that
+    puts it into effect. Without ``apply`` the parameter is read-only, so that a successful
+    ``ros2 param set`` always changes what the node does.
+    """
+    writable = apply is not None and not read_only
+    descriptor = api.ParameterDescriptor(description=description, read_only=not writable)
     api.widen_override(node, name, default)
     if low is not None and high is not None:
         if isinstance(default, int) and not isinstance(default, bool):
@@ -59,8 +68,25 @@ def declare(
             ]
     value = node.declare_parameter(name, default, descriptor).value
     if value is None and isinstance(default, list):
-        return []  # rcl gives an empty YAML list as a parameter without a value
+        value = []  # rcl gives an empty YAML list as a parameter without a value
+    if isinstance(value, (list, tuple)) or type(value).__name__ == "array":
+        value = list(value)
+    if writable:
+        node.parameter_appliers[name] = apply
     return value
+
+
+def setter(
+    owner: Any, attribute: str, check: Callable[[Any], None] | None = None
+) -> Callable[[Any], Callable[[], None]]:
+    """An ``apply`` for :func:`declare` that sets ``owner.<attribute>`` (after ``check``)."""
+
+    def apply(value: Any) -> Callable[[], None]:
+        if check is not None:
+            check(value)
+        return lambda: setattr(owner, attribute, value)
+
+    return apply
 
 
 def scanner_parameters(node: Any) -> Scanner:
@@ -156,6 +182,31 @@ class SuiteNode(api.Node):  # type: ignore[misc]
     ) -> None:
         super().__init__(name, namespace=namespace, context=context)
         self.health = Health(self, component)
+        self.parameter_appliers: dict[str, Callable[[Any], Callable[[], None]]] = {}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def _on_set_parameters(self, parameters: list[Any]) -> Any:
+        """Validate every change first, then put all of them into effect."""
+        actions = []
+        for parameter in parameters:
+            applier = self.parameter_appliers.get(parameter.name)
+            if applier is None:
+                continue  # declarations, and parameters rclpy itself owns (use_sim_time)
+            value = parameter.value
+            if isinstance(value, (list, tuple)) or type(value).__name__ == "array":
+                value = list(value)
+            try:
+                actions.append(applier(value))
+            except TubeModalError as exc:
+                reason = f"{parameter.name} = {value!r} refused: {exc}"
+                self.get_logger().warning(reason)
+                return api.SetParametersResult(successful=False, reason=reason)
+        for action in actions:
+            action()
+        for parameter in parameters:
+            if parameter.name in self.parameter_appliers:
+                self.get_logger().info(f"parameter {parameter.name} set to {parameter.value!r}")
+        return api.SetParametersResult(successful=True, reason="")
 
     def _fault(self, what: str, error: BaseException) -> None:
         health = getattr(self, "health", None)

@@ -20,7 +20,7 @@ from ..identification.session import SweepSession
 from ..runtime import api
 from ..runtime.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime.interfaces import msg, srv
-from .common import SuiteNode, declare, main_for, scanner_parameters
+from .common import SuiteNode, declare, main_for, scanner_parameters, setter
 
 __all__ = ["FrfIdentifierNode", "main"]
 
@@ -33,36 +33,62 @@ class FrfIdentifierNode(SuiteNode):
         scanner = scanner_parameters(self)
         self.channel_names = scanner.channel_names
         self.sample_rate_hz = declare(self, "sample_rate_hz", 1e6, "Hz", low=1e3, high=1e8)
-        self.excitation = declare(self, "sweep.excitation", "multisine", "multisine or chirp")
-        self.f_min = declare(self, "sweep.frequency_min_hz", 1e3, "Hz", low=1.0, high=1e7)
-        self.f_max = declare(self, "sweep.frequency_max_hz", 120e3, "Hz", low=1.0, high=1e7)
-        self.resolution = declare(
-            self, "sweep.resolution_hz", 500.0, "line spacing in Hz", low=0.1, high=1e6
-        )
-        self.amplitude = declare(
-            self, "sweep.amplitude_v", 5.0, "RMS per channel in V", low=1e-6, high=100.0
-        )
-        self.periods = declare(self, "sweep.periods", 240, "periods averaged", low=1, high=100000)
-        self.transient = declare(
-            self, "sweep.transient_periods", 10, "periods discarded", low=0, high=10000
-        )
-        self.block = declare(
-            self, "sweep.block_samples", 5000, "samples per block", low=16, high=1_000_000
-        )
-        self.in_flight = declare(
-            self, "sweep.in_flight", 8, "blocks ahead of measurements", low=1, high=1000
-        )
-        self.timeout = declare(
-            self, "sweep.timeout_s", 5.0, "seconds without progress", low=0.01, high=3600.0
-        )
-        self.start_retry = declare(
+        later = "; used from the next sweep"
+        self.excitation = declare(
             self,
-            "sweep.start_retry_s",
-            0.5,
-            "resend the first blocks after this long without an answer",
-            low=0.01,
-            high=60.0,
+            "sweep.excitation",
+            "multisine",
+            "multisine or chirp" + later,
+            apply=setter(self, "excitation", self._check_excitation),
         )
+        self.f_min = declare(
+            self,
+            "sweep.frequency_min_hz",
+            1e3,
+            "lowest line in Hz" + later,
+            low=1.0,
+            high=1e7,
+            apply=setter(self, "f_min", lambda v: self._check_band(v, self.f_max)),
+        )
+        self.f_max = declare(
+            self,
+            "sweep.frequency_max_hz",
+            120e3,
+            "highest line in Hz" + later,
+            low=1.0,
+            high=1e7,
+            apply=setter(self, "f_max", lambda v: self._check_band(self.f_min, v)),
+        )
+        numbers = {
+            "resolution": ("sweep.resolution_hz", 500.0, "line spacing in Hz", 0.1, 1e6),
+            "amplitude": ("sweep.amplitude_v", 5.0, "RMS per channel in V", 1e-6, 100.0),
+            "periods": ("sweep.periods", 240, "periods averaged", 1, 100000),
+            "transient": ("sweep.transient_periods", 10, "periods discarded", 0, 10000),
+            "block": ("sweep.block_samples", 5000, "samples per block", 16, 1_000_000),
+            "in_flight": ("sweep.in_flight", 8, "blocks ahead of measurements", 1, 1000),
+            "timeout": ("sweep.timeout_s", 5.0, "seconds without progress", 0.01, 3600.0),
+            "start_retry": (
+                "sweep.start_retry_s",
+                0.5,
+                "resend the first blocks after this long without an answer",
+                0.01,
+                60.0,
+            ),
+        }
+        for attribute, (name, default, text, low, high) in numbers.items():
+            setattr(
+                self,
+                attribute,
+                declare(
+                    self,
+                    name,
+                    default,
+                    text + later,
+                    low=low,
+                    high=high,
+                    apply=setter(self, attribute),
+                ),
+            )
         self.last_restart = 0.0
         self.group = api.MutuallyExclusiveCallbackGroup()
         self.lock = threading.RLock()
@@ -91,6 +117,20 @@ class FrfIdentifierNode(SuiteNode):
         )
         self.create_timer(0.05, self.check_timeout, callback_group=self.group)
         self.create_timer(1.0, self.health.publish)
+
+    @staticmethod
+    def _check_excitation(kind: str) -> None:
+        if kind not in ("multisine", "chirp"):
+            message = f"sweep.excitation must be multisine or chirp, got {kind!r}"
+            raise IdentificationError(message)
+
+    @staticmethod
+    def _check_band(low: float, high: float) -> None:
+        if not low < high:
+            message = (
+                f"sweep band must have frequency_min_hz < frequency_max_hz, got {low} and {high}"
+            )
+            raise IdentificationError(message)
 
     # service ----------------------------------------------------------------------------
     def on_run_sweep(self, request: Any, response: Any) -> Any:

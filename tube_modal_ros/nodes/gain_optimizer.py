@@ -22,7 +22,7 @@ from ..runtime.convert import frequency_response_from_msg
 from ..runtime.interfaces import msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains
 from ..tuning.retune import gains_from_measurement, measured_peaks
-from .common import SuiteNode, declare, main_for, scanner_parameters, wait_for
+from .common import SuiteNode, declare, main_for, scanner_parameters, setter, wait_for
 
 __all__ = ["GainOptimizerNode", "main"]
 
@@ -40,6 +40,7 @@ class GainOptimizerNode(SuiteNode):
             "wall time allowed per sweep",
             low=1.0,
             high=36000.0,
+            apply=setter(self, "sweep_timeout"),
         )
         self.service_timeout = declare(
             self,
@@ -48,6 +49,7 @@ class GainOptimizerNode(SuiteNode):
             "wall time allowed per service call",
             low=0.1,
             high=3600.0,
+            apply=setter(self, "service_timeout"),
         )
         self.calls = api.ReentrantCallbackGroup()
         self.events = api.ReentrantCallbackGroup()

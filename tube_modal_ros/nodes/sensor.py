@@ -1,11 +1,17 @@
 """``sensor`` node: capacitive sensor with bandwidth, noise, range and resolution.
 
+The ``sensor.*`` parameters may be set while the node runs; a change takes effect at the
+next stream start (a block with ``first_sample`` 0), so that no stream is measured half
+with one setting and half with another.
+
 Subscribes ``displacement``; publishes ``measured_displacement``. A block with
 ``first_sample`` 0 starts a new stream (filter at rest, noise stream restarted).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from typing import Any
 
 from ..devices.sensor import Sensor, SensorConfig
@@ -26,25 +32,41 @@ class SensorNode(SuiteNode):
         self.sample_rate_hz = declare(
             self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
         )
-        config = SensorConfig(
-            sample_rate_hz=self.sample_rate_hz,
-            bandwidth_hz=declare(
-                self, "sensor.bandwidth_hz", 100e3, "Hz", low=1.0, high=self.sample_rate_hz / 2
-            ),
-            filter_order=declare(
-                self, "sensor.filter_order", 2, "Butterworth order", low=1, high=2
-            ),
-            noise_density_m_rthz=declare(
-                self, "sensor.noise_density_m_rthz", 1e-12, "m/sqrt(Hz)", low=0.0, high=1e-6
-            ),
-            range_m=declare(self, "sensor.range_m", 50e-6, "+- range in m", low=1e-9, high=1.0),
-            resolution_m=declare(self, "sensor.resolution_m", 1e-13, "m", low=0.0, high=1e-6),
-            seed=declare(self, "sensor.seed", 0, "noise seed", low=0, high=2**31 - 1),
-        )
+        spec = {
+            "bandwidth_hz": (100e3, "-3 dB bandwidth in Hz", 1.0, self.sample_rate_hz / 2),
+            "filter_order": (2, "Butterworth order", 1, 2),
+            "noise_density_m_rthz": (1e-12, "noise density in m/sqrt(Hz)", 0.0, 1e-6),
+            "range_m": (50e-6, "measuring range +- in m", 1e-9, 1.0),
+            "resolution_m": (1e-13, "quantisation step in m", 0.0, 1e-6),
+            "seed": (0, "noise seed", 0, 2**31 - 1),
+        }
+        settings = {
+            key: declare(
+                self,
+                f"sensor.{key}",
+                default,
+                f"{text}; takes effect at the next stream start",
+                low=low,
+                high=high,
+                apply=functools.partial(self._new_setting, key),
+            )
+            for key, (default, text, low, high) in spec.items()
+        }
+        config = SensorConfig(sample_rate_hz=self.sample_rate_hz, **settings)
+        self.pending: SensorConfig | None = None
         self.device = Sensor(config)
         self.measured = self.create_publisher(msg.SignalBlock, "measured_displacement", api.SIGNAL)
         self.create_subscription(msg.SignalBlock, "displacement", self.on_displacement, api.SIGNAL)
         self.create_timer(1.0, self.publish_health)
+
+    def _new_setting(self, key: str, value: Any) -> Any:
+        # SensorConfig checks the combination; a refused value raises DeviceError here.
+        dataclasses.replace(self.pending or self.device.config, **{key: value})
+
+        def put() -> None:
+            self.pending = dataclasses.replace(self.pending or self.device.config, **{key: value})
+
+        return put
 
     def on_displacement(self, block: Any) -> None:
         """Measure one block."""
@@ -52,6 +74,8 @@ class SensorNode(SuiteNode):
             data = block_samples(block, 1, self.sample_rate_hz)
             if block.first_sample == 0:
                 self.health.count("saturated_samples", self.device.saturated_samples)
+                if self.pending is not None:
+                    self.device, self.pending = Sensor(self.pending), None
                 self.device.reset()
             reading = self.device.measure(block.first_sample, data[:, 0])
         except TubeModalError as exc:

@@ -276,6 +276,14 @@ class Subscription(_Waitable):
         self.reader.__del__()
 
 
+def _matched(lookup: Callable[[int], Any], handle: int) -> Any:
+    """Matched endpoint data, or None if it left (Cyclone raises while reading its QoS)."""
+    try:
+        return lookup(handle)
+    except Exception:  # DDSException, or "Callfunc cqos errored" for a vanished endpoint
+        return None
+
+
 def _service_qos(qos: QoSProfile) -> QoSProfile:
     # Requests and replies must not be overwritten by a burst of calls, whatever the depth.
     return QoSProfile(
@@ -319,20 +327,14 @@ class Service(_Waitable):
 
     def _client_state(self, writer_handle: int) -> str:
         """``yes``, ``maybe`` (reply reader not matched yet) or ``gone``, as rmw_cyclonedds."""
-        try:
-            writer = self.reader.get_matched_publication_data(writer_handle)
-        except DDSException:
-            writer = None
+        writer = _matched(self.reader.get_matched_publication_data, writer_handle)
         if writer is None:
             return "gone"
         client_id = user_data_value(writer.qos, "clientid")
         if client_id is None:
             return "yes"  # a client without an id: nothing to wait for
         for handle in self._writer.get_matched_subscriptions():
-            try:
-                reader = self._writer.get_matched_subscription_data(handle)
-            except DDSException:
-                continue
+            reader = _matched(self._writer.get_matched_subscription_data, handle)
             if reader is not None and user_data_value(reader.qos, "clientid") == client_id:
                 return "yes"
         return "maybe"
@@ -406,20 +408,14 @@ class Client(_Waitable):
         writers = self.reader.get_matched_publications()
         ids = set()
         for handle in readers:
-            try:
-                data = self._writer.get_matched_subscription_data(handle)
-            except DDSException:
-                continue
+            data = _matched(self._writer.get_matched_subscription_data, handle)
             value = user_data_value(data.qos, "serviceid") if data is not None else None
             if value is not None:
                 ids.add(value)
         if not ids:
             return bool(readers) and bool(writers)
         for handle in writers:
-            try:
-                data = self.reader.get_matched_publication_data(handle)
-            except DDSException:
-                continue
+            data = _matched(self.reader.get_matched_publication_data, handle)
             if data is not None and user_data_value(data.qos, "serviceid") in ids:
                 return True
         return False
