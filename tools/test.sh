@@ -2,15 +2,24 @@
 # Install everything the tests need on a fresh Debian 12 machine and run them.
 #   bash tools/test.sh [pytest arguments]
 # Debian packages: python3-rosidl and python3-empy (the ROS 2 IDL tool chain the interface
-# tests run). Python packages: this project with its [test] extra, in .venv.
+# tests run), and what the real ROS 2 tree of ../shared/ros2 needs to run and to build this
+# package's interfaces against it (tools/ros2_tree.py extracts and builds it on first use).
+# Python packages: this project with its [test] extra, in .venv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-if ! /usr/bin/python3 -c "import rosidl_adapter, rosidl_parser, em" 2>/dev/null; then
+debs=(python3-rosidl python3-empy python3-numpy python3-yaml python3-lark python3-catkin-pkg
+      python3-netifaces python3-psutil python3-packaging python3-argcomplete libssl3
+      libpython3.11 cmake g++ make python3-dev)
+missing=()
+for deb in "${debs[@]}"; do
+  dpkg-query -W -f='${Status}' "$deb" 2>/dev/null | grep -q "install ok installed" || missing+=("$deb")
+done
+if [ "${#missing[@]}" -gt 0 ]; then
   as_root=""
   [ "$(id -u)" -ne 0 ] && as_root="sudo"
   $as_root apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $as_root apt-get install -y -qq python3-rosidl python3-empy
+  DEBIAN_FRONTEND=noninteractive $as_root apt-get install -y -qq "${missing[@]}"
 fi
 
 python3 -m venv .venv

@@ -124,7 +124,7 @@ def test_set_gains_refusals_change_nothing(suite) -> None:
         reply = _call(graph, client, srv.SetGains, "set_gains", srv.SetGains.Request(gains=gains))
         assert not reply.success and reply.message
         assert np.array_equal(amp.device.gains, before)
-    results = amp.set_parameters([api.Parameter("limit_high_v", 500.0)])
+    results = amp.set_parameters([api.Parameter("limit_high_v", value=500.0)])
     assert not results[0].successful and "read-only" in results[0].reason
     assert amp.device.config.limit_high_v == 130.0
 

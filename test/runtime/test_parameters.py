@@ -84,11 +84,11 @@ def test_set_parameters_checks_type_range_and_read_only(graph) -> None:
     node.declare_parameter("limit_high_v", 130.0, api.ParameterDescriptor(read_only=True))
     results = node.set_parameters(
         [
-            api.Parameter("sample_rate_hz", 2e6),
-            api.Parameter("sample_rate_hz", 1e9),
-            api.Parameter("sample_rate_hz", "fast"),
-            api.Parameter("limit_high_v", 500.0),
-            api.Parameter("missing", 1),
+            api.Parameter("sample_rate_hz", value=2e6),
+            api.Parameter("sample_rate_hz", value=1e9),
+            api.Parameter("sample_rate_hz", value="fast"),
+            api.Parameter("limit_high_v", value=500.0),
+            api.Parameter("missing", value=1),
         ]
     )
     assert [r.successful for r in results] == [True, False, False, False, False]
@@ -124,7 +124,7 @@ def test_integer_range_and_type_mismatch(graph) -> None:
     with pytest.raises(ParameterError, match="value 0 is outside the allowed range"):
         node.declare_parameter("modes", 0, modes)
     node.declare_parameter("count", 3)
-    (result,) = node.set_parameters([api.Parameter("count", "x")])
+    (result,) = node.set_parameters([api.Parameter("count", value="x")])
     assert not result.successful
     assert "expected a integer value, got 'x'" in result.reason
 

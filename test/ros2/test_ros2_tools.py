@@ -1,0 +1,251 @@
+"""The suite under a real ROS 2: ``ros2 run``, ``ros2 node/param/service/topic``, both runtimes.
+
+Each test runs real processes: nodes under rclpy (``ros2 run``) and under the Cyclone DDS
+runtime (``tube-modal run``), and the ``ros2`` command line of the tree, on a private domain
+with the README's discovery setting.
+"""
+
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from ros2_session import ROOT, Ros2Session
+
+NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+CONFIGS = (None, "pt130", "pt130_thick_disk", "pt130_two_groups")
+CHANNELS = {None: 5, "pt130": 5, "pt130_thick_disk": 5, "pt130_two_groups": 2}
+
+
+def _ros2_run(node: str, config: str | None, namespace: str, *extra: str) -> str:
+    args = ["ros2", "run", "tube_modal_ros", node, "--ros-args"]
+    if config is not None:
+        args += ["--params-file", f"config/{config}.yaml"]
+    return shlex.join([*args, "-r", f"__ns:=/{namespace}", *extra])
+
+
+def _dds_run(node: str, namespace: str, config: str = "pt130") -> str:
+    return shlex.join(
+        [
+            sys.executable,
+            "-m",
+            "tube_modal_ros.cli",
+            "run",
+            node,
+            "--params-file",
+            f"config/{config}.yaml",
+            "--namespace",
+            namespace,
+        ]
+    )
+
+
+def _bag(path: Path) -> Path:
+    """A small bag with one SectionGains message on /tube/section_gains."""
+    from tube_modal_ros.runtime.bags import BagRecorder
+    from tube_modal_ros.runtime.interfaces import msg
+
+    recorder = BagRecorder(path, {"/tube/section_gains": "tube_modal_ros/msg/SectionGains"})
+    recorder.write("/tube/section_gains", msg.SectionGains(gains=[1.0] * 5, source="test"))
+    recorder.close()
+    return path
+
+
+def _nodes(session: Ros2Session, expected: list[str], timeout: float = 90.0) -> str:
+    pattern = "".join(f"(?=[\\s\\S]*^{re.escape(n)}$)" for n in expected)
+    return session.until("ros2 node list --no-daemon", pattern, timeout)
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda c: c or "no-config")
+def test_every_node_starts_under_ros2_run(ros2: Ros2Session, config: str | None, tmp_path) -> None:
+    bag = _bag(tmp_path / "small_bag")
+    extra = {
+        "bag_recorder": ("-p", f"bag.path:={tmp_path / 'recorded'}"),
+        "bag_player": ("-p", f"play.bag:={bag}", "-p", "play.rate:=0.0"),
+    }
+    for node in (*NODES, "bag_recorder", "bag_player"):
+        ros2.spawn(_ros2_run(node, config, "tube", *extra.get(node, ())))
+    _nodes(ros2, [f"/tube/{n}" for n in (*NODES, "bag_recorder", "bag_player")])
+    reply = ros2.until(
+        "ros2 param get --no-daemon /tube/amplifier gains", r"Double values? (is|are):"
+    )
+    assert len(re.findall(r"1\.0", reply)) >= CHANNELS[config]
+    ros2.check_alive()
+
+
+def _readme_block() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    block = text.split("Under ROS 2 (Humble or newer", 1)[1].split("```bash\n", 1)[1]
+    return [line for line in block.split("```", 1)[0].splitlines() if line.strip()]
+
+
+def _floats(text: str, field: str) -> list[float]:
+    found = re.search(field + r"=\[([^\]]*)\]", text)
+    assert found is not None, text
+    return [float(v) for v in found[1].split(",")]
+
+
+def test_readme_ros2_lines_run_verbatim(ros2: Ros2Session) -> None:
+    lines = _readme_block()
+    exports = [line for line in lines if line.startswith("export ")]
+    runs = [line for line in lines if line.startswith("ros2 run ")]
+    echoes = [line for line in lines if line.startswith("ros2 topic echo ")]
+    calls = [line for line in lines if line.startswith("ros2 service call ")]
+    assert len(runs) == 1 and "plant_sim" in runs[0] and len(calls) == 2 and len(echoes) == 1
+    prefix = "; ".join(exports) + "; " if exports else ""
+    for node in NODES:  # the README's line, and the same line for the other four nodes
+        ros2.spawn(prefix + runs[0].replace("plant_sim", node))
+    _nodes(ros2, [f"/tube/{n}" for n in NODES])
+    echo = ros2.spawn(prefix + echoes[0])
+    retune = ros2.run(prefix + calls[0], timeout=600)
+    assert retune.returncode == 0, retune.stdout
+    assert "success=True" in retune.stdout, retune.stdout
+    before = [
+        float(v) for v in re.search(r"peak_before_db=\[([^\]]*)\]", retune.stdout)[1].split(",")
+    ]
+    after = [
+        float(v) for v in re.search(r"peak_after_db=\[([^\]]*)\]", retune.stdout)[1].split(",")
+    ]
+    print(f"ros2 service call retune: mode 2 {before[1]:.1f} -> {after[1]:.1f} dB")
+    assert before[1] - after[1] >= 20
+    gains = ros2.run(prefix + calls[1])
+    assert gains.returncode == 0 and "success=True" in gains.stdout, gains.stdout
+    statuses = Ros2Session.stop(echo)
+    assert re.search(r"^sweep_id: [1-9]", statuses, re.MULTILINE), statuses[-2000:]
+    assert re.search(r"^state: 2$", statuses, re.MULTILINE), statuses[-2000:]  # DONE
+    ros2.check_alive()
+
+
+def _set_gains(session: Ros2Session, namespace: str, gain: float) -> str:
+    values = ", ".join([str(gain)] * 5)
+    done = session.run(
+        f"ros2 service call /{namespace}/set_gains tube_modal_ros/srv/SetGains "
+        f"'{{gains: [{values}]}}'"
+    )
+    assert done.returncode == 0, done.stdout
+    return done.stdout
+
+
+def _start(ros2: Ros2Session, runtime: str, node: str, namespace: str) -> None:
+    if runtime == "dds":
+        ros2.spawn(_dds_run(node, namespace), runtime="dds")
+    else:
+        ros2.spawn(_ros2_run(node, "pt130", namespace))
+
+
+@pytest.mark.parametrize("runtime", ["dds", "rclpy"])
+def test_suite_nodes_are_ros_nodes_with_parameters(ros2: Ros2Session, runtime: str) -> None:
+    # Humble's ROS_LOCALHOST_ONLY leaves room for 10 participants per domain on a host.
+    ns = {"dds": "dds", "rclpy": "rcl"}[runtime]
+    for node in NODES:
+        _start(ros2, runtime, node, ns)
+    listing = _nodes(ros2, [f"/{ns}/{n}" for n in NODES])
+    print(listing)
+    info = ros2.until(f"ros2 node info --no-daemon /{ns}/amplifier", r"set_parameters_atomically")
+    assert f"/{ns}/section_voltages: tube_modal_ros/msg/SignalBlock" in info
+    assert f"/{ns}/set_gains: tube_modal_ros/srv/SetGains" in info
+    topic = ros2.run(f"ros2 topic info -v --no-daemon /{ns}/section_voltages").stdout
+    assert "Node name: amplifier" in topic and "Node name: plant_sim" in topic, topic
+    got = ros2.run(f"ros2 param get --no-daemon /{ns}/amplifier command_range_v").stdout
+    assert "Double value is: 10.0" in got, got
+    listed = ros2.run(f"ros2 param list --no-daemon /{ns}/amplifier").stdout
+    assert "command_range_v" in listed and "limit_high_v" in listed, listed
+    described = ros2.run(f"ros2 param describe --no-daemon /{ns}/amplifier limit_high_v")
+    assert "Read only: true" in described.stdout or "read-only" in described.stdout.lower()
+    # Gains of 2 keep a 10 V command inside [-30, 130] V: accepted.
+    assert "success=True" in _set_gains(ros2, ns, 2.0)
+    refused = ros2.run(f"ros2 param set --no-daemon /{ns}/amplifier command_range_v 20.0")
+    assert "Setting parameter failed" in refused.stdout, refused.stdout
+    assert "success=True" in _set_gains(ros2, ns, 1.0)
+    done = ros2.run(f"ros2 param set --no-daemon /{ns}/amplifier command_range_v 20.0")
+    assert "Set parameter successful" in done.stdout, done.stdout
+    got = ros2.run(f"ros2 param get --no-daemon /{ns}/amplifier command_range_v").stdout
+    assert "Double value is: 20.0" in got, got
+    # The new range takes effect: the same gains of 2 now reach -40 V and are refused.
+    assert "success=False" in _set_gains(ros2, ns, 2.0)
+    read_only = ros2.run(f"ros2 param set --no-daemon /{ns}/amplifier limit_high_v 500.0")
+    assert "Setting parameter failed" in read_only.stdout, read_only.stdout
+    ros2.check_alive()
+
+
+def test_bad_signal_block_from_ros2_topic_pub_is_refused(ros2: Ros2Session) -> None:
+    _start(ros2, "dds", "plant_sim", "dds")
+    _start(ros2, "rclpy", "plant_sim", "rcl")
+    _nodes(ros2, ["/dds/plant_sim", "/rcl/plant_sim"])
+    diagnostics = ros2.spawn("ros2 topic echo /diagnostics diagnostic_msgs/msg/DiagnosticArray")
+    for ns in ("dds", "rcl"):
+        ros2.until(f"ros2 topic info --no-daemon /{ns}/section_voltages", r"Subscription count: 1")
+        done = ros2.run(
+            f"ros2 topic pub --once -w 1 /{ns}/section_voltages tube_modal_ros/msg/SignalBlock "
+            "'{channels: 5, sample_rate: 1000000.0, data: [1.0, 2.0]}'"
+        )
+        assert done.returncode == 0, done.stdout
+    for ns in ("dds", "rcl"):  # still serving after the bad block
+        got = ros2.until(
+            f"ros2 param get --no-daemon /{ns}/plant_sim model.modes", "Integer value is: 30"
+        )
+        assert got
+    import time
+
+    time.sleep(2.5)  # two more /diagnostics periods
+    text = Ros2Session.stop(diagnostics)
+    for ns in ("dds", "rcl"):
+        status = re.search(
+            rf"hardware_id: /{ns}/plant_sim[\s\S]*?key: rejected_blocks\s+value: '(\d+)'", text
+        )
+        assert status is not None and int(status[1]) >= 1, text[-3000:]
+        assert re.search(rf"hardware_id: /{ns}/plant_sim", text)
+    assert "is not a multiple of channels" in text
+    ros2.check_alive()
+
+
+def test_mixed_graph_sweeps_and_retunes(ros2: Ros2Session) -> None:
+    runtimes = {
+        "amplifier": "rclpy",
+        "plant_sim": "dds",
+        "sensor": "rclpy",
+        "frf_identifier": "dds",
+        "gain_optimizer": "rclpy",
+    }
+    for node, runtime in runtimes.items():
+        _start(ros2, runtime, node, "mix")
+    _nodes(ros2, [f"/mix/{n}" for n in NODES])
+    retune = ros2.run(
+        "ros2 service call /mix/retune tube_modal_ros/srv/Retune "
+        "'{suppress_modes: [2], positive: true}'",
+        timeout=600,
+    )
+    assert "success=True" in retune.stdout, retune.stdout
+    before = _floats(retune.stdout, "peak_before_db")
+    after = _floats(retune.stdout, "peak_after_db")
+    print(f"mixed graph retune: mode 2 {before[1]:.1f} -> {after[1]:.1f} dB")
+    assert before[1] - after[1] >= 20
+    ros2.check_alive()
+
+
+def test_graph_tests_pass_under_rclpy(ros2: Ros2Session) -> None:
+    """The launch-free graph tests (sweep, retune, bad input, faults) on rclpy in-process."""
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "test/nodes/test_graph.py",
+        ],
+        cwd=ROOT,
+        env=ros2.environment("rclpy", TUBE_MODAL_TEST_DOMAIN_ID=str(ros2.domain_id)),
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
+    print(done.stdout[-1500:])
+    assert done.returncode == 0, done.stdout[-5000:] + done.stderr[-3000:]
+    assert re.search(r"\b5 passed\b", done.stdout), done.stdout[-2000:]
