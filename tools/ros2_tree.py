@@ -61,8 +61,14 @@ class Ros2Tree:
 
 
 def tarball_dir() -> Path:
-    """Folder of the ROS 2 tarballs."""
-    return Path(os.environ.get("TUBE_MODAL_ROS2_DIR", ROOT.parent / "shared" / "ros2"))
+    """Folder of the ROS 2 tarballs: ``TUBE_MODAL_ROS2_DIR``, else ``../shared/ros2`` beside
+    the checkout, else ``/work/shared/ros2``."""
+    if os.environ.get("TUBE_MODAL_ROS2_DIR"):
+        return Path(os.environ["TUBE_MODAL_ROS2_DIR"])
+    for candidate in (ROOT.parent / "shared" / "ros2", Path("/work/shared/ros2")):
+        if candidate.is_dir():
+            return candidate
+    return ROOT.parent / "shared" / "ros2"
 
 
 def tarball(distro: str) -> Path:

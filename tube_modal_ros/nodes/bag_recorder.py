@@ -7,6 +7,7 @@ per sweep named ``sweep_<id>``), ``bag.storage`` (mcap or sqlite3), ``bag.topics
 
 from __future__ import annotations
 
+import functools
 import time
 from pathlib import Path
 from typing import Any
@@ -66,7 +67,7 @@ class BagRecorderNode(SuiteNode):
             self.create_subscription(
                 _TYPES[DEFAULT_TOPICS[name]],
                 name,
-                lambda m, t=topic: self.on_message(t, m),
+                functools.partial(self.on_message, topic),
                 qos,
                 callback_group=group,
             )

@@ -25,6 +25,9 @@ from ..runtime import api
 from ..runtime.convert import diagnostics
 from ..runtime.interfaces import diagnostic_msgs
 
+# What a node's construction may raise for a bad parameter value: reported, exit status 2.
+START_ERRORS: tuple[type[Exception], ...] = (TubeModalError, *api.PARAMETER_ERRORS)
+
 __all__ = [
     "Health",
     "SuiteNode",
@@ -305,7 +308,7 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
     try:
         try:
             node = factory()
-        except (TubeModalError, *api.PARAMETER_ERRORS) as exc:
+        except START_ERRORS as exc:
             print(f"[ERROR] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
             return 2
         executor.add_node(node)

@@ -23,7 +23,7 @@ import threading
 import uuid
 from typing import Any
 
-from cyclonedds.idl import IdlStruct, make_idl_struct
+from cyclonedds.idl import make_idl_struct
 from cyclonedds.idl import types as _idl_types
 from cyclonedds.pub import DataWriter
 from cyclonedds.qos import Policy
@@ -64,14 +64,14 @@ def gid_bytes(guid: uuid.UUID, size: int) -> list[int]:
     return list(raw[:size].ljust(size, b"\0"))
 
 
-def _struct(name: str, fields: dict[str, Any], defaults: dict[str, Any]) -> type[IdlStruct]:
+def _struct(name: str, fields: dict[str, Any], defaults: dict[str, Any]) -> Any:
     cls = make_idl_struct(name, f"rmw_dds_common.msg.dds_.{name}_", fields, dataclassify=False)
     for field_name, factory in defaults.items():
         setattr(cls, field_name, dataclasses.field(default_factory=factory))
     return dataclasses.dataclass(cls)
 
 
-def discovery_types(size: int) -> tuple[type[IdlStruct], type[IdlStruct], type[IdlStruct]]:
+def discovery_types(size: int) -> tuple[Any, Any, Any]:
     """``Gid``, ``NodeEntitiesInfo`` and ``ParticipantEntitiesInfo`` with ``size``-byte Gids."""
     gid = _struct("Gid", {"data": idl.array[idl.uint8, size]}, {"data": lambda: [0] * size})
     node = _struct(
@@ -92,11 +92,11 @@ def discovery_types(size: int) -> tuple[type[IdlStruct], type[IdlStruct], type[I
     return gid, node, participant
 
 
-_TYPES: dict[int, tuple[type[IdlStruct], type[IdlStruct], type[IdlStruct]]] = {}
+_TYPES: dict[int, tuple[Any, Any, Any]] = {}
 _TYPES_LOCK = threading.Lock()
 
 
-def _types(size: int) -> tuple[type[IdlStruct], type[IdlStruct], type[IdlStruct]]:
+def _types(size: int) -> tuple[Any, Any, Any]:
     with _TYPES_LOCK:
         if size not in _TYPES:
             _TYPES[size] = discovery_types(size)

@@ -630,7 +630,8 @@ class Node:
             return None
         readers: list[Any] = []
         writers: list[Any] = []
-        for endpoint in [*self.publishers, *self.subscriptions, *self.services, *self.clients]:
+        endpoints: list[Any] = [*self.publishers, *self.subscriptions, *self.services]
+        for endpoint in [*endpoints, *self.clients]:
             r, w = endpoint.guids()
             readers.extend(r)
             writers.extend(w)

@@ -7,7 +7,9 @@ DDS type name is ``pkg::msg::dds_::Name_``, as rmw_cyclonedds_cpp names it. Stru
 default nested message), so classes construct from keywords like rosidl classes do.
 
 Received ``float64[]`` fields are numpy arrays (sent ones may be lists or arrays); the bytes
-are those of the plain CDR either way.
+are those of the plain CDR either way. At import a check writes a few values with both the
+numpy machine and cyclonedds' own; if they differ (a cyclonedds release changed its
+internals), the stock machine is kept and a ``RuntimeWarning`` says so.
 
 A service ``pkg/srv/Name`` has user classes ``Request`` and ``Response`` and two wire types,
 ``pkg::srv::dds_::Name_Request_`` and ``..._Response_``, that prefix the body with the 16-byte
@@ -17,6 +19,7 @@ request header of rmw_cyclonedds (``uint64 guid``, ``int64 seq``).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -94,8 +97,7 @@ class _Float64Sequence(PlainCdrV2SequenceOfPrimitiveMachine):
         return array
 
 
-def _numpy_sequences(cls: type[IdlStruct]) -> None:
-    """Give every ``float64[]`` member of ``cls`` the numpy machine (XCDR1 and XCDR2)."""
+def _replace_sequences(cls: type[IdlStruct]) -> None:
     idl_info = cls.__idl__  # type: ignore[attr-defined]
     idl_info.populate()
     for machine in (idl_info.v1_machine, idl_info.v2_machine):
@@ -106,6 +108,47 @@ def _numpy_sequences(cls: type[IdlStruct]) -> None:
                 replacement = _Float64Sequence.__new__(_Float64Sequence)
                 replacement.__dict__.update(member.__dict__)
                 machine.members_machines[name] = replacement
+
+
+def _fast_path_check() -> str | None:
+    """Why the numpy ``float64[]`` machine cannot be used with this cyclonedds, or None.
+
+    It must write exactly the bytes of cyclonedds' own machine and read them back.
+    """
+    try:
+        fields = {"n": idl.uint32, "data": idl.sequence[idl.float64], "tail": idl.uint8}
+        stock: Any = make_idl_struct("FastPathStock", "tube_modal_ros.check.Stock", fields)
+        fast: Any = make_idl_struct("FastPathNumpy", "tube_modal_ros.check.Numpy", fields)
+        _replace_sequences(fast)
+        values = [0.0, -1.5, 1e300, 2.0**-1074, 3.141592653589793]
+        for use_version_2 in (False, True):
+            expected = stock(n=3, data=values, tail=7).serialize(use_version_2=use_version_2)
+            got = fast(n=3, data=np.array(values), tail=7).serialize(use_version_2=use_version_2)
+            if bytes(got) != bytes(expected):
+                return f"bytes differ (XCDR{2 if use_version_2 else 1})"
+            back = fast.deserialize(expected)
+            if list(np.asarray(back.data)) != values or back.tail != 7:
+                return "round trip differs"
+    except Exception as exc:  # any change of cyclonedds' internals
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+_FAST_PATH_PROBLEM = _fast_path_check()
+if _FAST_PATH_PROBLEM is not None:
+    warnings.warn(
+        "tube_modal_ros: the numpy float64[] serializer does not match this cyclonedds "
+        f"({_FAST_PATH_PROBLEM}); using cyclonedds' own serializer (slower, same bytes)",
+        RuntimeWarning,
+        stacklevel=1,
+    )
+
+
+def _numpy_sequences(cls: type[IdlStruct]) -> None:
+    """Give every ``float64[]`` member of ``cls`` the numpy machine (XCDR1 and XCDR2), if the
+    import-time check found it to write cyclonedds' own bytes."""
+    if _FAST_PATH_PROBLEM is None:
+        _replace_sequences(cls)
 
 
 def dds_typename(ros_typename: str, suffix: str = "_") -> str:
