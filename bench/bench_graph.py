@@ -6,12 +6,21 @@ with one process per node, then the wall time of a full retune (three sweeps, th
 the optimisation, set_gains). Baseline in the same run: the same bench (devices only, no
 messages) driven block by block in one loop, which bounds what the graph could reach.
 
+Where a real ROS 2 is available (``tools/ros2_tree.py``), the same sweep also runs through
+the five nodes under rclpy (``ros2 run``, one process each), and the ``set_gains`` round
+trip is timed from an rclpy client to the amplifier on either runtime (target: under 10 ms
+to the DDS runtime), with the rclpy-to-rclpy round trip as its baseline.
+
     python bench/bench_graph.py
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
+import signal
+import subprocess
 import sys
 import time
 import warnings
@@ -20,6 +29,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as tube-modal run does for its nodes
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.devices.bench import Bench
@@ -29,6 +39,7 @@ from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 from tube_modal_ros.runtime.interfaces import srv
 from tube_modal_ros.suite import Suite, SuiteClient
 
+ROOT = Path(__file__).resolve().parent.parent
 SIMULATED_S = 0.5
 BLOCK = 5000  # the frf_identifier's default sweep.block_samples
 
@@ -61,6 +72,127 @@ def through_graph(processes: bool, domain: int) -> tuple[float, float]:
     return sweep_rate, retune_s
 
 
+NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+
+
+@contextlib.contextmanager
+def ros2_nodes(env: dict[str, str], runtime: str, namespace: str, names=NODES):
+    """The suite's nodes as separate processes: ``ros2 run`` (rclpy) or ``tube-modal run``."""
+    children = []
+    for name in names:
+        if runtime == "rclpy":
+            argv = [
+                "ros2",
+                "run",
+                "tube_modal_ros",
+                name,
+                "--ros-args",
+                "--params-file",
+                "config/pt130.yaml",
+                "-r",
+                f"__ns:=/{namespace}",
+            ]
+        else:
+            argv = [
+                sys.executable,
+                "-m",
+                "tube_modal_ros.cli",
+                "run",
+                name,
+                "--params-file",
+                "config/pt130.yaml",
+                "--namespace",
+                namespace,
+            ]
+        children.append(
+            subprocess.Popen(
+                argv,
+                cwd=ROOT,
+                env={**env, "TUBE_MODAL_RUNTIME": runtime},
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        )
+    try:
+        yield children
+    finally:
+        for child in children:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(child.pid, signal.SIGINT)
+        for child in children:
+            try:
+                child.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.killpg(child.pid, signal.SIGKILL)
+
+
+def rclpy_sweep(env: dict[str, str], domain: int) -> float:
+    with ros2_nodes(env, "rclpy", "tube"):
+        client = SuiteClient(domain_id=domain)
+        try:
+            client.sweep(per_section=True)
+            start = time.perf_counter()
+            client.sweep(per_section=True)
+            return SIMULATED_S / (time.perf_counter() - start)
+        finally:
+            client.close()
+
+
+def round_trip(env: dict[str, str], runtime: str) -> dict[str, float]:
+    with ros2_nodes(env, runtime, "rt", names=("amplifier",)):
+        done = subprocess.run(
+            [
+                sys.executable,
+                str(ROOT / "bench" / "ros2_probe.py"),
+                "roundtrip",
+                "/rt/set_gains",
+                "200",
+            ],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=True,
+        )
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def ros2_part(many: float, base: float) -> None:
+    from ros2_tree import Ros2UnavailableError, ros2_tree
+
+    try:
+        tree = ros2_tree("humble")
+    except Ros2UnavailableError as exc:
+        print(f"rclpy runtime: not measured ({exc})")
+        return
+    domain = 190 + os.getpid() % 30
+    env = {
+        **tree.env,
+        "ROS_LOCALHOST_ONLY": "1",
+        "ROS_DOMAIN_ID": str(domain),
+        "OPENBLAS_NUM_THREADS": "1",
+    }
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    rate = rclpy_sweep(env, domain)
+    print(f"  five nodes under rclpy, one each    {rate:6.2f} x real time  {rate / base:5.2f}")
+    print(f"  DDS runtime / rclpy (separate processes): {many / rate:.2f}")
+    rmw = round_trip(env, "rclpy")
+    dds = round_trip(env, "dds")
+    print("set_gains round trip from an rclpy client (median, 90th percentile of 200 calls):")
+    for label, value in (
+        ("to rclpy amplifier (baseline)", rmw),
+        ("to DDS-runtime amplifier", dds),
+    ):
+        print(f"  {label:<34} {value['median_ms']:6.2f} ms  {value['p90_ms']:6.2f} ms")
+    print(f"  ratio DDS runtime / rclpy: {dds['median_ms'] / rmw['median_ms']:.2f}")
+    print(
+        f"target: round trip to the DDS runtime under 10 ms -> {dds['median_ms']:.2f} ms "
+        f"({'met' if dds['median_ms'] < 10 else 'NOT met'})"
+    )
+
+
 def main() -> None:
     warnings.simplefilter("ignore", ThinShellWarning)
     base = devices_only()
@@ -79,6 +211,7 @@ def main() -> None:
         f"target: >= 5 x real time in separate processes -> {many:.2f} "
         f"({'met' if many >= 5 else 'NOT met'})"
     )
+    ros2_part(many, base)
 
 
 if __name__ == "__main__":

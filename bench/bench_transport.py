@@ -7,6 +7,11 @@ falls behind loses the oldest samples) and with keep all (lossless, the writer i
 throttled). The reader counts what arrives; the figure is samples per second at the reader
 (median of the repeats), and the ratio is ours / plain.
 
+Where a real ROS 2 is available (``tools/ros2_tree.py``), it also times filling the
+``float64[]`` field of a rosidl ``SignalBlock`` (25 000 samples) from the three forms node
+code could hand it: ``array.array('d')`` (what the suite uses under rclpy), a list and an
+ndarray, with the list as the baseline.
+
     python bench/bench_transport.py [--blocks N]
 """
 
@@ -228,7 +233,34 @@ def main() -> None:
             )
         print(f"  {'ratio':>17}: {ratio:8.3f}  (target >= 0.8, and >= 10 M samples/s)")
         report[history] = {"plain": plain, "ours": ours, "ratio": ratio}
+    report["rosidl_float64"] = rosidl_forms()
     print(json.dumps(report))
+
+
+def rosidl_forms() -> dict[str, float]:
+    sys.path.insert(0, str(ROOT / "tools"))
+    from ros2_tree import Ros2UnavailableError, ros2_tree
+
+    try:
+        tree = ros2_tree("humble")
+    except Ros2UnavailableError as exc:
+        print(f"rosidl float64[]: not measured ({exc})")
+        return {}
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "ros2_probe.py"), "float64", "25000", "20"],
+        cwd=ROOT,
+        env=tree.env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    )
+    times = json.loads(done.stdout.strip().splitlines()[-1])
+    base = times["list"]
+    print("rosidl SignalBlock(data=...) with 25 000 float64 samples (per message):")
+    for name, us in times.items():
+        print(f"  {name:>17}: {us:10.1f} us  ratio to list {us / base:7.4f}")
+    return times
 
 
 if __name__ == "__main__":
