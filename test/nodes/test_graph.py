@@ -16,7 +16,11 @@ from tube_modal_ros.nodes.plant_sim import PlantSimNode
 from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime import api
-from tube_modal_ros.runtime.convert import frequency_response_from_msg, signal_block
+from tube_modal_ros.runtime.convert import (
+    float64_array,
+    frequency_response_from_msg,
+    signal_block,
+)
 from tube_modal_ros.runtime.interfaces import msg, srv
 from tube_modal_ros.runtime.testing import TestGraph
 
@@ -114,6 +118,38 @@ def test_bad_blocks_are_rejected_and_counted(suite) -> None:
     assert graph.spin_until(lambda: plant.health.counts.get("rejected_blocks", 0) >= 5, 10)
     assert graph.spin_until(lambda: plant.health.counts.get("blocks", 0) >= 2, 10)
     assert plant.health.counts["rejected_blocks"] == 5
+
+
+def test_an_unexpected_error_in_a_callback_is_contained(suite) -> None:
+    graph, nodes, client = suite
+    optimizer = nodes["gain_optimizer"]
+    pub = client.create_publisher(msg.FrequencyResponse, "frequency_response", api.LATCHED)
+    assert graph.spin_until(lambda: pub.get_subscription_count() > 0, 10)
+    bad = msg.FrequencyResponse(
+        sweep_id=99,
+        frequency=float64_array([1e3, 2e3]),
+        inputs=["section_1"],
+        output="tip",
+        real=float64_array([1.0, 1.0]),
+        imag=float64_array([0.0, 0.0]),
+        coherence=float64_array([1.0]),  # one value for two lines
+    )
+    pub.publish(bad)
+
+    def faults() -> int:
+        counts = optimizer.health.counts
+        return counts.get("callback_errors", 0) + counts.get("rejected_blocks", 0)
+
+    assert graph.spin_until(lambda: faults() >= 1, 10)
+    assert "frequency_response" in optimizer.health.last_error
+    reply = _call(
+        graph,
+        client,
+        srv.OptimizeGains,
+        "optimize_gains",
+        srv.OptimizeGains.Request(source=srv.OptimizeGains.Request.SOURCE_MODEL),
+    )
+    assert reply.success, reply.message  # the node goes on serving
 
 
 def test_set_gains_refusals_change_nothing(suite) -> None:

@@ -248,4 +248,38 @@ def test_graph_tests_pass_under_rclpy(ros2: Ros2Session) -> None:
     )
     print(done.stdout[-1500:])
     assert done.returncode == 0, done.stdout[-5000:] + done.stderr[-3000:]
-    assert re.search(r"\b5 passed\b", done.stdout), done.stdout[-2000:]
+    assert re.search(r"\b6 passed\b", done.stdout), done.stdout[-2000:]
+
+
+@pytest.mark.parametrize("runtime", ["dds", "rclpy"])
+def test_parameters_as_users_write_them(ros2: Ros2Session, runtime: str) -> None:
+    """Integers for doubles and empty lists, from ``-p``; the node logs to /rosout."""
+    overrides = (
+        "-p",
+        "sample_rate_hz:=1000000",
+        "-p",
+        "sensor.bandwidth_hz:=50000",
+        "-p",
+        "scanner.sections.channel_of_section:=[]",
+    )
+    if runtime == "dds":
+        command = _dds_run("sensor", "p") + " --ros-args " + shlex.join(overrides)
+    else:
+        command = _ros2_run("sensor", "pt130", "p", *overrides)
+    rosout = ros2.spawn("ros2 topic echo /rosout rcl_interfaces/msg/Log")
+    ros2.spawn(command, runtime=runtime)
+    _nodes(ros2, ["/p/sensor"])
+    got = ros2.run("ros2 param get --no-daemon /p/sensor sample_rate_hz").stdout
+    assert "Double value is: 1000000.0" in got, got
+    got = ros2.run("ros2 param get --no-daemon /p/sensor sensor.bandwidth_hz").stdout
+    assert "Double value is: 50000.0" in got, got
+    done = ros2.run("ros2 param set --no-daemon /p/sensor sensor.seed 7").stdout
+    assert "Set parameter successful" in done, done
+    refused = ros2.run("ros2 param set --no-daemon /p/sensor sensor.bandwidth_hz 9e9").stdout
+    assert "Setting parameter failed" in refused, refused
+    import time
+
+    time.sleep(1.0)
+    log = Ros2Session.stop(rosout)
+    assert re.search(r"name: p\.sensor\s*\nmsg: parameter sensor\.seed set to 7", log), log[-3000:]
+    ros2.check_alive()
