@@ -263,9 +263,20 @@ class MultiThreadedExecutor(Executor):
             threading.Event().wait(0.005)
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
-        """Stop spinning and wait for running callbacks."""
+        """Stop spinning, wait for running callbacks, then run in this thread the callbacks
+        of mutually exclusive groups that were still queued: their samples were already
+        taken from the readers, and dropping them would lose data."""
         super().shutdown(timeout_sec)
         self._pool.shutdown(wait=True, cancel_futures=True)
+        while True:
+            with self._group_lock:
+                pending = [(key, q.popleft()) for key, q in self._queues.items() if q]
+            if not pending:
+                break
+            for _key, (node, what, call) in pending:
+                self._run(node, what, call)
+        with self._group_lock:
+            self._busy.clear()
         return True
 
 
