@@ -58,6 +58,8 @@ def test_gid_layout_per_distribution(monkeypatch: pytest.MonkeyPatch) -> None:
         ("humble", {"ROS_LOCALHOST_ONLY": "0"}, ""),
         ("humble", {"CYCLONEDDS_URI": "file:///x.xml"}, "file:///x.xml"),
         ("jazzy", {}, "loopback"),
+        ("jazzy", {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}, "loopback"),
+        ("jazzy", {"ROS_LOCALHOST_ONLY": "1"}, "loopback"),
         (
             "jazzy",
             {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "10.0.0.2;h2"},

@@ -74,11 +74,12 @@ def discovery_config(environ: dict[str, str] | None = None, distro: str | None =
     """Cyclone DDS configuration of a domain, from the environment as rmw_cyclonedds_cpp.
 
     Returns the configuration text (XML fragments and ``CYCLONEDDS_URI``, comma separated);
-    ``""`` means Cyclone's own defaults. Humble's ``ROS_LOCALHOST_ONLY=1`` gives the
-    loopback configuration: rmw_cyclonedds_cpp names only the interface 127.0.0.1, and the
-    Cyclone DDS 0.10 under it finds ``lo`` unable to multicast and falls back to unicast to
-    localhost with participant indices; the Cyclone DDS 11 of this runtime would multicast
-    on ``lo``, so it is told the same explicitly.
+    ``""`` means Cyclone's own defaults. Humble's ``ROS_LOCALHOST_ONLY=1`` and a
+    ``LOCALHOST`` discovery range without static peers give the loopback configuration:
+    rmw_cyclonedds_cpp names only the interface 127.0.0.1 (Humble), and the Cyclone DDS 0.10
+    under it finds ``lo`` unable to multicast and falls back to unicast to localhost with
+    participant indices; the Cyclone DDS 11 of this runtime would multicast on ``lo``, so it
+    is told the same explicitly.
     """
     env = dict(os.environ if environ is None else environ)
     distro = distro or ros_distro()
@@ -94,7 +95,13 @@ def discovery_config(environ: dict[str, str] | None = None, distro: str | None =
             return loopback + ("," + uri if uri else "")
         return uri if (localhost_only or uri) else loopback
     if localhost_only == "1":
-        return _range_config("LOCALHOST", "") + uri
+        range_text, peers_text = "LOCALHOST", ""
+    if range_text.upper() == "LOCALHOST" and not peers_text:
+        # rmw_cyclonedds_cpp turns multicast off and names localhost as the peer but keeps
+        # the first non-loopback interface; Cyclone DDS 11 on that interface does not take
+        # the SPDP of a Cyclone DDS 0.10 participant sent over loopback, so this side binds
+        # to loopback, which reaches the same participants.
+        return loopback + ("," + uri if uri else "")
     if range_text or peers_text or localhost_only or uri:
         return _range_config(range_text or "SUBNET", peers_text) + uri
     return loopback
