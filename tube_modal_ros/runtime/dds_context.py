@@ -195,6 +195,7 @@ class Context:
         self._topics: dict[str, Any] = {}
         self._graph: GraphInfo | None = None
         self._csid = 0
+        self.distro = ros_distro()
         self.domain_id = 0
         self.ros_arguments = RosArguments()
         self.remaining_arguments: list[str] = []
@@ -207,6 +208,7 @@ class Context:
                 message = "context is already initialised"
                 raise InterfaceError(message)
             self.ros_arguments, self.remaining_arguments = parse_ros_arguments(args)
+            self.distro = ros_distro()
             if domain_id is None:
                 text = os.environ.get("ROS_DOMAIN_ID", "0").strip() or "0"
                 try:
@@ -239,8 +241,19 @@ class Context:
                     self.domain_id, qos=Qos(Policy.Userdata(data=ENCLAVE_USER_DATA))
                 )
                 self._guard = GuardCondition(self._participant)
-                self._graph = GraphInfo(self._participant, self.topic)
+                self._graph = GraphInfo(
+                    self._participant, self.topic, self.distro, self.type_hash_user_data
+                )
             return self._participant
+
+    def type_hash_user_data(self, typename: str) -> str:
+        """``typehash=RIHS01_...;`` for an endpoint of ``typename``, as rmw_cyclonedds_cpp
+        writes it from Iron on; empty under Humble, whose tools know no type hashes."""
+        if self.distro == "humble":
+            return ""
+        from .interfaces import type_descriptions
+
+        return f"typehash={type_descriptions.type_hash(typename)};"
 
     def next_client_service_id(self) -> bytes:
         """A new 16-byte client/service id: GUID prefix of the participant and a counter."""

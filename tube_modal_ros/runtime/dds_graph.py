@@ -37,6 +37,7 @@ idl: Any = _idl_types
 
 ENCLAVE_USER_DATA = b"enclave=/;"
 DISCOVERY_TOPIC = "ros_discovery_info"
+DISCOVERY_TYPE = "rmw_dds_common/msg/ParticipantEntitiesInfo"
 
 
 def csid_to_string(data: bytes) -> str:
@@ -119,14 +120,27 @@ class GraphInfo:
         The context's domain participant.
     topic
         Callable ``(name, data_type) -> Topic`` of the context.
+    distro
+        Distribution whose ``Gid`` layout to write (:mod:`.distro`).
+    type_hash
+        Callable ``typename -> "typehash=...;"`` (or ``""``) for the writer's user data.
     """
 
-    def __init__(self, participant: Any, topic: Any, distro: str | None = None) -> None:
+    def __init__(
+        self,
+        participant: Any,
+        topic: Any,
+        distro: str | None = None,
+        type_hash: Any = None,
+    ) -> None:
         self.size = gid_size(distro)
         self.gid_type, self.node_type, self.info_type = _types(self.size)
         self.participant_gid = gid_bytes(participant.guid, self.size)
+        tag = type_hash(DISCOVERY_TYPE) if type_hash is not None else ""
         self._writer = DataWriter(
-            participant, topic(DISCOVERY_TOPIC, self.info_type), to_cyclone(_DISCOVERY_QOS)
+            participant,
+            topic(DISCOVERY_TOPIC, self.info_type),
+            to_cyclone(_DISCOVERY_QOS, user_data=tag.encode() if tag else None),
         )
         self._lock = threading.Lock()
 

@@ -198,7 +198,10 @@ class Publisher:
         self.topic_name = topic
         self.qos_profile = qos
         dds_topic = node.context.topic("rt" + topic, msg_type)
-        self._writer = DataWriter(node.context.participant, dds_topic, to_cyclone(qos))
+        tag = _type_tag(node.context, msg_type)
+        self._writer = DataWriter(
+            node.context.participant, dds_topic, to_cyclone(qos, user_data=tag)
+        )
 
     @property
     def topic(self) -> str:
@@ -256,7 +259,10 @@ class Subscription(_Waitable):
         self.qos_profile = qos
         self.description = f"subscription on {topic}"
         dds_topic = node.context.topic("rt" + topic, msg_type)
-        self.reader = DataReader(node.context.participant, dds_topic, to_cyclone(qos))
+        tag = _type_tag(node.context, msg_type)
+        self.reader = DataReader(
+            node.context.participant, dds_topic, to_cyclone(qos, user_data=tag)
+        )
         self.condition = ReadCondition(self.reader, _ANY_NEW)
 
     def handle(self, sample: Any) -> None:
@@ -282,6 +288,13 @@ def _matched(lookup: Callable[[int], Any], handle: int) -> Any:
         return lookup(handle)
     except Exception:  # DDSException, or "Callfunc cqos errored" for a vanished endpoint
         return None
+
+
+def _type_tag(context: Context, data_type: type, prefix: str = "") -> bytes | None:
+    """Endpoint user data: ``prefix`` (client or service id) and the type hash, if any."""
+    typename = getattr(data_type, "__ros_typename__", None)
+    text = prefix + (context.type_hash_user_data(typename) if typename else "")
+    return text.encode() if text else None
 
 
 def _service_qos(qos: QoSProfile) -> QoSProfile:
@@ -314,11 +327,19 @@ class Service(_Waitable):
         self.description = f"service {name}"
         context = node.context
         self.service_id = csid_to_string(context.next_client_service_id())
-        profile = to_cyclone(_service_qos(qos), user_data=f"serviceid={self.service_id};".encode())
+        ident = f"serviceid={self.service_id};"
         request_topic = context.topic("rq" + name + "Request", srv_type.request_wire)
         reply_topic = context.topic("rr" + name + "Reply", srv_type.response_wire)
-        self.reader = DataReader(context.participant, request_topic, profile)
-        self._writer = DataWriter(context.participant, reply_topic, profile)
+        self.reader = DataReader(
+            context.participant,
+            request_topic,
+            to_cyclone(_service_qos(qos), user_data=_type_tag(context, srv_type.Request, ident)),
+        )
+        self._writer = DataWriter(
+            context.participant,
+            reply_topic,
+            to_cyclone(_service_qos(qos), user_data=_type_tag(context, srv_type.Response, ident)),
+        )
         self.condition = ReadCondition(self.reader, _ANY_NEW)
 
     def guids(self) -> tuple[list[Any], list[Any]]:
@@ -386,12 +407,20 @@ class Client(_Waitable):
         self.description = f"client of {name}"
         context = node.context
         self.client_id = csid_to_string(context.next_client_service_id())
-        profile = to_cyclone(_service_qos(qos), user_data=f"clientid={self.client_id};".encode())
+        ident = f"clientid={self.client_id};"
         request_topic = context.topic("rq" + name + "Request", srv_type.request_wire)
         reply_topic = context.topic("rr" + name + "Reply", srv_type.response_wire)
-        self._writer = DataWriter(context.participant, request_topic, profile)
+        self._writer = DataWriter(
+            context.participant,
+            request_topic,
+            to_cyclone(_service_qos(qos), user_data=_type_tag(context, srv_type.Request, ident)),
+        )
         self.guid = int(self._writer.get_instance_handle()) & 0xFFFFFFFFFFFFFFFF
-        self.reader = DataReader(context.participant, reply_topic, profile)
+        self.reader = DataReader(
+            context.participant,
+            reply_topic,
+            to_cyclone(_service_qos(qos), user_data=_type_tag(context, srv_type.Response, ident)),
+        )
         self.condition = ReadCondition(self.reader, _ANY_NEW)
         self._sequence = itertools.count(1)
         self._pending: dict[int, Future] = {}
@@ -594,6 +623,8 @@ class Node:
         _ = self.context.participant
         self.parameter_callback_group = MutuallyExclusiveCallbackGroup()
         self._parameter_service: Any = None
+        self._type_service: Any = None
+        self._used_types: set[str] = set()
         self._rosout: Publisher | None = None
         self.context.register_node(self)
         if enable_rosout:
@@ -606,6 +637,11 @@ class Node:
             from .dds_parameter_service import ParameterService
 
             self._parameter_service = ParameterService(self)
+        if self.context.distro != "humble":
+            from .dds_type_description_service import TypeDescriptionService
+
+            self._type_service = TypeDescriptionService(self)
+            self._type_service.types.update(self._used_types)
         self.context.publish_graph()
 
     def _to_rosout(self, level: int, name: str, text: str, function: str, line: int) -> None:
@@ -623,6 +659,13 @@ class Node:
                 line=line,
             )
         )
+
+    def _uses(self, typename: str | None) -> None:
+        """Note a type an endpoint uses, for ``~/get_type_description``."""
+        if typename:
+            self._used_types.add(typename)
+            if self._type_service is not None:
+                self._type_service.types.add(typename)
 
     def graph_entry(self) -> tuple[str, str, list[Any], list[Any]] | None:
         """``(namespace, name, reader guids, writer guids)`` for ``ros_discovery_info``."""
@@ -696,6 +739,7 @@ class Node:
         self._check_alive()
         publisher = Publisher(self, msg_type, self.resolve_name(topic), as_profile(qos_profile))
         self.publishers.append(publisher)
+        self._uses(getattr(msg_type, "__ros_typename__", None))
         self.context.publish_graph()
         return publisher
 
@@ -719,6 +763,7 @@ class Node:
             callback_group or self.default_callback_group,
         )
         self.subscriptions.append(subscription)
+        self._uses(getattr(msg_type, "__ros_typename__", None))
         self.context.changed()
         self.context.publish_graph()
         return subscription
@@ -743,6 +788,7 @@ class Node:
             callback_group or self.default_callback_group,
         )
         self.services.append(service)
+        self._uses(srv_type.name)
         self.context.changed()
         self.context.publish_graph()
         return service
@@ -765,6 +811,7 @@ class Node:
             callback_group or self.default_callback_group,
         )
         self.clients.append(client)
+        self._uses(srv_type.name)
         self.context.changed()
         self.context.publish_graph()
         return client

@@ -4,7 +4,9 @@ The files are the single source of truth for every representation: rosidl genera
 classes from them under ROS 2, the Cyclone DDS runtime builds its classes from them at import
 (:mod:`tube_modal_ros.runtime.interfaces`), and bags store their text. Parsing uses rosbags'
 ``get_types_from_msg``; the standard packages (``std_msgs``, ``builtin_interfaces``,
-``diagnostic_msgs``) come from rosbags' ROS 2 Humble type store.
+``diagnostic_msgs``, ``rcl_interfaces``) come from rosbags' ROS 2 Humble type store and
+``type_description_interfaces`` from its Jazzy store; the parameter and type description
+services are in ``standard_srv/``.
 """
 
 from __future__ import annotations
@@ -119,7 +121,13 @@ def load_definitions(directory: Path | None = None) -> InterfaceDefinitions:
     """
     root = share_dir() if directory is None else directory
     typestore = get_typestore(Stores.ROS2_HUMBLE)
-    found: dict[str, Any] = {}
+    # type_description_interfaces (Iron and later) for ~/get_type_description.
+    newer = get_typestore(Stores.ROS2_JAZZY).fielddefs
+    found: dict[str, Any] = {
+        name: definition
+        for name, definition in newer.items()
+        if name.startswith("type_description_interfaces/msg/")
+    }
     texts: dict[str, str] = {}
     messages: list[str] = []
     for path in sorted((root / "msg").glob("*.msg")):

@@ -18,6 +18,7 @@ from typing import Any
 
 from .definitions import PACKAGE, load_definitions
 from .selection import runtime_name
+from .type_description import TypeDescriptions
 
 __all__ = [
     "RUNTIME",
@@ -28,10 +29,12 @@ __all__ = [
     "msg",
     "srv",
     "std_msgs",
+    "type_descriptions",
 ]
 
 RUNTIME = runtime_name()
 definitions = load_definitions()
+type_descriptions = TypeDescriptions(definitions)
 
 _STANDARD = {
     "std_msgs": ["Header", "String", "Float64", "Float64MultiArray", "Empty"],
