@@ -2,7 +2,8 @@
 
 The ``ros2`` fixture (``conftest.py``) finds or extracts the ROS 2 tree and builds this
 package against it (``tools/ros2_tree.py``), once per distribution and session.
-``TUBE_MODAL_ROS2_DISTROS`` names the distributions (comma separated; default ``humble``).
+``TUBE_MODAL_ROS2_DISTROS`` names the distributions (comma separated; default
+``humble,jazzy``).
 Where no tree is available the tests skip with the reason; ``TUBE_MODAL_REQUIRE_ROS2=1``
 (set by CI) makes that a failure instead.
 
@@ -29,7 +30,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from ros2_tree import Ros2Tree, Ros2UnavailableError, ros2_tree  # noqa: E402
 
-DISTROS = [d.strip() for d in os.environ.get("TUBE_MODAL_ROS2_DISTROS", "humble").split(",")]
+DISTROS = [d.strip() for d in os.environ.get("TUBE_MODAL_ROS2_DISTROS", "humble,jazzy").split(",")]
 DISCOVERY = {"humble": {"ROS_LOCALHOST_ONLY": "1"}}
 _domains = itertools.count(0)
 _trees: dict[str, Ros2Tree | str] = {}
@@ -73,6 +74,7 @@ class Ros2Session:
             "OPENBLAS_NUM_THREADS": "1",
         }
         self.children: list[tuple[list[str], subprocess.Popen[str]]] = []
+        self.outputs: list[str] = []
 
     def environment(self, runtime: str = "rclpy", **extra: str) -> dict[str, str]:
         """The environment for a process on ``runtime`` (``rclpy`` or ``dds``)."""
@@ -96,8 +98,11 @@ class Ros2Session:
     def run(
         self, command: str, timeout: float = 60.0, runtime: str = "rclpy"
     ) -> subprocess.CompletedProcess[str]:
-        """Run a shell command to its end; output (stdout and stderr) in ``stdout``."""
-        return subprocess.run(
+        """Run a shell command to its end; output (stdout and stderr) in ``stdout``.
+
+        Every output is kept in :attr:`outputs`, so a test can check what the tools printed.
+        """
+        done = subprocess.run(
             ["bash", "-c", command],
             cwd=ROOT,
             env=self.environment(runtime),
@@ -107,6 +112,8 @@ class Ros2Session:
             timeout=timeout,
             check=False,
         )
+        self.outputs.append(done.stdout)
+        return done
 
     def until(self, command: str, pattern: str, timeout: float = 60.0) -> str:
         """Run ``command`` until its output matches ``pattern`` (discovery takes a moment)."""

@@ -7,6 +7,7 @@ with the README's discovery setting.
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import subprocess
@@ -77,6 +78,14 @@ def test_every_node_starts_under_ros2_run(ros2: Ros2Session, config: str | None,
     ros2.check_alive()
 
 
+def _export(line: str, distro: str) -> str:
+    """The README's discovery line for ``distro`` (Jazzy's is in the line's comment)."""
+    command, _, comment = line.partition("#")
+    if distro != "humble" and comment.strip().startswith("Jazzy:"):
+        command = comment.split("Jazzy:", 1)[1]
+    return command.strip()
+
+
 def _readme_block() -> list[str]:
     text = (ROOT / "README.md").read_text()
     block = text.split("Under ROS 2 (Humble or newer", 1)[1].split("```bash\n", 1)[1]
@@ -96,7 +105,7 @@ def test_readme_ros2_lines_run_verbatim(ros2: Ros2Session) -> None:
     echoes = [line for line in lines if line.startswith("ros2 topic echo ")]
     calls = [line for line in lines if line.startswith("ros2 service call ")]
     assert len(runs) == 1 and "plant_sim" in runs[0] and len(calls) == 2 and len(echoes) == 1
-    prefix = "; ".join(exports) + "; " if exports else ""
+    prefix = "".join(_export(line, ros2.distro) + "; " for line in exports)
     for node in NODES:  # the README's line, and the same line for the other four nodes
         ros2.spawn(prefix + runs[0].replace("plant_sim", node))
     _nodes(ros2, [f"/tube/{n}" for n in NODES])
@@ -118,6 +127,15 @@ def test_readme_ros2_lines_run_verbatim(ros2: Ros2Session) -> None:
     assert re.search(r"^sweep_id: [1-9]", statuses, re.MULTILINE), statuses[-2000:]
     assert re.search(r"^state: 2$", statuses, re.MULTILINE), statuses[-2000:]  # DONE
     ros2.check_alive()
+
+
+def _generated_hashes(ros2: Ros2Session) -> dict[str, str]:
+    """Type hashes that the tree's rosidl generator wrote into the built package's JSON."""
+    found: dict[str, str] = {}
+    for path in sorted((ros2.tree.install / "share" / "tube_modal_ros").glob("*/*.json")):
+        for entry in json.loads(path.read_text())["type_hashes"]:
+            found[entry["type_name"]] = entry["hash_string"]
+    return found
 
 
 def _set_gains(session: Ros2Session, namespace: str, gain: float) -> str:
@@ -150,6 +168,10 @@ def test_suite_nodes_are_ros_nodes_with_parameters(ros2: Ros2Session, runtime: s
     assert f"/{ns}/set_gains: tube_modal_ros/srv/SetGains" in info
     topic = ros2.run(f"ros2 topic info -v --no-daemon /{ns}/section_voltages").stdout
     assert "Node name: amplifier" in topic and "Node name: plant_sim" in topic, topic
+    gains = ros2.run(f"ros2 topic info -v --no-daemon /{ns}/section_gains").stdout
+    if ros2.distro != "humble":  # the hash the tree's rosidl generator gives SectionGains
+        generated = _generated_hashes(ros2)["tube_modal_ros/msg/SectionGains"]
+        assert f"Topic type hash: {generated}" in gains, gains
     got = ros2.run(f"ros2 param get --no-daemon /{ns}/amplifier command_range_v").stdout
     assert "Double value is: 10.0" in got, got
     listed = ros2.run(f"ros2 param list --no-daemon /{ns}/amplifier").stdout
@@ -283,3 +305,66 @@ def test_parameters_as_users_write_them(ros2: Ros2Session, runtime: str) -> None
     log = Ros2Session.stop(rosout)
     assert re.search(r"name: p\.sensor\s*\nmsg: parameter sensor\.seed set to 7", log), log[-3000:]
     ros2.check_alive()
+
+
+def test_type_hashes_match_the_rosidl_generator(ros2: Ros2Session) -> None:
+    """Every hash the DDS runtime writes equals the one of the tree's rosidl generator."""
+    if ros2.distro == "humble":
+        pytest.skip("Humble has no type hashes")
+    from tube_modal_ros.runtime.interfaces import type_descriptions
+
+    generated = _generated_hashes(ros2)
+    share = ros2.tree.prefix / "share"
+    standard = [
+        "std_msgs/msg/Header",
+        "diagnostic_msgs/msg/DiagnosticArray",
+        "rcl_interfaces/msg/Log",
+        "rcl_interfaces/msg/ParameterEvent",
+        "rmw_dds_common/msg/ParticipantEntitiesInfo",
+        "type_description_interfaces/srv/GetTypeDescription",
+        *(
+            f"rcl_interfaces/srv/{name}"
+            for name in (
+                "DescribeParameters",
+                "GetParameterTypes",
+                "GetParameters",
+                "ListParameters",
+                "SetParameters",
+                "SetParametersAtomically",
+            )
+        ),
+    ]
+    for name in standard:
+        for entry in json.loads((share / f"{name}.json").read_text())["type_hashes"]:
+            generated[entry["type_name"]] = entry["hash_string"]
+    mine = {name: type_descriptions.type_hash(name) for name in generated}
+    assert len(generated) > 60
+    assert mine == generated
+
+
+def test_get_type_description_answers_as_rclpy(ros2: Ros2Session) -> None:
+    if ros2.distro == "humble":
+        pytest.skip("Humble nodes have no ~/get_type_description")
+    _start(ros2, "dds", "amplifier", "dds")
+    _start(ros2, "rclpy", "amplifier", "rcl")
+    _nodes(ros2, ["/dds/amplifier", "/rcl/amplifier"])
+    wanted = _generated_hashes(ros2)["tube_modal_ros/srv/SetGains"]
+    answers = {}
+    for ns in ("dds", "rcl"):
+        done = ros2.run(
+            f"ros2 service call /{ns}/amplifier/get_type_description "
+            "type_description_interfaces/srv/GetTypeDescription "
+            f"'{{type_name: tube_modal_ros/srv/SetGains, type_hash: {wanted}, "
+            "include_type_sources: false}'"
+        )
+        assert "successful=True" in done.stdout, done.stdout
+        answers[ns] = done.stdout.split("response:", 1)[1].strip()
+    assert answers["dds"] == answers["rcl"]
+    unknown = ros2.run(
+        "ros2 service call /dds/amplifier/get_type_description "
+        "type_description_interfaces/srv/GetTypeDescription "
+        f"'{{type_name: std_msgs/msg/Empty, type_hash: RIHS01_{'0' * 64}}}'"
+    ).stdout
+    assert "Type not currently in use by this node" in unknown, unknown
+    got = ros2.run("ros2 param get --no-daemon /dds/amplifier start_type_description_service")
+    assert "Boolean value is: True" in got.stdout, got.stdout
