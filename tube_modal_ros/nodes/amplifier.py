@@ -18,7 +18,7 @@ from ..errors import ParameterError, TubeModalError
 from ..runtime import api
 from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg, srv
-from .common import SuiteNode, declare, main_for, scanner_parameters
+from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters
 
 __all__ = ["AmplifierNode", "main"]
 
@@ -33,6 +33,7 @@ class AmplifierNode(SuiteNode):
         self.sample_rate_hz = declare(
             self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
         )
+        declare_block_limit(self)
         config = AmplifierConfig(
             channels=channels,
             sample_rate_hz=self.sample_rate_hz,
@@ -163,7 +164,7 @@ class AmplifierNode(SuiteNode):
 
     def _run(self, block: Any, channels: int, section_mode: bool) -> None:
         try:
-            data = block_samples(block, channels, self.sample_rate_hz)
+            data = block_samples(block, channels, self.sample_rate_hz, self.max_block_samples)
             if block.first_sample == 0:
                 self._keep_counts()
                 self.device.reset()

@@ -27,7 +27,7 @@ from ..runtime import api
 from ..runtime.bags import read_messages, sweep_from_bag
 from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg
-from .common import SuiteNode, declare, main_for
+from .common import SuiteNode, declare, declare_block_limit, main_for
 
 __all__ = ["BagPlayerNode", "main"]
 
@@ -65,6 +65,7 @@ class BagPlayerNode(SuiteNode):
             high=3600.0,
         )
         self.remap = dict(rule.split(":=", 1) for rule in rules if ":=" in rule)
+        declare_block_limit(self)
         self.done = False
         if self.mode == "respond":
             sweep = sweep_from_bag(self.bag)
@@ -106,6 +107,7 @@ class BagPlayerNode(SuiteNode):
     def _play(self) -> None:
         if not self.messages:
             self.done = True
+            self.finished = True
             return
         deadline = time.monotonic() + self.wait_s
         while time.monotonic() < deadline and not all(
@@ -129,12 +131,17 @@ class BagPlayerNode(SuiteNode):
             except TubeModalError as exc:
                 self.health.reject(topic, exc)
             self.health.count("published")
+        for publisher in self.publishers_by_topic.values():  # hand everything over first
+            api.wait_for_acknowledgments(publisher, 5.0)
         self.done = True
+        self.finished = True  # main() ends the process: playback is over
 
     def on_drive(self, block: Any) -> None:
         """Answer a drive block with the recorded measurement of the same samples."""
         try:
-            data = block_samples(block, block.channels, self.sample_rate_hz)
+            data = block_samples(
+                block, block.channels, self.sample_rate_hz, self.max_block_samples
+            )
             first, count = int(block.first_sample), data.shape[0]
             if first + count > self.measured.size:
                 message = (

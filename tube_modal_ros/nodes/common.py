@@ -22,7 +22,7 @@ from typing import Any
 from ..errors import ServiceTimeoutError, TubeModalError
 from ..physics.scanner import SCANNER_PARAMETER_DEFAULTS, Scanner, ThinShellWarning
 from ..runtime import api
-from ..runtime.convert import diagnostics
+from ..runtime.convert import MAX_BLOCK_SAMPLES, diagnostics
 from ..runtime.interfaces import diagnostic_msgs
 
 # What a node's construction may raise for a bad parameter value: reported, exit status 2.
@@ -32,6 +32,7 @@ __all__ = [
     "Health",
     "SuiteNode",
     "declare",
+    "declare_block_limit",
     "main_for",
     "scanner_parameters",
     "setter",
@@ -90,6 +91,20 @@ def setter(
         return lambda: setattr(owner, attribute, value)
 
     return apply
+
+
+def declare_block_limit(node: Any) -> int:
+    """Declare ``max_block_samples`` (writable, at once) and return it."""
+    node.max_block_samples = declare(
+        node,
+        "max_block_samples",
+        MAX_BLOCK_SAMPLES,
+        "largest SignalBlock taken, in samples per channel; larger ones are refused",
+        low=1,
+        high=100_000_000,
+        apply=setter(node, "max_block_samples"),
+    )
+    return int(node.max_block_samples)
 
 
 def scanner_parameters(node: Any) -> Scanner:
@@ -185,6 +200,8 @@ class SuiteNode(api.Node):  # type: ignore[misc]
     ) -> None:
         super().__init__(name, namespace=namespace, context=context)
         self.health = Health(self, component)
+        # A node whose job is done (a bag played to its end) sets this; main() then returns.
+        self.finished = False
         self.parameter_appliers: dict[str, Callable[[Any], Callable[[], None]]] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -313,7 +330,7 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
             return 2
         executor.add_node(node)
         logger = node.get_logger()
-        while not stop.is_set() and api.ok():
+        while not stop.is_set() and api.ok() and not getattr(node, "finished", False):
             try:
                 executor.spin_once(timeout_sec=0.1)
             except Exception as exc:  # the executor itself failed: report, keep serving

@@ -20,7 +20,7 @@ from ..identification.session import SweepSession
 from ..runtime import api
 from ..runtime.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime.interfaces import msg, srv
-from .common import SuiteNode, declare, main_for, scanner_parameters, setter
+from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters, setter
 
 __all__ = ["FrfIdentifierNode", "main"]
 
@@ -33,6 +33,7 @@ class FrfIdentifierNode(SuiteNode):
         scanner = scanner_parameters(self)
         self.channel_names = scanner.channel_names
         self.sample_rate_hz = declare(self, "sample_rate_hz", 1e6, "Hz", low=1e3, high=1e8)
+        declare_block_limit(self)
         later = "; used from the next sweep"
         self.excitation = declare(
             self,
@@ -227,7 +228,7 @@ class FrfIdentifierNode(SuiteNode):
                 self.health.count("ignored_blocks")
                 return
             try:
-                data = block_samples(block, 1, self.sample_rate_hz)
+                data = block_samples(block, 1, self.sample_rate_hz, self.max_block_samples)
                 session.accept(block.first_sample, data[:, 0])
             except TubeModalError as exc:
                 self.health.reject("measured_displacement", exc)

@@ -15,7 +15,7 @@ from ..physics.modal import modal_model
 from ..runtime import api
 from ..runtime.convert import block_samples, modal_summary, signal_block
 from ..runtime.interfaces import msg
-from .common import SuiteNode, declare, main_for, scanner_parameters
+from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters
 
 __all__ = ["PlantSimNode", "main"]
 
@@ -29,6 +29,7 @@ class PlantSimNode(SuiteNode):
         self.sample_rate_hz = declare(
             self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
         )
+        declare_block_limit(self)
         method = declare(self, "model.method", "fe", "fe, ritz, rod or radial", read_only=True)
         modes = declare(self, "model.modes", 30, "modes kept", low=1, high=200, read_only=True)
         self.model = modal_model(scanner, method, modes, channels=True)
@@ -43,7 +44,9 @@ class PlantSimNode(SuiteNode):
     def on_voltages(self, block: Any) -> None:
         """One block of section voltages in, one block of tip displacement out."""
         try:
-            data = block_samples(block, self.model.n_inputs, self.sample_rate_hz)
+            data = block_samples(
+                block, self.model.n_inputs, self.sample_rate_hz, self.max_block_samples
+            )
             if block.first_sample == 0:
                 self.plant.reset()
             y = self.plant.process_samples(block.first_sample, data)

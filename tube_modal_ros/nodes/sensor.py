@@ -19,7 +19,7 @@ from ..errors import TubeModalError
 from ..runtime import api
 from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg
-from .common import SuiteNode, declare, main_for
+from .common import SuiteNode, declare, declare_block_limit, main_for
 
 __all__ = ["SensorNode", "main"]
 
@@ -32,6 +32,7 @@ class SensorNode(SuiteNode):
         self.sample_rate_hz = declare(
             self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
         )
+        declare_block_limit(self)
         spec = {
             "bandwidth_hz": (100e3, "-3 dB bandwidth in Hz", 1.0, self.sample_rate_hz / 2),
             "filter_order": (2, "Butterworth order", 1, 2),
@@ -71,7 +72,7 @@ class SensorNode(SuiteNode):
     def on_displacement(self, block: Any) -> None:
         """Measure one block."""
         try:
-            data = block_samples(block, 1, self.sample_rate_hz)
+            data = block_samples(block, 1, self.sample_rate_hz, self.max_block_samples)
             if block.first_sample == 0:
                 self.health.count("saturated_samples", self.device.saturated_samples)
                 if self.pending is not None:

@@ -84,26 +84,58 @@ def signal_block(
     )
 
 
-def block_samples(block: Any, channels: int, sample_rate_hz: float) -> Array:
+MAX_BLOCK_SAMPLES = 1_000_000
+"""Default largest block a node takes, in samples per channel (``max_block_samples``)."""
+
+# builtin_interfaces/Time.sec is an int32: the stamp of the last sample must fit.
+_MAX_STAMP_S = 2**31 - 1
+
+
+def block_samples(
+    block: Any,
+    channels: int,
+    sample_rate_hz: float,
+    max_samples: int = MAX_BLOCK_SAMPLES,
+) -> Array:
     """Validated samples of a ``SignalBlock``, sample-major (n, channels).
 
     Raises
     ------
     InterfaceError
-        Wrong channel count, a partial sample, non-finite data or another sample rate.
+        Wrong channel count, an empty block, a partial sample, more than ``max_samples``
+        samples per channel, another sample rate, a sample index whose time stamp would not
+        fit ``builtin_interfaces/Time``, or non-finite data; the message names the value.
     """
     if block.channels != channels:
         message = f"block has {block.channels} channels, expected {channels}"
         raise InterfaceError(message)
-    if channels < 1 or len(block.data) % channels:
-        message = f"len(data) = {len(block.data)} is not a multiple of channels = {block.channels}"
+    count = len(block.data)
+    if count == 0:
+        message = "block holds no samples"
+        raise InterfaceError(message)
+    if channels < 1 or count % channels:
+        message = f"len(data) = {count} is not a multiple of channels = {block.channels}"
+        raise InterfaceError(message)
+    if count // channels > max_samples:
+        message = (
+            f"block of {count // channels} samples per channel is larger than "
+            f"max_block_samples = {max_samples}"
+        )
         raise InterfaceError(message)
     if not math.isclose(block.sample_rate, sample_rate_hz, rel_tol=1e-12):
         message = f"block sample_rate {block.sample_rate} Hz, expected {sample_rate_hz} Hz"
         raise InterfaceError(message)
+    last = int(block.first_sample) + count // channels
+    if last / sample_rate_hz > _MAX_STAMP_S:
+        message = (
+            f"first_sample {block.first_sample} is beyond the last time stamp "
+            f"({_MAX_STAMP_S} s at {sample_rate_hz:g} Hz)"
+        )
+        raise InterfaceError(message)
     data = np.asarray(block.data, dtype=float).reshape(-1, channels)
-    if not np.isfinite(data.sum()):
-        bad = int(np.nonzero(~np.isfinite(data))[0][0])
+    finite = np.isfinite(data)
+    if not finite.all():
+        bad = int(np.nonzero(~finite.all(axis=1))[0][0])
         message = f"block sample {block.first_sample + bad} holds NaN or Inf"
         raise InterfaceError(message)
     return data
@@ -134,8 +166,18 @@ def frequency_response_from_msg(message: Any) -> FrequencyResponse:
     f = np.asarray(message.frequency, dtype=float)
     n_in = len(message.inputs)
     shape = (n_in, f.size)
-    if n_in == 0 or len(message.real) != n_in * f.size or len(message.imag) != n_in * f.size:
-        text = f"frequency response arrays do not match {n_in} inputs x {f.size} lines"
+    expected = n_in * f.size
+    sizes = {"real": len(message.real), "imag": len(message.imag)}
+    sizes["coherence"] = len(message.coherence)
+    wrong = {name: size for name, size in sizes.items() if size != expected}
+    if n_in == 0 or f.size == 0 or wrong:
+        text = (
+            f"frequency response of {n_in} inputs x {f.size} lines needs {expected} values "
+            f"in real, imag and coherence; got {sizes}"
+        )
+        raise InterfaceError(text)
+    if not (np.isfinite(f).all() and np.all(f > 0) and np.all(np.diff(f) > 0)):
+        text = "frequency response lines must be finite, > 0 Hz and increasing"
         raise InterfaceError(text)
     h = (np.asarray(message.real) + 1j * np.asarray(message.imag)).reshape(shape)
     coherence = np.asarray(message.coherence, dtype=float).reshape(shape)

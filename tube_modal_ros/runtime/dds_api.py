@@ -44,6 +44,11 @@ from .parameters import (
 PARAMETER_ERRORS: tuple[type[Exception], ...] = (ParameterError,)
 
 
+def wait_for_acknowledgments(publisher: Publisher, timeout_sec: float) -> bool:
+    """Block until every reliable reader acknowledged what ``publisher`` wrote."""
+    return publisher.wait_for_acknowledgments(timeout_sec)
+
+
 def widen_override(node: Node, name: str, default: object) -> None:
     """Nothing to do: the DDS runtime widens integers for double parameters itself."""
 
@@ -83,5 +88,6 @@ __all__ = [
     "spin",
     "spin_once",
     "spin_until_future_complete",
+    "wait_for_acknowledgments",
     "widen_override",
 ]

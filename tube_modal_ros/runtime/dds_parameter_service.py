@@ -205,41 +205,33 @@ class ParameterService:
         self.events.publish(event)
 
     # callbacks --------------------------------------------------------------------------
-    def _describe(self, request: Any, response: Any) -> Any:
+    def _per_name(self, names: list[str], value: Any) -> list[Any]:
+        """``value(node, name)`` for each name; none at all if one is not declared (rclpy)."""
         node = self.node()
-        found = []
-        for name in request.names:
-            if not node.has_parameter(name):
-                response.descriptors = []
-                return response
-            found.append(
-                self.descriptor_msg(
-                    name, node.describe_parameter(name), node.get_parameter(name).value
-                )
-            )
-        response.descriptors = found
+        if not all(node.has_parameter(name) for name in names):
+            return []
+        return [value(node, name) for name in names]
+
+    def _describe(self, request: Any, response: Any) -> Any:
+        response.descriptors = self._per_name(
+            request.names,
+            lambda node, name: self.descriptor_msg(
+                name, node.describe_parameter(name), node.get_parameter(name).value
+            ),
+        )
         return response
 
     def _get(self, request: Any, response: Any) -> Any:
-        node = self.node()
-        values = []
-        for name in request.names:
-            if not node.has_parameter(name):
-                response.values = []
-                return response
-            values.append(to_parameter_value(node.get_parameter(name).value, self.value_type))
-        response.values = values
+        response.values = self._per_name(
+            request.names,
+            lambda node, name: to_parameter_value(node.get_parameter(name).value, self.value_type),
+        )
         return response
 
     def _types(self, request: Any, response: Any) -> Any:
-        node = self.node()
-        kinds = []
-        for name in request.names:
-            if not node.has_parameter(name):
-                response.types = []
-                return response
-            kinds.append(parameter_type(node.get_parameter(name).value))
-        response.types = kinds
+        response.types = self._per_name(
+            request.names, lambda node, name: parameter_type(node.get_parameter(name).value)
+        )
         return response
 
     def _list(self, request: Any, response: Any) -> Any:

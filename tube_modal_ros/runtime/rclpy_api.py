@@ -50,6 +50,13 @@ from rclpy.utilities import get_default_context as default_context  # type: igno
 PARAMETER_ERRORS: tuple[type[Exception], ...] = (ParameterException,)
 
 
+def wait_for_acknowledgments(publisher: Publisher, timeout_sec: float) -> bool:
+    """Block until every reliable reader acknowledged what ``publisher`` wrote."""
+    from rclpy.duration import Duration  # type: ignore[import-not-found]
+
+    return bool(publisher.wait_for_all_acked(Duration(seconds=timeout_sec)))
+
+
 def widen_override(node: Node, name: str, default: object) -> None:
     """Take an integer override of a double parameter (``1000000`` for ``1e6``) as a double.
 
@@ -108,5 +115,6 @@ __all__ = [
     "spin",
     "spin_once",
     "spin_until_future_complete",
+    "wait_for_acknowledgments",
     "widen_override",
 ]
