@@ -9,6 +9,7 @@ or wildcards (``/**`` any node, ``*`` one name token). Nested dictionaries under
 
 from __future__ import annotations
 
+import difflib
 import re
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,14 @@ def share_dir() -> Path:
             return candidate
     message = f"no msg/ and config/ folders found in any of {[str(c) for c in candidates]}"
     raise ConfigError(message)
+
+
+def unknown_key_message(key: str, known: Any, what: str = "parameter") -> str:
+    """``unknown <what> 'key'; did you mean 'closest'?`` (or the known keys if none is close)."""
+    names = sorted(known)
+    close = difflib.get_close_matches(key, names, n=1, cutoff=0.6)
+    hint = f"did you mean {close[0]!r}?" if close else f"known: {', '.join(names)}"
+    return f"unknown {what} {key!r}; {hint}"
 
 
 def default_config(name: str = "pt130") -> Path:
@@ -121,6 +130,9 @@ def load_parameter_file(path: str | Path) -> list[tuple[str, dict[str, Any]]]:
         tree = load_yaml(source.read_text(encoding="utf-8"))
     except OSError as exc:
         message = f"cannot read parameter file {source}: {exc.strerror}"
+        raise ConfigError(message) from exc
+    except UnicodeDecodeError as exc:
+        message = f"parameter file {source} is not UTF-8 text (byte {exc.start}): not a YAML file"
         raise ConfigError(message) from exc
     except yaml.YAMLError as exc:
         message = f"parameter file {source} is not valid YAML: {exc}"

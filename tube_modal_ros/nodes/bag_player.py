@@ -98,6 +98,7 @@ class BagPlayerNode(SuiteNode):
             message = f"play.mode must be timed or respond, got {self.mode!r}"
             raise BagError(message)
         self.create_timer(1.0, self.health.publish)
+        self.refuse_unknown("play.")
 
     def _start_once(self) -> None:
         if not self._started:

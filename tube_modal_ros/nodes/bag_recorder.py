@@ -72,6 +72,7 @@ class BagRecorderNode(SuiteNode):
                 callback_group=group,
             )
         self.create_timer(1.0, self.publish_health)
+        self.refuse_unknown("bag.")
 
     def _open(self, path: Path) -> BagRecorder:
         return BagRecorder(path, self.topics, storage=self.storage, latched=self.latched)

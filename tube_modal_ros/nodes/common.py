@@ -14,12 +14,14 @@ import logging
 import signal
 import sys
 import threading
+import time
 import traceback
 import warnings
 from collections.abc import Callable
 from typing import Any
 
-from ..errors import ServiceTimeoutError, TubeModalError
+from ..config import unknown_key_message
+from ..errors import ParameterError, ServiceTimeoutError, TubeModalError
 from ..physics.scanner import SCANNER_PARAMETER_DEFAULTS, Scanner, ThinShellWarning
 from ..runtime import api
 from ..runtime.convert import MAX_BLOCK_SAMPLES, diagnostics
@@ -124,9 +126,15 @@ def scanner_parameters(node: Any) -> Scanner:
             values[name] = [] if list(value) == typed and not default else list(value)
         else:
             values[name] = declare(node, name, default, name)
+    # Given but not declared: custom material fields, or typos that must not pass silently.
+    extra = {
+        key: value
+        for key, value in api.parameter_overrides(node).items()
+        if key.startswith("scanner.") and key not in values
+    }
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ThinShellWarning)
-        scanner = Scanner.from_parameters(values)
+        scanner = Scanner.from_parameters({**values, **extra})
     for warning in caught:
         node.get_logger().warning(str(warning.message))
     return scanner
@@ -202,6 +210,8 @@ class SuiteNode(api.Node):  # type: ignore[misc]
         self.health = Health(self, component)
         # A node whose job is done (a bag played to its end) sets this; main() then returns.
         self.finished = False
+        # Set when the node is asked to stop; long waits in callbacks end early on it.
+        self.stopping = threading.Event()
         self.parameter_appliers: dict[str, Callable[[Any], Callable[[], None]]] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -227,6 +237,34 @@ class SuiteNode(api.Node):  # type: ignore[misc]
             if parameter.name in self.parameter_appliers:
                 self.get_logger().info(f"parameter {parameter.name} set to {parameter.value!r}")
         return api.SetParametersResult(successful=True, reason="")
+
+    def refuse_unknown(self, *prefixes: str) -> None:
+        """Refuse parameters given under this node's ``prefixes`` that it does not declare.
+
+        Raises
+        ------
+        ParameterError
+            Names the first unknown one and the closest declared name.
+        """
+        declared = set(self._parameters)  # name -> value (DDS runtime) or Parameter (rclpy)
+        for key in sorted(api.parameter_overrides(self)):
+            if key.startswith(prefixes) and key not in declared:
+                own = [name for name in declared if name.startswith(prefixes)]
+                raise ParameterError(unknown_key_message(key, own, f"{self.get_name()} parameter"))
+
+    def stop(self) -> None:
+        """Ask running operations to end now (before the executor and the node go down)."""
+        self.stopping.set()
+        self.on_stop()
+
+    def on_stop(self) -> None:
+        """What a node does when asked to stop (wake its waits, report running work)."""
+
+    def destroy_node(self) -> Any:
+        """Stop, then destroy as ``Node.destroy_node``."""
+        if not self.stopping.is_set():
+            self.stop()
+        return super().destroy_node()
 
     def _fault(self, what: str, error: BaseException) -> None:
         health = getattr(self, "health", None)
@@ -296,14 +334,28 @@ class SuiteNode(api.Node):  # type: ignore[misc]
         return super().create_service(srv_type, srv_name, guarded, **kwargs)
 
 
-def wait_for(future: Any, timeout_sec: float, what: str) -> Any:
-    """Block until ``future`` is done (an executor must spin other threads); its result."""
+def wait_for(
+    future: Any, timeout_sec: float, what: str, stopping: threading.Event | None = None
+) -> Any:
+    """Block until ``future`` is done (an executor must spin other threads); its result.
+
+    Raises
+    ------
+    ServiceTimeoutError
+        Not done within ``timeout_sec``, or ``stopping`` was set (the node shuts down).
+    """
     event = threading.Event()
     future.add_done_callback(lambda _f: event.set())
-    if not event.wait(timeout_sec):
-        future.cancel()
-        message = f"{what} did not complete within {timeout_sec} s"
-        raise ServiceTimeoutError(message)
+    deadline = time.monotonic() + timeout_sec
+    while not event.wait(min(0.05, max(0.0, deadline - time.monotonic()))):
+        if stopping is not None and stopping.is_set():
+            future.cancel()
+            message = f"{what} abandoned: the node is shutting down"
+            raise ServiceTimeoutError(message)
+        if time.monotonic() >= deadline:
+            future.cancel()
+            message = f"{what} did not complete within {timeout_sec} s"
+            raise ServiceTimeoutError(message)
     return future.result()
 
 
@@ -330,11 +382,14 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
             return 2
         executor.add_node(node)
         logger = node.get_logger()
+        stop_node = getattr(node, "stop", None)
         while not stop.is_set() and api.ok() and not getattr(node, "finished", False):
             try:
                 executor.spin_once(timeout_sec=0.1)
             except Exception as exc:  # the executor itself failed: report, keep serving
                 logger.error(f"executor: {type(exc).__name__}: {exc}")
+        if stop_node is not None:
+            stop_node()  # running operations end now, so that the shutdown below is quick
         return 0
     finally:
         for number, handler in previous.items():

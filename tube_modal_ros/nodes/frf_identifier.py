@@ -10,6 +10,7 @@ refused.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Any
@@ -23,6 +24,8 @@ from ..runtime.interfaces import msg, srv
 from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters, setter
 
 __all__ = ["FrfIdentifierNode", "main"]
+
+_ID_EPOCH_S = 1_767_225_600  # 2026-01-01T00:00:00Z
 
 
 class FrfIdentifierNode(SuiteNode):
@@ -68,6 +71,13 @@ class FrfIdentifierNode(SuiteNode):
             "block": ("sweep.block_samples", 5000, "samples per block", 16, 1_000_000),
             "in_flight": ("sweep.in_flight", 8, "blocks ahead of measurements", 1, 1000),
             "timeout": ("sweep.timeout_s", 5.0, "seconds without progress", 0.01, 3600.0),
+            "max_duration": (
+                "sweep.max_duration_s",
+                60.0,
+                "longest sweep a request may ask for, in s of simulated time",
+                1e-3,
+                3600.0,
+            ),
             "start_retry": (
                 "sweep.start_retry_s",
                 0.5,
@@ -95,7 +105,8 @@ class FrfIdentifierNode(SuiteNode):
         self.lock = threading.RLock()
         self.session: SweepSession | None = None
         self.per_section = True
-        self.next_id = 1
+        # Unique across restarts: count from the start time (0.1 s steps since 2026-01-01).
+        self.next_id = max(1, int((time.time() - _ID_EPOCH_S) * 10) % 2**32)
         self.last_progress = 0.0
         self.reported = -1.0
         self.section_command = self.create_publisher(
@@ -118,6 +129,7 @@ class FrfIdentifierNode(SuiteNode):
         )
         self.create_timer(0.05, self.check_timeout, callback_group=self.group)
         self.create_timer(1.0, self.health.publish)
+        self.refuse_unknown("sweep.")
 
     @staticmethod
     def _check_excitation(kind: str) -> None:
@@ -163,11 +175,35 @@ class FrfIdentifierNode(SuiteNode):
             )
             return response
 
-    def _session(self, request: Any) -> SweepSession:
+    def _checked_request(self, request: Any) -> tuple[str, float, float, float]:
+        """Excitation, band and amplitude of a request; 0 (or "") takes the parameter.
+
+        Every number must be finite and inside the range its parameter allows.
+        """
         kind = request.excitation or self.excitation
+        self._check_excitation(kind)
+        nyquist = self.sample_rate_hz / 2
+        bounds = {
+            "frequency_min_hz": (request.frequency_min_hz, 1.0, nyquist),
+            "frequency_max_hz": (request.frequency_max_hz, 1.0, nyquist),
+            "amplitude_v": (request.amplitude_v, 1e-6, 100.0),
+            "duration_s": (request.duration_s, self._shortest_s(), self.max_duration),
+        }
+        for name, (value, low, high) in bounds.items():
+            if value != 0 and not (math.isfinite(value) and low <= value <= high):
+                message = f"{name} = {value!r} is outside [{low:g}, {high:g}] (0: the parameter)"
+                raise IdentificationError(message)
         low = request.frequency_min_hz or self.f_min
         high = request.frequency_max_hz or self.f_max
-        amplitude = request.amplitude_v or self.amplitude
+        self._check_band(low, high)
+        return kind, low, high, request.amplitude_v or self.amplitude
+
+    def _shortest_s(self) -> float:
+        """The shortest sweep: the transient periods and one averaged period."""
+        return (self.transient + 1) / self.resolution
+
+    def _session(self, request: Any) -> SweepSession:
+        kind, low, high, amplitude = self._checked_request(request)
         channels = len(self.channel_names) if request.per_section else 1
         periods = self.periods
         if request.duration_s:
@@ -274,6 +310,14 @@ class FrfIdentifierNode(SuiteNode):
                     msg.SweepStatus.FAILED,
                     f"no measurement for {self.timeout} s at {session.progress:.0%}",
                 )
+
+    def on_stop(self) -> None:
+        """A sweep still running ends ABORTED, and its clients hear of it."""
+        with self.lock:
+            if self.session is None:
+                return
+            self._finish(msg.SweepStatus.ABORTED, "frf_identifier is shutting down")
+        api.wait_for_acknowledgments(self.status, 1.0)
 
     def _finish(self, state: int, text: str) -> None:
         session = self.session

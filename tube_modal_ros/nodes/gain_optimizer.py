@@ -10,11 +10,12 @@ group while the subscriptions and client replies keep being served.
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any
 
 import numpy as np
 
-from ..errors import InterfaceError, TubeModalError
+from ..errors import InterfaceError, TubeModalError, TuningError
 from ..identification.frf import FrequencyResponse
 from ..physics.modal import modal_model
 from ..runtime import api
@@ -25,6 +26,9 @@ from ..tuning.retune import gains_from_measurement, measured_peaks
 from .common import SuiteNode, declare, main_for, scanner_parameters, setter, wait_for
 
 __all__ = ["GainOptimizerNode", "main"]
+
+_MAX_MODE = 30
+_BUSY = "busy: a retune or an applying optimize_gains is running; call again when it has ended"
 
 
 class GainOptimizerNode(SuiteNode):
@@ -54,8 +58,13 @@ class GainOptimizerNode(SuiteNode):
         self.calls = api.ReentrantCallbackGroup()
         self.events = api.ReentrantCallbackGroup()
         self.lock = threading.Condition()
-        self.responses: dict[int, FrequencyResponse] = {}
-        self.states: dict[int, Any] = {}
+        # By sweep id: (monotonic receive time, value); a sweep's answer counts only if it
+        # arrived after the request, so a restarted frf_identifier cannot be mistaken.
+        self.responses: dict[int, tuple[float, FrequencyResponse]] = {}
+        self.states: dict[int, tuple[float, Any]] = {}
+        # One operation that changes the amplifier at a time; others are refused as busy.
+        self.busy = threading.Lock()
+        self.gains_in_force: np.ndarray | None = None
         self.latest_per_section: FrequencyResponse | None = None
         self.model: Any = None
         self.create_subscription(
@@ -68,6 +77,13 @@ class GainOptimizerNode(SuiteNode):
         self.create_subscription(
             msg.SweepStatus, "sweep_status", self.on_status, 50, callback_group=self.events
         )
+        self.create_subscription(
+            msg.SectionGains,
+            "section_gains",
+            self.on_gains,
+            api.LATCHED,
+            callback_group=self.events,
+        )
         self.run_sweep = self.create_client(srv.RunSweep, "run_sweep", callback_group=self.events)
         self.set_gains = self.create_client(srv.SetGains, "set_gains", callback_group=self.events)
         self.create_service(
@@ -78,6 +94,7 @@ class GainOptimizerNode(SuiteNode):
         )
         self.create_service(srv.Retune, "retune", self.on_retune, callback_group=self.calls)
         self.create_timer(1.0, self.health.publish)
+        self.refuse_unknown("retune.")
 
     # events -----------------------------------------------------------------------------
     def on_response(self, message: Any) -> None:
@@ -88,15 +105,31 @@ class GainOptimizerNode(SuiteNode):
             self.health.reject("frequency_response", exc)
             return
         with self.lock:
-            self.responses[message.sweep_id] = response
+            self.responses[message.sweep_id] = (time.monotonic(), response)
             if len(response.inputs) == self.scanner.n_channels:
                 self.latest_per_section = response
+            self._forget_old()
             self.lock.notify_all()
 
     def on_status(self, message: Any) -> None:
         """Track sweep states."""
         with self.lock:
-            self.states[message.sweep_id] = message
+            self.states[message.sweep_id] = (time.monotonic(), message)
+            self._forget_old()
+            self.lock.notify_all()
+
+    def on_gains(self, message: Any) -> None:
+        """The gains the amplifier has in force (to restore them if a retune fails)."""
+        self.gains_in_force = np.asarray(message.gains, dtype=float)
+
+    def _forget_old(self, keep: int = 64) -> None:
+        for table in (self.responses, self.states):
+            while len(table) > keep:
+                del table[min(table, key=lambda k: table[k][0])]
+
+    def on_stop(self) -> None:
+        """Wake the sweeps being waited for; they end at once."""
+        with self.lock:
             self.lock.notify_all()
 
     # helpers ----------------------------------------------------------------------------
@@ -105,30 +138,43 @@ class GainOptimizerNode(SuiteNode):
         if not self.run_sweep.wait_for_service(timeout_sec=self.service_timeout):
             message = "run_sweep is not available"
             raise InterfaceError(message)
-        reply = wait_for(self.run_sweep.call_async(request), self.service_timeout, "run_sweep")
+        asked = time.monotonic()
+        reply = wait_for(
+            self.run_sweep.call_async(request), self.service_timeout, "run_sweep", self.stopping
+        )
         if not reply.success:
             message = f"run_sweep refused: {reply.message}"
             raise InterfaceError(message)
         sweep = reply.sweep_id
         done = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
-        with self.lock:
-            finished = self.lock.wait_for(
-                lambda: (
-                    sweep in self.responses
-                    or (sweep in self.states and self.states[sweep].state in done)
-                ),
-                timeout=self.sweep_timeout,
+
+        def fresh(table: dict[int, tuple[float, Any]]) -> Any:
+            entry = table.get(sweep)
+            return entry[1] if entry is not None and entry[0] >= asked else None
+
+        def ended() -> bool:
+            state = fresh(self.states)
+            return (
+                fresh(self.responses) is not None
+                or (state is not None and state.state in done)
+                or self.stopping.is_set()
             )
+
+        with self.lock:
+            finished = self.lock.wait_for(ended, timeout=self.sweep_timeout)
+            if self.stopping.is_set():
+                message = f"sweep {sweep} abandoned: the node is shutting down"
+                raise InterfaceError(message)
             if not finished:
                 message = f"sweep {sweep} did not finish within {self.sweep_timeout} s"
                 raise InterfaceError(message)
-            if sweep not in self.responses:
-                self.lock.wait_for(lambda: sweep in self.responses, timeout=1.0)
-            if sweep not in self.responses:
-                state = self.states[sweep]
-                message = f"sweep {sweep} ended without a result: {state.message}"
+            if fresh(self.responses) is None:
+                self.lock.wait_for(lambda: fresh(self.responses) is not None, timeout=1.0)
+            result = fresh(self.responses)
+            if result is None:
+                message = f"sweep {sweep} ended without a result: {fresh(self.states).message}"
                 raise InterfaceError(message)
-            return sweep, self.responses[sweep]
+            return sweep, result
 
     def _apply(self, gains: np.ndarray, source: str) -> None:
         if not self.set_gains.wait_for_service(timeout_sec=self.service_timeout):
@@ -138,19 +184,50 @@ class GainOptimizerNode(SuiteNode):
             self.set_gains.call_async(srv.SetGains.Request(gains=gains.tolist(), source=source)),
             self.service_timeout,
             "set_gains",
+            self.stopping,
         )
         if not reply.success:
             message = f"set_gains refused: {reply.message}"
             raise InterfaceError(message)
 
     # services ---------------------------------------------------------------------------
+    @staticmethod
+    def _suppressed(modes: Any) -> tuple[int, ...]:
+        """The modes to suppress of a request: 1-based, 2 to 30 (mode 1 is the one kept)."""
+        chosen = tuple(int(m) for m in modes) or (2,)
+        bad = [m for m in chosen if not 2 <= m <= _MAX_MODE]
+        if bad:
+            message = (
+                f"suppress_modes {list(chosen)}: modes are numbered from 1 and mode 1 is the "
+                f"one kept; suppress modes 2 to {_MAX_MODE} (got {bad[0]})"
+            )
+            raise TuningError(message)
+        return chosen
+
+    def _exclusive(self) -> bool:
+        if self.busy.acquire(blocking=False):
+            return True
+        self.health.count("busy_refusals")
+        return False
+
     def on_optimize(self, request: Any, response: Any) -> Any:
         """Optimise from the latest measurement or from the model; apply if asked."""
+        sources = (
+            srv.OptimizeGains.Request.SOURCE_MEASURED,
+            srv.OptimizeGains.Request.SOURCE_MODEL,
+        )
+        if request.apply and not self._exclusive():
+            response.success = False
+            response.message = _BUSY
+            return response
         try:
+            if request.source not in sources:
+                message = f"source must be 0 (measured) or 1 (model), got {request.source}"
+                raise InterfaceError(message)
             if request.case_number and request.case_number not in PAPER_CASES:
                 message = f"case_number must be 0 to 4, got {request.case_number}"
                 raise InterfaceError(message)
-            suppress = tuple(int(m) for m in request.suppress_modes) or (2,)
+            suppress = self._suppressed(request.suppress_modes)
             if request.source == srv.OptimizeGains.Request.SOURCE_MODEL:
                 if self.model is None:
                     self.model = modal_model(self.scanner, n_modes=30, channels=True)
@@ -177,6 +254,9 @@ class GainOptimizerNode(SuiteNode):
             response.success = False
             response.message = str(exc)
             return response
+        finally:
+            if request.apply:
+                self.busy.release()
         response.success = True
         response.message = "applied" if request.apply else "computed"
         response.gains = result.section_gains.tolist()
@@ -187,10 +267,16 @@ class GainOptimizerNode(SuiteNode):
         return response
 
     def on_retune(self, request: Any, response: Any) -> Any:
-        """Sweep, optimise, apply, verify."""
-        suppress = tuple(int(m) for m in request.suppress_modes) or (2,)
-        modes = max(suppress)
+        """Sweep, optimise, apply, verify; a failure after the gains changed restores them."""
+        if not self._exclusive():
+            response.success = False
+            response.message = _BUSY
+            return response
+        applied = False
+        previous = None if self.gains_in_force is None else self.gains_in_force.copy()
         try:
+            suppress = self._suppressed(request.suppress_modes)
+            modes = max(suppress)
             before_id, before = self._sweep(False, request.duration_s)
             _, sections = self._sweep(True, request.duration_s)
             result = gains_from_measurement(sections, suppress, positive=bool(request.positive))
@@ -200,12 +286,17 @@ class GainOptimizerNode(SuiteNode):
             # Keep the command range: scale so that the largest gain is 1.
             gains = result.section_gains / np.abs(result.section_gains).max()
             self._apply(gains, "retune")
+            applied = True
             after_id, after = self._sweep(False, request.duration_s)
             peaks_after = measured_peaks(after, modes, around_hz=modes_hz)
         except TubeModalError as exc:
             response.success = False
             response.message = str(exc)
+            if applied and previous is not None:
+                response.message += self._restore(previous)
             return response
+        finally:
+            self.busy.release()
         response.success = True
         response.gains = gains.tolist()
         response.natural_frequency = peaks_before.natural_frequency_hz.tolist()
@@ -216,10 +307,17 @@ class GainOptimizerNode(SuiteNode):
         response.sweep_after = after_id
         shift = peaks_after.natural_frequency_hz[0] / peaks_before.natural_frequency_hz[0] - 1
         response.message = (
-            f"mode 2 peak {peaks_before.peak_db[1]:.1f} -> "
-            f"{peaks_after.peak_db[1]:.1f} dB, mode 1 moved {shift:+.3%}"
+            f"mode {suppress[0]} peak {peaks_before.peak_db[suppress[0] - 1]:.1f} -> "
+            f"{peaks_after.peak_db[suppress[0] - 1]:.1f} dB, mode 1 moved {shift:+.3%}"
         )
         return response
+
+    def _restore(self, gains: np.ndarray) -> str:
+        try:
+            self._apply(gains, "retune restore")
+        except TubeModalError as exc:
+            return f"; restoring the previous gains failed too: {exc}"
+        return "; the previous gains are restored"
 
 
 def main(args: list[str] | None = None) -> int:

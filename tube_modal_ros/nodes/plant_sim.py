@@ -40,6 +40,7 @@ class PlantSimNode(SuiteNode):
         self.create_subscription(msg.SignalBlock, "section_voltages", self.on_voltages, api.SIGNAL)
         self.create_timer(1.0, self.health.publish)
         self.modes.publish(modal_summary(self.model, self.get_name()))
+        self.refuse_unknown("model.")
 
     def on_voltages(self, block: Any) -> None:
         """One block of section voltages in, one block of tip displacement out."""

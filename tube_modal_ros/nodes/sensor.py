@@ -59,6 +59,7 @@ class SensorNode(SuiteNode):
         self.measured = self.create_publisher(msg.SignalBlock, "measured_displacement", api.SIGNAL)
         self.create_subscription(msg.SignalBlock, "displacement", self.on_displacement, api.SIGNAL)
         self.create_timer(1.0, self.publish_health)
+        self.refuse_unknown("sensor.")
 
     def _new_setting(self, key: str, value: Any) -> Any:
         # SensorConfig checks the combination; a refused value raises DeviceError here.

@@ -184,6 +184,9 @@ ELASTIC_MATERIALS: Mapping[str, ElasticMaterial] = {
 
 
 def _custom(cls: type, key: str, value: Mapping[str, Any]) -> Any:
+    if not isinstance(value, Mapping):
+        message = f"{key} must be a preset name or a mapping of material fields, got {value!r}"
+        raise ConfigError(message)
     names = [f.name for f in fields(cls)]
     unknown = sorted(set(value) - set(names))
     missing = sorted(set(names) - set(value) - {"name"})

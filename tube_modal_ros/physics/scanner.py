@@ -31,7 +31,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ..config import default_config, load_parameter_file, parameters_for_node
+from ..config import (
+    default_config,
+    load_parameter_file,
+    parameters_for_node,
+    unknown_key_message,
+)
 from ..errors import ConfigError
 from .materials import ElasticMaterial, PiezoMaterial, elastic_material, piezo_material
 
@@ -367,6 +372,7 @@ class Scanner:
         """
         known = set(_DEFAULTS)
         material_keys = ("material", "load.material", "base.material")
+        material_keys_full = {PREFIX + m for m in material_keys}
         custom: dict[str, dict[str, Any]] = {key: {} for key in material_keys}
         for key, value in values.items():
             for material_key in material_keys:
@@ -383,8 +389,7 @@ class Scanner:
                 values[PREFIX + material_key] = fields_given
         unknown = sorted(k for k in values if k.startswith(PREFIX) and k not in known)
         if unknown:
-            message = f"unknown scanner parameters {unknown}; known: {sorted(known)}"
-            raise ConfigError(message)
+            raise ConfigError(unknown_key_message(unknown[0], known, "scanner parameter"))
         merged = {**_DEFAULTS, **{k: v for k, v in values.items() if k in known}}
 
         def number(key: str) -> float:
@@ -392,14 +397,36 @@ class Scanner:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 message = f"{key} must be a number, got {value!r}"
                 raise ConfigError(message)
+            if not math.isfinite(value) or abs(value) > _LARGEST:
+                message = f"{key} = {value!r} must be finite and at most {_LARGEST:g} in size"
+                raise ConfigError(message)
             return float(value)
 
-        def listing(key: str) -> list[Any]:
+        def listing(key: str, kind: type | tuple[type, ...] = (int, float)) -> list[Any]:
             value = merged[key]
-            if not isinstance(value, (list, tuple)):
+            if value is None:  # rcl gives an empty YAML list as a parameter without a value
+                value = []
+            if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
                 message = f"{key} must be a list, got {value!r}"
                 raise ConfigError(message)
-            return list(value)
+            items = list(value)
+            for item in items:
+                wrong = isinstance(item, bool) or not isinstance(item, kind)
+                if wrong or (isinstance(item, float) and not math.isfinite(item)):
+                    names = "integers" if kind is int else "numbers"
+                    message = f"{key} must be a list of finite {names}, got {item!r} in {items}"
+                    raise ConfigError(message)
+            return items
+
+        for key, default in _DEFAULTS.items():
+            given = merged[key]
+            if (
+                isinstance(default, str)
+                and key not in material_keys_full
+                and not isinstance(given, str)
+            ):
+                message = f"{key} must be a string, got {given!r}"
+                raise ConfigError(message)
 
         material = piezo_material(merged[PREFIX + "material"], PREFIX + "material")
         tube = Tube(
@@ -418,6 +445,9 @@ class Scanner:
             )
         else:
             count = merged[PREFIX + "sections.count"]
+            if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= 100:
+                message = f"{PREFIX}sections.count must be an integer from 1 to 100, got {count!r}"
+                raise ConfigError(message)
             sections = equal_sections(tube, count, number(PREFIX + "sections.gap_mm") * 1e-3)
         kind = merged[PREFIX + "load.kind"]
         if kind == "disk":
@@ -443,7 +473,7 @@ class Scanner:
             material=material,
             tube=tube,
             sections=sections,
-            channel_of_section=tuple(listing(PREFIX + "sections.channel_of_section")),
+            channel_of_section=tuple(listing(PREFIX + "sections.channel_of_section", int)),
             load=load,
             damping=damping,
             base=base,
@@ -463,6 +493,8 @@ class Scanner:
             warnings.simplefilter("ignore", ThinShellWarning)
             return cls.from_file(default_config("pt130"))
 
+
+_LARGEST = 1e6  # no length in mm, mass in g or quality factor of a scanner is larger
 
 _DEFAULTS: dict[str, Any] = {
     PREFIX + "name": "",

@@ -44,6 +44,11 @@ from .parameters import (
 PARAMETER_ERRORS: tuple[type[Exception], ...] = (ParameterError,)
 
 
+def parameter_overrides(node: Node) -> dict[str, object]:
+    """Values given to ``node`` by parameter files and ``-p``, declared or not."""
+    return dict(node._overrides)
+
+
 def wait_for_acknowledgments(publisher: Publisher, timeout_sec: float) -> bool:
     """Block until every reliable reader acknowledged what ``publisher`` wrote."""
     return publisher.wait_for_acknowledgments(timeout_sec)
@@ -81,6 +86,7 @@ __all__ = [
     "default_context",
     "init",
     "ok",
+    "parameter_overrides",
     "qos_profile_sensor_data",
     "qos_profile_services_default",
     "qos_profile_system_default",

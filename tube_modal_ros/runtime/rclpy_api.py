@@ -50,6 +50,12 @@ from rclpy.utilities import get_default_context as default_context  # type: igno
 PARAMETER_ERRORS: tuple[type[Exception], ...] = (ParameterException,)
 
 
+def parameter_overrides(node: Node) -> dict[str, object]:
+    """Values given to ``node`` by parameter files and ``-p``, declared or not."""
+    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    return {name: parameter.value for name, parameter in overrides.items()}
+
+
 def wait_for_acknowledgments(publisher: Publisher, timeout_sec: float) -> bool:
     """Block until every reliable reader acknowledged what ``publisher`` wrote."""
     from rclpy.duration import Duration  # type: ignore[import-not-found]
@@ -108,6 +114,7 @@ __all__ = [
     "default_context",
     "init",
     "ok",
+    "parameter_overrides",
     "qos_profile_sensor_data",
     "qos_profile_services_default",
     "qos_profile_system_default",
