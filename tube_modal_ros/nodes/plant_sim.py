@@ -9,13 +9,15 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from ..devices.plant import Plant
-from ..errors import TubeModalError
+from ..errors import DeviceError, TubeModalError
 from ..physics.modal import modal_model
 from ..runtime import api
 from ..runtime.convert import block_samples, modal_summary, signal_block
 from ..runtime.interfaces import msg
-from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters
+from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters, setter
 
 __all__ = ["PlantSimNode", "main"]
 
@@ -32,6 +34,15 @@ class PlantSimNode(SuiteNode):
         declare_block_limit(self)
         method = declare(self, "model.method", "fe", "fe, ritz, rod or radial", read_only=True)
         modes = declare(self, "model.modes", 30, "modes kept", low=1, high=200, read_only=True)
+        self.voltage_limit = declare(
+            self,
+            "model.voltage_limit_v",
+            500.0,
+            "largest section voltage the simulated tube takes, in V; larger blocks are refused",
+            low=1.0,
+            high=1e5,
+            apply=setter(self, "voltage_limit"),
+        )
         self.model = modal_model(scanner, method, modes, channels=True)
         self.plant = Plant(self.model, self.sample_rate_hz)
         self.health.values = {"model": f"{method}, {modes} modes", "scanner": scanner.name}
@@ -48,6 +59,13 @@ class PlantSimNode(SuiteNode):
             data = block_samples(
                 block, self.model.n_inputs, self.sample_rate_hz, self.max_block_samples
             )
+            peak = float(np.abs(data).max())
+            if peak > self.voltage_limit:
+                message = (
+                    f"section voltage {peak:g} V is beyond model.voltage_limit_v = "
+                    f"{self.voltage_limit:g} V"
+                )
+                raise DeviceError(message)
             if block.first_sample == 0:
                 self.plant.reset()
             y = self.plant.process_samples(block.first_sample, data)

@@ -215,6 +215,7 @@ def read_messages(path: str | Path) -> list[tuple[str, str, int, Any]]:
 
     reader = _open(Path(path))
     out = []
+    counts: dict[str, int] = {}
     try:
         for connection, stamp, raw in reader.messages():
             name = connection.msgtype
@@ -222,7 +223,14 @@ def read_messages(path: str | Path) -> list[tuple[str, str, int, Any]]:
             if not name.startswith(f"{PACKAGE}/msg/") or not hasattr(msg, short):
                 message = f"bag {path}: topic {connection.topic} has unknown type {name}"
                 raise BagError(message)
-            out.append((connection.topic, name, int(stamp), deserialize(raw, getattr(msg, short))))
+            index = counts.get(connection.topic, 0)
+            counts[connection.topic] = index + 1
+            try:
+                value = deserialize(raw, getattr(msg, short))
+            except Exception as exc:
+                message = f"bag {path}: " + _corrupt(connection.topic, index, int(stamp), exc)
+                raise BagError(message) from exc
+            out.append((connection.topic, name, int(stamp), value))
     except BagError:
         raise
     except Exception as exc:
@@ -258,9 +266,19 @@ class RecordedSweep:
 def _messages(reader: AnyReader, topic: str) -> list[Any]:
     connections = [c for c in reader.connections if c.topic == topic]
     out = []
-    for connection, _, raw in reader.messages(connections=connections):
-        out.append(reader.deserialize(raw, connection.msgtype))
+    for index, (connection, stamp, raw) in enumerate(reader.messages(connections=connections)):
+        try:
+            out.append(reader.deserialize(raw, connection.msgtype))
+        except Exception as exc:  # rosbags raises what its decoder meets on bad bytes
+            raise BagError(_corrupt(topic, index, stamp, exc)) from exc
     return out
+
+
+def _corrupt(topic: str, index: int, stamp: int, exc: Exception) -> str:
+    return (
+        f"record {index} of {topic} (time stamp {stamp} ns) cannot be decoded: "
+        f"{type(exc).__name__}: {exc}"
+    )
 
 
 def _find(topics: Mapping[str, Any], name: str) -> str | None:
@@ -280,6 +298,17 @@ def sweep_from_bag(path: str | Path, sweep_id: int | None = None) -> RecordedSwe
         topics present), or holds no complete sweep.
     """
     bag = Path(path)
+    try:
+        return _sweep_from_bag(bag, sweep_id)
+    except BagError as exc:
+        text = str(exc)
+        raise BagError(text if text.startswith(f"bag {bag}") else f"bag {bag}: {text}") from exc
+    except Exception as exc:  # inconsistent records (sizes, indices) in a damaged bag
+        message = f"bag {bag} cannot be analysed: {type(exc).__name__}: {exc}"
+        raise BagError(message) from exc
+
+
+def _sweep_from_bag(bag: Path, sweep_id: int | None) -> RecordedSweep:
     reader = _open(bag)
     try:
         present = sorted(reader.topics)

@@ -21,7 +21,7 @@ import threading
 import weakref
 from typing import Any
 
-from cyclonedds.core import GuardCondition
+from cyclonedds.core import DDSException, GuardCondition
 from cyclonedds.domain import Domain, DomainParticipant
 from cyclonedds.qos import Policy, Qos
 
@@ -236,10 +236,20 @@ class Context:
                 message = "context is not initialised (call init() first) or was shut down"
                 raise InterfaceError(message)
             if self._participant is None:
-                self._domain = _domain(self.domain_id)
-                self._participant = DomainParticipant(
-                    self.domain_id, qos=Qos(Policy.Userdata(data=ENCLAVE_USER_DATA))
-                )
+                try:
+                    self._domain = _domain(self.domain_id)
+                    self._participant = DomainParticipant(
+                        self.domain_id, qos=Qos(Policy.Userdata(data=ENCLAVE_USER_DATA))
+                    )
+                except DDSException as exc:
+                    limit = os.environ.get("TUBE_MODAL_MAX_PARTICIPANTS", "32")
+                    message = (
+                        f"cannot join DDS domain {self.domain_id} ({exc}): on loopback without "
+                        f"multicast each process takes a participant index, at most "
+                        f"{int(limit) + 1} per domain (TUBE_MODAL_MAX_PARTICIPANTS={limit}); "
+                        "stop other processes on the domain or raise the limit on every one"
+                    )
+                    raise InterfaceError(message) from exc
                 self._guard = GuardCondition(self._participant)
                 self._graph = GraphInfo(
                     self._participant, self.topic, self.distro, self.type_hash_user_data

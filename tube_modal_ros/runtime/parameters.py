@@ -107,7 +107,11 @@ def check_value(name: str, value: Any, descriptor: ParameterDescriptor, declared
     ParameterError
         Wrong type or outside the allowed range; the message names both.
     """
-    kind = _kind(value)
+    try:
+        kind = _kind(value)
+    except ParameterError as exc:
+        message = f"parameter {name!r}: {exc} (a list must hold values of one type)"
+        raise ParameterError(message) from exc
     expected = _kind(declared) if declared is not None else kind
     if expected == "double" and kind == "integer":
         value, kind = float(value), "double"
