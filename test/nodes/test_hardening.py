@@ -143,14 +143,14 @@ def test_concurrent_applying_calls_are_answered_and_only_successes_apply(suite) 
     client.create_subscription(msg.SectionGains, "section_gains", applied.append, api.LATCHED)
     _sweep_done(graph, client, per_section=True)  # a per-section measurement to optimise on
     clients = [client.create_client(srv.OptimizeGains, "optimize_gains") for _ in range(8)]
-    retunes = [client.create_client(srv.Retune, "retune") for _ in range(2)]
+    retunes = [client.create_client(srv.Retune, "retune") for _ in range(4)]
     assert graph.spin_until(lambda: all(c.service_is_ready() for c in clients + retunes), 10)
     applied.clear()
     start = time.monotonic()
     futures = [
         (c, c.call_async(srv.OptimizeGains.Request(apply=True, positive=True)))
         for c in clients
-        for _ in range(3)
+        for _ in range(20)
     ] + [(c, c.call_async(srv.Retune.Request(positive=True, duration_s=SHORT))) for c in retunes]
     assert graph.spin_until(lambda: all(f.done() for _, f in futures), 15.0)
     elapsed = time.monotonic() - start
