@@ -6,7 +6,9 @@ exceptions a refused parameter declaration raises) and ``widen_override(node, na
 default)`` (an integer from a parameter file or ``-p`` for a double parameter is taken as a
 double, under rclpy too). This module adds the suite's QoS profiles:
 ``LATCHED`` (reliable, transient local, depth 1) for state that late joiners need, and
-``SIGNAL`` (reliable, volatile, depth 50) for sample streams under flow control.
+``SIGNAL`` (reliable, volatile, depth 200) for sample streams under flow control; the depth
+lets a reader that was descheduled for a moment (a bag recorder) have lost fragments resent
+while the writer still holds them, and costs memory only while a reader lags.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ LATCHED: Any = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 SIGNAL: Any = QoSProfile(
-    depth=50,
+    depth=200,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

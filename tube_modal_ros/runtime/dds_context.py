@@ -44,6 +44,9 @@ __all__ = [
 
 MAX_DOMAIN_ID = 232
 
+# A receive buffer of up to 4 MiB (what Linux allows by default) holds about 0.2 s of a
+# 1 MHz five-section stream, so a briefly descheduled reader (a bag recorder writing
+# sqlite3) asks for retransmission while the writer still has the blocks.
 LOOPBACK_CONFIG = """<?xml version="1.0" encoding="UTF-8" ?>
 <CycloneDDS xmlns="https://cdds.io/config">
   <Domain Id="any">
@@ -56,6 +59,9 @@ LOOPBACK_CONFIG = """<?xml version="1.0" encoding="UTF-8" ?>
       <MaxAutoParticipantIndex>{max_participants}</MaxAutoParticipantIndex>
       <Peers><Peer address="localhost"/></Peers>
     </Discovery>
+    <Internal>
+      <SocketReceiveBufferSize min="default" max="4MiB"/>
+    </Internal>
   </Domain>
 </CycloneDDS>
 """

@@ -1,0 +1,198 @@
+"""SIGTERM to each node during a sweep, repeatedly: every node exits within 2 s, and the
+recorder's bag keeps every measured block up to the last one DDS delivered (mcap, sqlite3).
+
+``TUBE_MODAL_FAULT_REPEATS`` sets the repeats per node (default 10).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from tube_modal_ros.config import default_config
+from tube_modal_ros.runtime.bags import read_messages
+from tube_modal_ros.runtime.interfaces import msg, srv
+from tube_modal_ros.suite import SuiteClient
+
+REPEATS = int(os.environ.get("TUBE_MODAL_FAULT_REPEATS", "10"))
+NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+NS = "tube"
+
+
+class Graph:
+    """The suite's nodes as ``tube-modal run`` processes on one private domain."""
+
+    def __init__(self, domain: int) -> None:
+        self.domain = domain
+        self.env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "OPENBLAS_NUM_THREADS": "1"}
+        self.children: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, *extra: str) -> subprocess.Popen[bytes]:
+        command = [
+            sys.executable,
+            "-m",
+            "tube_modal_ros.cli",
+            "run",
+            name,
+            "--params-file",
+            str(default_config("pt130")),
+            "--namespace",
+            NS,
+            "--ros-args",
+            "-p",
+            "sweep.timeout_s:=1.0",
+            "-p",
+            "sweep.start_retry_s:=0.2",
+            *extra,
+        ]
+        child = subprocess.Popen(
+            command, env=self.env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        )
+        self.children[name] = child
+        return child
+
+    def term(self, name: str) -> float:
+        """SIGTERM node ``name``; seconds until it exited (status 0)."""
+        child = self.children.pop(name)
+        start = time.monotonic()
+        child.send_signal(signal.SIGTERM)
+        _, err = child.communicate(timeout=30)
+        took = time.monotonic() - start
+        assert child.returncode == 0, err.decode()[-2000:]
+        return took
+
+    def close(self) -> None:
+        for child in self.children.values():
+            child.send_signal(signal.SIGINT)
+        for child in self.children.values():
+            try:
+                child.communicate(timeout=15)
+            except subprocess.TimeoutExpired:
+                child.kill()
+
+
+def _running(sweep: int, statuses: list, progress: float) -> bool:
+    """Wait until ``sweep`` reached ``progress``; False if it ended first."""
+    deadline = time.monotonic() + 60
+    while not any(
+        s.sweep_id == sweep and s.state == msg.SweepStatus.RUNNING and s.progress >= progress
+        for s in list(statuses)
+    ):
+        if _ended(sweep, statuses):
+            return False
+        assert time.monotonic() < deadline, f"sweep {sweep} made no progress"
+        time.sleep(0.02)
+    return True
+
+
+def _ended(sweep: int, statuses: list) -> bool:
+    final = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
+    return any(s.sweep_id == sweep and s.state in final for s in list(statuses))
+
+
+def _sweep_under_way(client: SuiteClient, statuses: list, progress: float = 0.05) -> int:
+    """Start a 2 s sweep that is seen to progress (a node just restarted may not be
+    discovered yet: its first sweep then fails, and another is started)."""
+    deadline = time.monotonic() + 90
+    while True:
+        request = srv.RunSweep.Request(per_section=True, duration_s=2.0)
+        reply = client.call("run_sweep", request, 30)
+        if reply.success and _running(int(reply.sweep_id), statuses, progress):
+            return int(reply.sweep_id)
+        assert time.monotonic() < deadline, reply.message
+        time.sleep(0.2)
+
+
+@pytest.mark.parametrize("target", NODES)
+def test_sigterm_during_a_sweep_ends_each_node_within_2_s(target) -> None:
+    graph = Graph(20 + (os.getpid() + NODES.index(target)) % 40)
+    for name in NODES:
+        graph.start(name)
+    client = SuiteClient(domain_id=graph.domain)
+    statuses: list = []
+    client.on_progress = statuses.append
+    times = []
+    try:
+        for _ in range(REPEATS):
+            if target not in graph.children:
+                graph.start(target)
+            if target == "gain_optimizer":
+                assert client.clients["retune"].wait_for_service(timeout_sec=60)
+                seen = len(statuses)
+                threading.Thread(
+                    target=lambda: _quiet(
+                        lambda: client.call("retune", srv.Retune.Request(duration_s=2.0), 60)
+                    ),
+                    daemon=True,
+                ).start()
+                deadline = time.monotonic() + 60
+                while not any(s.state == msg.SweepStatus.RUNNING for s in statuses[seen:]):
+                    assert time.monotonic() < deadline
+                    time.sleep(0.02)
+                sweep = next(
+                    s.sweep_id for s in statuses[seen:] if s.state == msg.SweepStatus.RUNNING
+                )
+            else:
+                sweep = _sweep_under_way(client, statuses)
+            times.append(graph.term(target))
+            deadline = time.monotonic() + 30
+            while not _ended(sweep, statuses):
+                assert time.monotonic() < deadline, f"sweep {sweep} never ended"
+                time.sleep(0.02)
+        print(f"{target}: exit after SIGTERM mid-sweep, {REPEATS} times: max {max(times):.2f} s")
+        assert max(times) <= 2.0, times
+    finally:
+        client.close()
+        graph.close()
+
+
+def _quiet(call) -> None:
+    try:
+        call()
+    except Exception:  # the optimizer was terminated under the call: expected
+        pass
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: Path) -> None:
+    graph = Graph(60 + os.getpid() % 30 + (storage == "sqlite3"))
+    for name in NODES:
+        graph.start(name)
+    client = SuiteClient(domain_id=graph.domain)
+    statuses: list = []
+    client.on_progress = statuses.append
+    times = []
+    try:
+        for k in range(REPEATS):
+            bag = tmp_path / f"{storage}_{k}"
+            graph.start("bag_recorder", "-p", f"bag.path:={bag}", "-p", f"bag.storage:={storage}")
+            time.sleep(1.5)  # the recorder's readers are matched before the sweep starts
+            sweep = _sweep_under_way(client, statuses, progress=0.3)
+            times.append(graph.term("bag_recorder"))
+            blocks = sorted(
+                m.first_sample
+                for topic, _, _, m in read_messages(bag)
+                if topic.endswith("/measured_displacement") and m.sweep_id == sweep
+            )
+            # Blocks before the recorder's readers were matched never reached it; from the
+            # first one it got to the cut, none may be missing.
+            assert len(blocks) >= 10, blocks
+            steps = {b - a for a, b in itertools.pairwise(blocks)}
+            assert steps <= {5000}, f"gap in the recorded blocks: {sorted(steps)}"
+            deadline = time.monotonic() + 30
+            while not _ended(sweep, statuses):
+                assert time.monotonic() < deadline
+                time.sleep(0.02)
+        print(f"bag_recorder ({storage}): {REPEATS} cuts, max exit {max(times):.2f} s, no gap")
+        assert max(times) <= 2.0, times
+    finally:
+        client.close()
+        graph.close()
