@@ -347,6 +347,38 @@ def test_destroying_the_identifier_mid_sweep_publishes_aborted(suite) -> None:
     )
 
 
+def test_a_sweep_can_be_aborted_and_the_next_one_runs(suite) -> None:
+    graph, _, client = suite
+    statuses: list = []
+    client.create_subscription(msg.SweepStatus, "sweep_status", statuses.append, 50)
+    nothing = _call(graph, client, srv.AbortSweep, "abort_sweep", srv.AbortSweep.Request())
+    assert not nothing.success and "no sweep is running" in nothing.message
+    started = _call(graph, client, srv.RunSweep, "run_sweep", srv.RunSweep.Request(duration_s=5.0))
+    wrong = _call(
+        graph,
+        client,
+        srv.AbortSweep,
+        "abort_sweep",
+        srv.AbortSweep.Request(sweep_id=started.sweep_id + 1),
+    )
+    assert not wrong.success and "is not running" in wrong.message
+    done = _call(
+        graph,
+        client,
+        srv.AbortSweep,
+        "abort_sweep",
+        srv.AbortSweep.Request(sweep_id=started.sweep_id),
+    )
+    assert done.success, done.message
+    assert graph.spin_until(
+        lambda: any(
+            s.sweep_id == started.sweep_id and s.state == msg.SweepStatus.ABORTED for s in statuses
+        ),
+        5,
+    )
+    _sweep_done(graph, client)
+
+
 def _children(suite: Suite) -> dict:
     return dict(
         zip(

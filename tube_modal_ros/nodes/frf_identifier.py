@@ -127,6 +127,9 @@ class FrfIdentifierNode(SuiteNode):
         self.create_service(
             srv.RunSweep, "run_sweep", self.on_run_sweep, callback_group=self.group
         )
+        self.create_service(
+            srv.AbortSweep, "abort_sweep", self.on_abort_sweep, callback_group=self.group
+        )
         self.create_timer(0.05, self.check_timeout, callback_group=self.group)
         self.create_timer(1.0, self.health.publish)
         self.refuse_unknown("sweep.")
@@ -173,6 +176,25 @@ class FrfIdentifierNode(SuiteNode):
                 f"sweep {session.sweep_id}: {session.excitation.kind}, "
                 f"{session.excitation.duration_s:g} s"
             )
+            return response
+
+    def on_abort_sweep(self, request: Any, response: Any) -> Any:
+        """End the running sweep ABORTED (``sweep_id`` 0: whichever runs)."""
+        with self.lock:
+            session = self.session
+            if session is None:
+                response.success = False
+                response.message = "no sweep is running"
+                return response
+            if request.sweep_id not in (0, session.sweep_id):
+                response.success = False
+                response.message = (
+                    f"sweep {request.sweep_id} is not running (sweep {session.sweep_id} is)"
+                )
+                return response
+            self._finish(msg.SweepStatus.ABORTED, "aborted on request")
+            response.success = True
+            response.message = f"sweep {session.sweep_id} aborted at {session.progress:.0%}"
             return response
 
     def _checked_request(self, request: Any) -> tuple[str, float, float, float]:
