@@ -337,6 +337,33 @@ def _demo(args: argparse.Namespace) -> int:
     return 0 if reply.success else 1
 
 
+def _reindex(args: argparse.Namespace) -> int:
+    from .runtime.bag_reindex import reindex
+    from .runtime.interfaces import definitions
+
+    report = reindex(args.bag, definitions)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "bag": str(report.path),
+                    "storage": report.storage,
+                    "messages": report.messages,
+                    "topics": report.topics,
+                    "dropped_bytes": report.dropped_bytes,
+                    "original": str(report.original),
+                }
+            )
+        )
+    else:
+        topics = ", ".join(f"{t} {n}" for t, n in sorted(report.topics.items()))
+        print(
+            f"{report.path}: {report.messages} messages recovered ({report.storage}; {topics}); "
+            f"{report.dropped_bytes} bytes of a cut record dropped; original in {report.original}"
+        )
+    return 0
+
+
 def _analyze(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -526,6 +553,13 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
     analyze.add_argument("--out", help="folder for the figure")
     analyze.add_argument("--json", action="store_true", help="machine-readable output")
     handlers["analyze"] = _analyze
+
+    reindex = commands.add_parser(
+        "reindex", help="make a bag whose recorder was killed readable again"
+    )
+    reindex.add_argument("bag", help="rosbag2 folder without metadata.yaml (mcap or sqlite3)")
+    reindex.add_argument("--json", action="store_true", help="machine-readable output")
+    handlers["reindex"] = _reindex
 
     interfaces = commands.add_parser("interfaces", help="list messages and services")
     interfaces.add_argument("--json", action="store_true", help="machine-readable output")

@@ -196,3 +196,45 @@ def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: 
     finally:
         client.close()
         graph.close()
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> None:
+    graph = Graph(100 + os.getpid() % 20 + (storage == "sqlite3"))
+    for name in NODES:
+        graph.start(name)
+    client = SuiteClient(domain_id=graph.domain)
+    statuses: list = []
+    client.on_progress = statuses.append
+    bag = tmp_path / "killed"
+    try:
+        recorder = graph.start(
+            "bag_recorder", "-p", f"bag.path:={bag}", "-p", f"bag.storage:={storage}"
+        )
+        time.sleep(1.5)
+        sweep = _sweep_under_way(client, statuses, progress=0.5)
+        time.sleep(0.6)  # past the recorder's next commit (sqlite3) and chunk (mcap)
+        recorder.kill()
+        recorder.wait(timeout=10)
+        graph.children.pop("bag_recorder")
+    finally:
+        client.close()
+        graph.close()
+    assert not (bag / "metadata.yaml").exists()
+    done = subprocess.run(
+        [sys.executable, "-m", "tube_modal_ros.cli", "reindex", str(bag), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    blocks = sorted(
+        m.first_sample
+        for topic, _, _, m in read_messages(bag)
+        if topic.endswith("/measured_displacement") and m.sweep_id == sweep
+    )
+    print(f"reindex ({storage}): {len(blocks)} measured blocks recovered after SIGKILL")
+    assert len(blocks) >= 10
+    assert {b - a for a, b in itertools.pairwise(blocks)} <= {5000}
+    assert (tmp_path / "killed.unindexed").is_dir()

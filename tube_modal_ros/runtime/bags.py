@@ -61,6 +61,7 @@ DEFAULT_TOPICS: Mapping[str, str] = {
     "section_gains": f"{PACKAGE}/msg/SectionGains",
     "sweep_status": f"{PACKAGE}/msg/SweepStatus",
 }
+COMMIT_INTERVAL_S = 0.5
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 
 
@@ -151,12 +152,19 @@ class BagRecorder:
             self._ready.set()
             return
         self._ready.set()
+        # sqlite3 keeps everything in one transaction until close; committing twice a second
+        # bounds what a killed recorder loses (``tube-modal reindex`` recovers the rest).
+        commit = getattr(getattr(writer, "storage", None), "conn", None)
+        last = time.monotonic()
         while True:
             item = self._queue.get()
             if item is None:
                 break
             topic, stamp, data = item
             writer.write(connections[topic], stamp, data)
+            if commit is not None and time.monotonic() - last > COMMIT_INTERVAL_S:
+                commit.commit()
+                last = time.monotonic()
         writer.close()
 
     def write(self, topic: str, message: Any, timestamp_ns: int | None = None) -> None:
