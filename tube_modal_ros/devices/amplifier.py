@@ -170,7 +170,8 @@ class Amplifier:
             )
             raise DeviceError(message)
         if command_range_v > 0:
-            reach = np.abs(g) * self.config.gain_v_per_v * command_range_v
+            with np.errstate(over="ignore"):  # a gain of 1e308 reaches inf V: refused below
+                reach = np.abs(g) * self.config.gain_v_per_v * command_range_v
             over = np.nonzero(
                 (reach > self.config.limit_high_v) | (-reach < self.config.limit_low_v)
             )[0]

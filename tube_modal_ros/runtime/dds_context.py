@@ -196,7 +196,9 @@ class Context:
         self._participant: DomainParticipant | None = None
         self._guard: GuardCondition | None = None
         self._domain: Domain | None = None
-        self._nodes: weakref.WeakSet[Any] = weakref.WeakSet()
+        # Strong references: a node whose constructor failed half way is still destroyed at
+        # shutdown, so none of its DDS entities outlives the participant (see shutdown).
+        self._nodes: list[Any] = []
         self._executors: weakref.WeakSet[Any] = weakref.WeakSet()
         self._topics: dict[str, Any] = {}
         self._graph: GraphInfo | None = None
@@ -318,7 +320,8 @@ class Context:
 
     def register_node(self, node: Any) -> None:
         """Track ``node`` so that shutdown destroys it."""
-        self._nodes.add(node)
+        if node not in self._nodes:
+            self._nodes.append(node)
         self.changed()
 
     def changed(self) -> None:
@@ -342,12 +345,20 @@ class Context:
         # Endpoints are deleted only once no executor is inside a wait or a callback.
         for executor in list(self._executors):
             executor.quiesce(2.0)
+        # Every entity is deleted through its own Python object before the participant:
+        # an object left to the garbage collector would later delete its handle again, and
+        # Cyclone may have given that handle to a new entity by then.
+        for executor in list(self._executors):
+            executor.release()
         with self._lock:
             for node in list(self._nodes):
                 node.destroy_node()
+            self._nodes.clear()
             graph, self._graph = self._graph, None
             if graph is not None:
                 graph.destroy()
+            for topic in self._topics.values():
+                topic.__del__()
             self._topics.clear()
             participant, self._participant = self._participant, None
             guard, self._guard = self._guard, None

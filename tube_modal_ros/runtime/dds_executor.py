@@ -201,10 +201,22 @@ class Executor:
         """Stop spinning and release the wait set."""
         self._is_shutdown = True
         self._context.wake()
-        waitset, self._waitset = self._waitset, None
-        if waitset is not None and self._context.ok():
-            waitset.__del__()
+        if self._context.ok():
+            self.release()
         return True
+
+    def release(self) -> None:
+        """Delete the wait set (before the context deletes its participant)."""
+        if not self.spin_lock.acquire(timeout=2.0):
+            return  # still inside a wait: leave the wait set to the participant's deletion
+        try:
+            waitset, self._waitset = self._waitset, None
+            self._waitables = []
+            self._generation = -1
+            if waitset is not None:
+                waitset.__del__()
+        finally:
+            self.spin_lock.release()
 
 
 class SingleThreadedExecutor(Executor):
