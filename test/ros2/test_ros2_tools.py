@@ -46,12 +46,15 @@ def _dds_run(node: str, namespace: str, config: str = "pt130") -> str:
 
 
 def _bag(path: Path) -> Path:
-    """A small bag with one SectionGains message on /tube/section_gains."""
+    """A small bag: two SectionGains messages on /tube/section_gains, 10 minutes apart (the
+    player, which ends when the bag ends, plays it for that long)."""
     from tube_modal_ros.runtime.bags import BagRecorder
     from tube_modal_ros.runtime.interfaces import msg
 
     recorder = BagRecorder(path, {"/tube/section_gains": "tube_modal_ros/msg/SectionGains"})
-    recorder.write("/tube/section_gains", msg.SectionGains(gains=[1.0] * 5, source="test"))
+    for k in range(2):
+        message = msg.SectionGains(gains=[1.0] * 5, source=f"test {k}")
+        recorder.write("/tube/section_gains", message, timestamp_ns=k * 600 * 10**9)
     recorder.close()
     return path
 
@@ -66,7 +69,7 @@ def test_every_node_starts_under_ros2_run(ros2: Ros2Session, config: str | None,
     bag = _bag(tmp_path / "small_bag")
     extra = {
         "bag_recorder": ("-p", f"bag.path:={tmp_path / 'recorded'}"),
-        "bag_player": ("-p", f"play.bag:={bag}", "-p", "play.rate:=0.0"),
+        "bag_player": ("-p", f"play.bag:={bag}"),
     }
     for node in (*NODES, "bag_recorder", "bag_player"):
         ros2.spawn(_ros2_run(node, config, "tube", *extra.get(node, ())))

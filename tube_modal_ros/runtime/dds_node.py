@@ -282,12 +282,41 @@ class Subscription(_Waitable):
         self.reader.__del__()
 
 
-def _matched(lookup: Callable[[int], Any], handle: int) -> Any:
-    """Matched endpoint data, or None if it left (Cyclone raises while reading its QoS)."""
-    try:
-        return lookup(handle)
-    except Exception:  # DDSException, or "Callfunc cqos errored" for a vanished endpoint
-        return None
+# Reading a matched endpoint's QoS through cyclonedds is not safe from several threads at
+# once (it fails with "Callfunc cqos errored"): one lookup at a time, and each endpoint's
+# id is read once and kept (an endpoint's user data never changes).
+_LOOKUP_LOCK = threading.Lock()
+_HANDLE_MASK = 0xFFFFFFFFFFFFFFFF
+_UNKNOWN = object()
+
+
+class _EndpointIds:
+    """``key`` (clientid / serviceid) of matched endpoints, by instance handle."""
+
+    def __init__(self, key: str) -> None:
+        self.key = key
+        self._known: dict[int, str | None] = {}
+
+    def get(self, lookup: Callable[[int], Any], handle: int) -> Any:
+        """The id (``None`` if it has none), or ``_UNKNOWN`` if it cannot be read now."""
+        if handle in self._known:
+            return self._known[handle]
+        with _LOOKUP_LOCK:
+            try:
+                data = lookup(handle)
+            except Exception:  # DDSException, or "Callfunc cqos errored"
+                return _UNKNOWN
+        if data is None:
+            return _UNKNOWN
+        value = user_data_value(data.qos, self.key)
+        self._known[handle] = value
+        return value
+
+    def keep(self, handles: list[int]) -> None:
+        """Forget endpoints that are no longer matched."""
+        live = set(handles)
+        for handle in [h for h in self._known if h not in live]:
+            del self._known[handle]
 
 
 def _type_tag(context: Context, data_type: type, prefix: str = "") -> bytes | None:
@@ -340,6 +369,8 @@ class Service(_Waitable):
             reply_topic,
             to_cyclone(_service_qos(qos), user_data=_type_tag(context, srv_type.Response, ident)),
         )
+        self._writer_ids = _EndpointIds("clientid")
+        self._reader_ids = _EndpointIds("clientid")
         self.condition = ReadCondition(self.reader, _ANY_NEW)
 
     def guids(self) -> tuple[list[Any], list[Any]]:
@@ -348,15 +379,25 @@ class Service(_Waitable):
 
     def _client_state(self, writer_handle: int) -> str:
         """``yes``, ``maybe`` (reply reader not matched yet) or ``gone``, as rmw_cyclonedds."""
-        writer = _matched(self.reader.get_matched_publication_data, writer_handle)
-        if writer is None:
+        writers = self.reader.get_matched_publications()
+        self._writer_ids.keep(writers)
+        # Sample infos give instance handles unsigned, the matched lists signed.
+        by_value = {h & _HANDLE_MASK: h for h in writers}
+        matched = by_value.get(writer_handle & _HANDLE_MASK)
+        if matched is None:
             return "gone"
-        client_id = user_data_value(writer.qos, "clientid")
+        client_id = self._writer_ids.get(self.reader.get_matched_publication_data, matched)
+        if client_id is _UNKNOWN:
+            return "maybe"
         if client_id is None:
             return "yes"  # a client without an id: nothing to wait for
-        for handle in self._writer.get_matched_subscriptions():
-            reader = _matched(self._writer.get_matched_subscription_data, handle)
-            if reader is not None and user_data_value(reader.qos, "clientid") == client_id:
+        readers = self._writer.get_matched_subscriptions()
+        self._reader_ids.keep(readers)
+        for handle in readers:
+            if (
+                self._reader_ids.get(self._writer.get_matched_subscription_data, handle)
+                == client_id
+            ):
                 return "yes"
         return "maybe"
 
@@ -421,6 +462,8 @@ class Client(_Waitable):
             reply_topic,
             to_cyclone(_service_qos(qos), user_data=_type_tag(context, srv_type.Response, ident)),
         )
+        self._reader_ids = _EndpointIds("serviceid")
+        self._writer_ids = _EndpointIds("serviceid")
         self.condition = ReadCondition(self.reader, _ANY_NEW)
         self._sequence = itertools.count(1)
         self._pending: dict[int, Future] = {}
@@ -435,17 +478,19 @@ class Client(_Waitable):
         by their ``serviceid``, as rmw_cyclonedds; servers without one by presence)."""
         readers = self._writer.get_matched_subscriptions()
         writers = self.reader.get_matched_publications()
+        self._reader_ids.keep(readers)
+        self._writer_ids.keep(writers)
         ids = set()
         for handle in readers:
-            data = _matched(self._writer.get_matched_subscription_data, handle)
-            value = user_data_value(data.qos, "serviceid") if data is not None else None
+            value = self._reader_ids.get(self._writer.get_matched_subscription_data, handle)
+            if value is _UNKNOWN:
+                return False  # not readable yet: ask again
             if value is not None:
                 ids.add(value)
         if not ids:
             return bool(readers) and bool(writers)
         for handle in writers:
-            data = _matched(self.reader.get_matched_publication_data, handle)
-            if data is not None and user_data_value(data.qos, "serviceid") in ids:
+            if self._writer_ids.get(self.reader.get_matched_publication_data, handle) in ids:
                 return True
         return False
 
