@@ -120,3 +120,22 @@ def test_long_service_does_not_block_other_callbacks(graph_mt) -> None:
     release.set()
     graph_mt.spin_until_future_complete(pending, 10.0)
     assert list(pending.result().gains) == [2.0]
+
+
+def test_sixteen_clients_all_get_replies(graph_mt) -> None:
+    """Instance handles are random 64-bit values; about half have the top bit set, and a
+    reply must reach those clients too (2^-16 chance that this test cannot tell)."""
+    server = graph_mt.node("server", "tube")
+    server.create_service(srv.SetGains, "set_gains", _echo)
+    clients = [
+        graph_mt.node(f"client_{i}", "tube").create_client(srv.SetGains, "set_gains")
+        for i in range(16)
+    ]
+    for client in clients:
+        assert client.wait_for_service(10.0)
+    futures = [
+        c.call_async(srv.SetGains.Request(gains=[float(i)], source=str(i)))
+        for i, c in enumerate(clients)
+    ]
+    assert graph_mt.spin_until(lambda: all(f.done() for f in futures), 20)
+    assert [f.result().message for f in futures] == [str(i) for i in range(16)]
