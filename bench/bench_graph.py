@@ -37,7 +37,7 @@ from tube_modal_ros.identification.excitation import multisine
 from tube_modal_ros.physics.modal import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 from tube_modal_ros.runtime.interfaces import srv
-from tube_modal_ros.suite import Suite, SuiteClient
+from tube_modal_ros.suite import Suite, SuiteClient, run_command
 
 ROOT = Path(__file__).resolve().parent.parent
 SIMULATED_S = 0.5
@@ -93,17 +93,7 @@ def ros2_nodes(env: dict[str, str], runtime: str, namespace: str, names=NODES):
                 f"__ns:=/{namespace}",
             ]
         else:
-            argv = [
-                sys.executable,
-                "-m",
-                "tube_modal_ros.cli",
-                "run",
-                name,
-                "--params-file",
-                "config/pt130.yaml",
-                "--namespace",
-                namespace,
-            ]
+            argv = run_command(name, "config/pt130.yaml", namespace)
         children.append(
             subprocess.Popen(
                 argv,

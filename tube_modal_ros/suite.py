@@ -60,6 +60,22 @@ def ros_arguments(params_file: str | Path | None, namespace: str | None) -> list
     return args
 
 
+def run_command(name: str, params_file: str | Path, namespace: str, *ros_args: str) -> list[str]:
+    """The ``tube-modal run`` command line of node ``name`` (with ``--ros-args`` if given)."""
+    command = [
+        sys.executable,
+        "-m",
+        "tube_modal_ros.cli",
+        "run",
+        name,
+        "--params-file",
+        str(params_file),
+        "--namespace",
+        namespace,
+    ]
+    return [*command, "--ros-args", *ros_args] if ros_args else command
+
+
 class _Spinner:
     """An executor spinning in a background thread until closed."""
 
@@ -130,19 +146,8 @@ class Suite:
         if self.processes:
             env = {"OPENBLAS_NUM_THREADS": "1", **os.environ, "ROS_DOMAIN_ID": str(self.domain_id)}
             for name in chosen:
-                command = [
-                    sys.executable,
-                    "-m",
-                    "tube_modal_ros.cli",
-                    "run",
-                    name,
-                    "--params-file",
-                    self.params_file,
-                    "--namespace",
-                    self.namespace,
-                ]
-                if name == "bag_recorder":
-                    command += ["--ros-args", *self._recording()]
+                extra = self._recording() if name == "bag_recorder" else []
+                command = run_command(name, self.params_file, self.namespace, *extra)
                 self.children.append(subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL))
             return self
         self.context = api.Context()

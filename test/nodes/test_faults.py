@@ -20,7 +20,7 @@ import pytest
 from tube_modal_ros.config import default_config
 from tube_modal_ros.runtime.bags import read_messages
 from tube_modal_ros.runtime.interfaces import msg, srv
-from tube_modal_ros.suite import SuiteClient
+from tube_modal_ros.suite import SuiteClient, run_command
 
 REPEATS = int(os.environ.get("TUBE_MODAL_FAULT_REPEATS", "10"))
 NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
@@ -36,23 +36,8 @@ class Graph:
         self.children: dict[str, subprocess.Popen[bytes]] = {}
 
     def start(self, name: str, *extra: str) -> subprocess.Popen[bytes]:
-        command = [
-            sys.executable,
-            "-m",
-            "tube_modal_ros.cli",
-            "run",
-            name,
-            "--params-file",
-            str(default_config("pt130")),
-            "--namespace",
-            NS,
-            "--ros-args",
-            "-p",
-            "sweep.timeout_s:=1.0",
-            "-p",
-            "sweep.start_retry_s:=0.2",
-            *extra,
-        ]
+        timing = ("-p", "sweep.timeout_s:=1.0", "-p", "sweep.start_retry_s:=0.2")
+        command = run_command(name, default_config("pt130"), NS, *timing, *extra)
         child = subprocess.Popen(
             command, env=self.env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
         )

@@ -14,12 +14,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from suite_nodes import five_nodes
 
-from tube_modal_ros.nodes.amplifier import AmplifierNode
-from tube_modal_ros.nodes.frf_identifier import FrfIdentifierNode
-from tube_modal_ros.nodes.gain_optimizer import GainOptimizerNode
-from tube_modal_ros.nodes.plant_sim import PlantSimNode
-from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.convert import float64_array
@@ -44,13 +40,7 @@ sizes = st.integers(min_value=0, max_value=60)
 @pytest.fixture(scope="module")
 def graph():
     with TestGraph(threads=6) as g:
-        nodes = {
-            "amplifier": g.add(AmplifierNode(context=g.context, namespace=NS)),
-            "plant_sim": g.add(PlantSimNode(context=g.context, namespace=NS)),
-            "sensor": g.add(SensorNode(context=g.context, namespace=NS)),
-            "frf_identifier": g.add(FrfIdentifierNode(context=g.context, namespace=NS)),
-            "gain_optimizer": g.add(GainOptimizerNode(context=g.context, namespace=NS)),
-        }
+        nodes = five_nodes(g, NS)
         client = g.node("fuzzer", NS)
         outputs: dict[str, list] = {}
         for topic in ("section_voltages", "displacement", "measured_displacement"):

@@ -7,13 +7,10 @@ import warnings
 
 import numpy as np
 import pytest
+from suite_nodes import five_nodes
 
 from tube_modal_ros.devices.bench import Bench
-from tube_modal_ros.nodes.amplifier import AmplifierNode
-from tube_modal_ros.nodes.frf_identifier import FrfIdentifierNode
-from tube_modal_ros.nodes.gain_optimizer import GainOptimizerNode
 from tube_modal_ros.nodes.plant_sim import PlantSimNode
-from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.convert import (
@@ -31,13 +28,7 @@ NS = "tube"
 @pytest.fixture
 def suite():
     with TestGraph(threads=4) as graph:
-        nodes = {
-            "amplifier": graph.add(AmplifierNode(context=graph.context, namespace=NS)),
-            "plant_sim": graph.add(PlantSimNode(context=graph.context, namespace=NS)),
-            "sensor": graph.add(SensorNode(context=graph.context, namespace=NS)),
-            "frf_identifier": graph.add(FrfIdentifierNode(context=graph.context, namespace=NS)),
-            "gain_optimizer": graph.add(GainOptimizerNode(context=graph.context, namespace=NS)),
-        }
+        nodes = five_nodes(graph, NS)
         client = graph.node("test_client", NS)
         yield graph, nodes, client
 

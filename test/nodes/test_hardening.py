@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from suite_nodes import five_nodes
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.errors import BagError, ConfigError, ParameterError
 from tube_modal_ros.nodes.amplifier import AmplifierNode
 from tube_modal_ros.nodes.frf_identifier import FrfIdentifierNode
-from tube_modal_ros.nodes.gain_optimizer import GainOptimizerNode
 from tube_modal_ros.nodes.plant_sim import PlantSimNode
 from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
@@ -44,13 +44,7 @@ SHORT = 0.03  # s: a short sweep (10 transient periods + 5 averaged at 500 Hz li
 @pytest.fixture
 def suite():
     with TestGraph(threads=6) as graph:
-        nodes = {
-            "amplifier": graph.add(AmplifierNode(context=graph.context, namespace=NS)),
-            "plant_sim": graph.add(PlantSimNode(context=graph.context, namespace=NS)),
-            "sensor": graph.add(SensorNode(context=graph.context, namespace=NS)),
-            "frf_identifier": graph.add(FrfIdentifierNode(context=graph.context, namespace=NS)),
-            "gain_optimizer": graph.add(GainOptimizerNode(context=graph.context, namespace=NS)),
-        }
+        nodes = five_nodes(graph, NS)
         client = graph.node("hostile", NS)
         yield graph, nodes, client
 
