@@ -214,6 +214,36 @@ def test_run_sweep_refuses_out_of_range_requests(suite, fields, named) -> None:
     _sweep_done(graph, client)
 
 
+def test_a_sweep_whose_drive_was_clipped_says_so(suite) -> None:
+    graph, nodes, client = suite
+    statuses: list = []
+    client.create_subscription(msg.SweepStatus, "sweep_status", statuses.append, 50)
+    results = {}
+    for amplitude in (5.0, 100.0):  # 100 V rms peaks far beyond the [-30, 130] V limits
+        reply = _call(
+            graph,
+            client,
+            srv.RunSweep,
+            "run_sweep",
+            srv.RunSweep.Request(duration_s=SHORT, amplitude_v=amplitude, per_section=True),
+        )
+        assert reply.success, reply.message
+        assert graph.spin_until(
+            lambda r=reply: any(
+                s.sweep_id == r.sweep_id and s.state == msg.SweepStatus.DONE for s in statuses
+            ),
+            60,
+        )
+        results[amplitude] = next(
+            s.message
+            for s in statuses
+            if s.sweep_id == reply.sweep_id and s.state == msg.SweepStatus.DONE
+        )
+    assert "distorted" not in results[5.0], results[5.0]
+    assert "drive distorted" in results[100.0] and "clipped" in results[100.0], results[100.0]
+    assert nodes["frf_identifier"].health.counts.get("distorted_sweeps") == 1
+
+
 def test_every_excitation_named_in_run_sweep_srv_runs() -> None:
     text = (ROOT / "srv" / "RunSweep.srv").read_text()
     line = next(row for row in text.splitlines() if row.startswith("string excitation"))

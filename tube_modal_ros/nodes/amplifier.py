@@ -117,6 +117,8 @@ class AmplifierNode(SuiteNode):
             raise ParameterError(message) from exc
         self.group = api.MutuallyExclusiveCallbackGroup()
         self.voltages = self.create_publisher(msg.SignalBlock, "section_voltages", api.SIGNAL)
+        self.drive_status = self.create_publisher(msg.DriveStatus, "drive_status", 50)
+        self._distorted = (0, 0)
         self.gains_publisher = self.create_publisher(
             msg.SectionGains, "section_gains", api.LATCHED
         )
@@ -168,6 +170,7 @@ class AmplifierNode(SuiteNode):
             if block.first_sample == 0:
                 self._keep_counts()
                 self.device.reset()
+                self._distorted = (0, 0)
             if section_mode:
                 out = self.device.drive(block.first_sample, data.T)
             else:
@@ -175,6 +178,20 @@ class AmplifierNode(SuiteNode):
         except TubeModalError as exc:
             self.health.reject("section_command" if section_mode else "command", exc)
             return
+        distorted = (
+            int(self.device.clipped_samples.sum()),
+            int(self.device.slew_limited_samples.sum()),
+        )
+        if distorted != self._distorted:
+            self._distorted = distorted
+            self.drive_status.publish(
+                msg.DriveStatus(
+                    sweep_id=int(block.sweep_id),
+                    samples=int(block.first_sample) + out.shape[1],
+                    clipped_samples=distorted[0],
+                    slew_limited_samples=distorted[1],
+                )
+            )
         self.voltages.publish(
             signal_block(
                 block.first_sample,

@@ -117,6 +117,10 @@ class FrfIdentifierNode(SuiteNode):
         self.response = self.create_publisher(
             msg.FrequencyResponse, "frequency_response", api.LATCHED
         )
+        self.distortion: dict[int, Any] = {}
+        self.create_subscription(
+            msg.DriveStatus, "drive_status", self.on_drive_status, 50, callback_group=self.group
+        )
         self.create_subscription(
             msg.SignalBlock,
             "measured_displacement",
@@ -306,7 +310,22 @@ class FrfIdentifierNode(SuiteNode):
             self.response.publish(
                 frequency_response_to_msg(estimate, session.sweep_id, self.get_name())
             )
-            self._finish(msg.SweepStatus.DONE, f"{len(estimate.frequency_hz)} lines")
+            text = f"{len(estimate.frequency_hz)} lines"
+            report = self.distortion.pop(session.sweep_id, None)
+            if report is not None:
+                self.health.count("distorted_sweeps")
+                text += (
+                    f"; drive distorted: {report.clipped_samples} samples clipped, "
+                    f"{report.slew_limited_samples} slew-limited by the amplifier"
+                )
+            self._finish(msg.SweepStatus.DONE, text)
+
+    def on_drive_status(self, message: Any) -> None:
+        """Keep the amplifier's distortion report of the running sweep."""
+        with self.lock:
+            session = self.session
+            if session is not None and message.sweep_id == session.sweep_id:
+                self.distortion[session.sweep_id] = message
 
     def check_timeout(self) -> None:
         """Restart a sweep whose first blocks found nobody listening yet (discovery still
@@ -344,6 +363,7 @@ class FrfIdentifierNode(SuiteNode):
     def _finish(self, state: int, text: str) -> None:
         session = self.session
         assert session is not None
+        self.distortion.pop(session.sweep_id, None)
         self._status(state, session.progress, text)
         self.health.count("sweeps_done" if state == msg.SweepStatus.DONE else "sweeps_failed")
         self.session = None

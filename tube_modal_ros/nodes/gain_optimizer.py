@@ -174,6 +174,10 @@ class GainOptimizerNode(SuiteNode):
             if result is None:
                 message = f"sweep {sweep} ended without a result: {fresh(self.states).message}"
                 raise InterfaceError(message)
+            state = fresh(self.states)
+            if state is not None and "drive distorted" in state.message:
+                message = f"sweep {sweep} is not usable: {state.message}"
+                raise InterfaceError(message)
             return sweep, result
 
     def _apply(self, gains: np.ndarray, source: str) -> None:
