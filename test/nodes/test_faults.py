@@ -44,6 +44,15 @@ class Graph:
         self.children[name] = child
         return child
 
+    def start_suite(self) -> tuple[SuiteClient, list]:
+        """Start the five nodes; a client and the list its sweep statuses go to."""
+        for name in NODES:
+            self.start(name)
+        client = SuiteClient(domain_id=self.domain)
+        statuses: list = []
+        client.on_progress = statuses.append
+        return client, statuses
+
     def term(self, name: str) -> float:
         """SIGTERM node ``name``; seconds until it exited (status 0)."""
         child = self.children.pop(name)
@@ -83,6 +92,13 @@ def _ended(sweep: int, statuses: list) -> bool:
     return any(s.sweep_id == sweep and s.state in final for s in list(statuses))
 
 
+def _wait_ended(sweep: int, statuses: list, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not _ended(sweep, statuses):
+        assert time.monotonic() < deadline, f"sweep {sweep} never ended"
+        time.sleep(0.02)
+
+
 def _sweep_under_way(client: SuiteClient, statuses: list, progress: float = 0.05) -> int:
     """Start a 2 s sweep that is seen to progress (a node just restarted may not be
     discovered yet: its first sweep then fails, and another is started)."""
@@ -99,11 +115,7 @@ def _sweep_under_way(client: SuiteClient, statuses: list, progress: float = 0.05
 @pytest.mark.parametrize("target", NODES)
 def test_sigterm_during_a_sweep_ends_each_node_within_2_s(target) -> None:
     graph = Graph(20 + (os.getpid() + NODES.index(target)) % 40)
-    for name in NODES:
-        graph.start(name)
-    client = SuiteClient(domain_id=graph.domain)
-    statuses: list = []
-    client.on_progress = statuses.append
+    client, statuses = graph.start_suite()
     times = []
     try:
         for _ in range(REPEATS):
@@ -128,10 +140,7 @@ def test_sigterm_during_a_sweep_ends_each_node_within_2_s(target) -> None:
             else:
                 sweep = _sweep_under_way(client, statuses)
             times.append(graph.term(target))
-            deadline = time.monotonic() + 30
-            while not _ended(sweep, statuses):
-                assert time.monotonic() < deadline, f"sweep {sweep} never ended"
-                time.sleep(0.02)
+            _wait_ended(sweep, statuses)
         print(f"{target}: exit after SIGTERM mid-sweep, {REPEATS} times: max {max(times):.2f} s")
         assert max(times) <= 2.0, times
     finally:
@@ -149,11 +158,7 @@ def _quiet(call) -> None:
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: Path) -> None:
     graph = Graph(60 + os.getpid() % 30 + (storage == "sqlite3"))
-    for name in NODES:
-        graph.start(name)
-    client = SuiteClient(domain_id=graph.domain)
-    statuses: list = []
-    client.on_progress = statuses.append
+    client, statuses = graph.start_suite()
     times = []
     try:
         for k in range(REPEATS):
@@ -172,10 +177,7 @@ def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: 
             assert len(blocks) >= 10, blocks
             steps = {b - a for a, b in itertools.pairwise(blocks)}
             assert steps <= {5000}, f"gap in the recorded blocks: {sorted(steps)}"
-            deadline = time.monotonic() + 30
-            while not _ended(sweep, statuses):
-                assert time.monotonic() < deadline
-                time.sleep(0.02)
+            _wait_ended(sweep, statuses)
         print(f"bag_recorder ({storage}): {REPEATS} cuts, max exit {max(times):.2f} s, no gap")
         assert max(times) <= 2.0, times
     finally:
@@ -186,11 +188,7 @@ def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> None:
     graph = Graph(100 + os.getpid() % 20 + (storage == "sqlite3"))
-    for name in NODES:
-        graph.start(name)
-    client = SuiteClient(domain_id=graph.domain)
-    statuses: list = []
-    client.on_progress = statuses.append
+    client, statuses = graph.start_suite()
     bag = tmp_path / "killed"
     try:
         recorder = graph.start(
