@@ -291,6 +291,38 @@ def test_start_up_gains_are_checked_as_set_gains_checks_them() -> None:
             AmplifierNode(context=graph.context, namespace=NS)
 
 
+
+def test_a_restarted_amplifier_keeps_its_gains_in_the_gains_file(tmp_path) -> None:
+    path = tmp_path / "gains.json"
+    args = ["--ros-args", "-p", f"gains_file:={path}"]
+    tuned = [1.0, 0.0, 0.8861, 0.0, 0.7519]
+    with TestGraph(args=args) as graph:
+        amplifier = graph.add(AmplifierNode(context=graph.context, namespace=NS))
+        client = graph.node("caller", NS)
+        reply = _call(graph, client, srv.SetGains, "set_gains", srv.SetGains.Request(gains=tuned))
+        assert reply.success, reply.message
+        np.testing.assert_allclose(amplifier.device.gains, tuned)
+    with TestGraph(args=args) as graph:
+        amplifier = graph.add(AmplifierNode(context=graph.context, namespace=NS))
+        np.testing.assert_allclose(amplifier.device.gains, tuned)
+        assert list(amplifier.get_parameter("gains").value) == pytest.approx(tuned)
+        latched: list = []
+        graph.node("reader", NS).create_subscription(
+            msg.SectionGains, "section_gains", latched.append, api.LATCHED
+        )
+        assert graph.spin_until(lambda: latched, 10.0)
+        assert latched[-1].source == "restored"
+        np.testing.assert_allclose(latched[-1].gains, tuned)
+    # A file that is not a gains file, or gains past the limits, stop the start with a reason.
+    path.write_text('{"gains": [100.0, 100.0, 100.0, 100.0, 100.0]}')
+    with TestGraph(args=args) as graph:
+        with pytest.raises(ParameterError, match=r"gains in .*gains.json.*past the hard limits"):
+            AmplifierNode(context=graph.context, namespace=NS)
+    path.write_text("not json")
+    with TestGraph(args=args) as graph:
+        with pytest.raises(ParameterError, match=r"is not a gains file.*remove it"):
+            AmplifierNode(context=graph.context, namespace=NS)
+
 # 9, 10 ---------------------------------------------------------------------------------------
 BAD_CONFIGS = {
     "channel_of_section": (

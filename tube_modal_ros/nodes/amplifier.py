@@ -2,13 +2,18 @@
 
 Subscribes ``command`` (one channel, multiplied by the section gains) and
 ``section_command`` (one drive per channel); publishes ``section_voltages`` and the latched
-``section_gains``; serves ``set_gains``. The hard limits and the slew rate are read-only
+``section_gains``; serves ``set_gains``. With ``gains_file`` set, the gains in force are
+kept in that file (written atomically after every change) and a restarted amplifier starts
+from them rather than from the ``gains`` parameter. The hard limits and the slew rate are read-only
 parameters: no service or parameter can change them once the node runs. A block with
 ``first_sample`` 0 starts a new stream (the device state is reset).
 """
 
 from __future__ import annotations
 
+import json
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -109,12 +114,36 @@ class AmplifierNode(SuiteNode):
             "section gains in V/V (checked as set_gains checks them)",
             apply=self._new_gains,
         )
+        gains_file = declare(
+            self,
+            "gains_file",
+            "",
+            "file that keeps the gains in force across restarts ('' for none)",
+            read_only=True,
+        )
+        self.gains_file = Path(gains_file) if gains_file else None
         self.device = Amplifier(config, gains=np.ones(channels))
+        origin = "parameter"
+        if self.gains_file is not None and self.gains_file.exists():
+            gains = load_gains_file(self.gains_file)
+            origin = "restored"
         try:
             self.device.set_gains(np.asarray(gains, dtype=float), self.command_range_v)
         except TubeModalError as exc:
-            message = f"parameter gains = {gains!r} refused: {exc}"
+            where = f"gains in {self.gains_file}" if origin == "restored" else "parameter gains"
+            message = f"{where} = {list(gains)!r} refused: {exc}"
             raise ParameterError(message) from exc
+        if origin == "restored":
+            self.set_parameters([api.Parameter("gains", value=self.device.gains.tolist())])
+        self.get_logger().info(
+            "gains in force "
+            + ", ".join(f"{g:.4f}" for g in self.device.gains)
+            + (
+                f" (restored from {self.gains_file})"
+                if origin == "restored"
+                else " (start-up parameter)"
+            )
+        )
         self.group = api.MutuallyExclusiveCallbackGroup()
         self.voltages = self.create_publisher(msg.SignalBlock, "section_voltages", api.SIGNAL)
         self.drive_status = self.create_publisher(msg.DriveStatus, "drive_status", 50)
@@ -136,7 +165,7 @@ class AmplifierNode(SuiteNode):
             srv.SetGains, "set_gains", self.on_set_gains, callback_group=self.group
         )
         self.create_timer(1.0, self.publish_health)
-        self._publish_gains("default", 0.0)
+        self._publish_gains("default" if origin == "parameter" else origin, 0.0)
 
     def _new_gains(self, value: Any) -> Any:
         gains = self.device.check_gains(np.asarray(value, dtype=float), self.command_range_v)
@@ -158,6 +187,8 @@ class AmplifierNode(SuiteNode):
         return put
 
     def _publish_gains(self, source: str, residual: float) -> None:
+        if self.gains_file is not None:
+            save_gains_file(self.gains_file, self.device.gains, source)
         self.gains_publisher.publish(
             msg.SectionGains(
                 gains=self.device.gains.tolist(), source=source, residual=float(residual)
@@ -243,6 +274,31 @@ class AmplifierNode(SuiteNode):
             "gains": ",".join(f"{g:.4f}" for g in self.device.gains),
         }
         self.health.publish()
+
+
+def save_gains_file(path: Path, gains: np.ndarray, source: str) -> None:
+    """Write the gains in force to ``path`` atomically (a reader never sees half a file)."""
+    partial = path.with_name(path.name + ".partial")
+    partial.write_text(json.dumps({"gains": [float(g) for g in gains], "source": source}))
+    os.replace(partial, path)
+
+
+def load_gains_file(path: Path) -> list[float]:
+    """The gains kept in ``path``, or a :class:`ParameterError` naming what is wrong."""
+    try:
+        data = json.loads(path.read_text())
+        gains = data["gains"]
+        if not isinstance(gains, list) or not all(
+            isinstance(g, (int, float)) and not isinstance(g, bool) for g in gains
+        ):
+            raise TypeError("'gains' is not a list of numbers")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        message = (
+            f"gains_file {str(path)!r} is not a gains file of this amplifier ({exc}); "
+            'expected JSON {"gains": [numbers]}; remove it to start from the gains parameter'
+        )
+        raise ParameterError(message) from exc
+    return [float(g) for g in gains]
 
 
 def main(args: list[str] | None = None) -> int:
