@@ -10,4 +10,5 @@ string output            # output name (for example tip_displacement)
 float64[] real           # real part of H, I * F values, input-major, in unit
 float64[] imag           # imaginary part of H, I * F values, input-major, in unit
 float64[] coherence      # magnitude-squared coherence in [0, 1], I * F values, input-major; 1 for a model
+float64[] noise          # standard deviation of each estimate of H, I * F values, input-major, in unit; empty if unknown
 string unit              # unit of H, for example m/V

@@ -157,6 +157,7 @@ def frequency_response_to_msg(
         real=float64_array(h.real),
         imag=float64_array(h.imag),
         coherence=float64_array(response.coherence[0]),
+        noise=float64_array(response.noise[0] if response.noise is not None else np.zeros(0)),
         unit=response.unit,
     )
 
@@ -169,11 +170,13 @@ def frequency_response_from_msg(message: Any) -> FrequencyResponse:
     expected = n_in * f.size
     sizes = {"real": len(message.real), "imag": len(message.imag)}
     sizes["coherence"] = len(message.coherence)
+    if len(message.noise):
+        sizes["noise"] = len(message.noise)
     wrong = {name: size for name, size in sizes.items() if size != expected}
     if n_in == 0 or f.size == 0 or wrong:
         text = (
             f"frequency response of {n_in} inputs x {f.size} lines needs {expected} values "
-            f"in real, imag and coherence; got {sizes}"
+            f"in real, imag and coherence (and noise, if given); got {sizes}"
         )
         raise InterfaceError(text)
     if not (np.isfinite(f).all() and np.all(f > 0) and np.all(np.diff(f) > 0)):
@@ -181,6 +184,12 @@ def frequency_response_from_msg(message: Any) -> FrequencyResponse:
         raise InterfaceError(text)
     h = (np.asarray(message.real) + 1j * np.asarray(message.imag)).reshape(shape)
     coherence = np.asarray(message.coherence, dtype=float).reshape(shape)
+    noise = None
+    if len(message.noise):
+        noise = np.asarray(message.noise, dtype=float).reshape(shape)[None]
+        if np.any(noise[np.isfinite(noise)] < 0):
+            text = "frequency response noise must be >= 0 (NaN where unknown)"
+            raise InterfaceError(text)
     return FrequencyResponse(
         frequency_hz=f,
         h=h[None],
@@ -188,6 +197,7 @@ def frequency_response_from_msg(message: Any) -> FrequencyResponse:
         inputs=tuple(message.inputs),
         outputs=(message.output or "output",),
         unit=message.unit or "m/V",
+        noise=noise,
     )
 
 

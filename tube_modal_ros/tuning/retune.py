@@ -49,7 +49,7 @@ def measured_peaks(
     drive that suppresses a mode with the one before it), and the reported frequencies are
     the fitted poles nearest to them.
     """
-    fit = modal_fit(response, modes)
+    fit = modal_fit(response, modes, require=around_hz is None)
     f_low = float(response.frequency_hz[response.excited[0, input_index]].min())
     static = abs(complex(fit.frequency_response([f_low])[0, input_index, 0]))
     centres = fit.natural_frequency_hz if around_hz is None else np.asarray(around_hz)
