@@ -566,3 +566,23 @@ def test_participant_limit_is_explained_in_one_line() -> None:
         first.communicate(timeout=30)
     assert second.returncode == 2, second.stderr
     assert "TUBE_MODAL_MAX_PARTICIPANTS=0" in second.stderr and "Traceback" not in second.stderr
+
+
+# Issue 13: a retune checks itself on the verifying sweep ---------------------------------
+def test_a_retune_that_fails_its_verification_restores_the_gains() -> None:
+    # A mode-1 bound of zero cannot be met by any new drive: the verification must fail.
+    with TestGraph(threads=6, args=["--ros-args", "-p", "retune.max_mode1_shift:=0.0"]) as graph:
+        nodes = five_nodes(graph, NS)
+        client = graph.node("caller", NS)
+        before = nodes["amplifier"].device.gains.copy()
+        reply = _call(
+            graph, client, srv.Retune, "retune", srv.Retune.Request(positive=True), timeout=120
+        )
+        assert not reply.success
+        assert "verification failed: " in reply.message, reply.message
+        assert "mode 1 moved" in reply.message and "previous gains are restored" in reply.message
+        # The peaks measured are still reported, with their uncertainties.
+        assert len(reply.peak_after_db) == len(reply.peak_after_std_db) == 2
+        assert all(0 < s < 1 for s in reply.peak_before_std_db + reply.peak_after_std_db)
+        np.testing.assert_array_equal(nodes["amplifier"].device.gains, before)
+        assert nodes["gain_optimizer"].health.counts.get("retunes_undone") == 1

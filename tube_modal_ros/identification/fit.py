@@ -326,7 +326,7 @@ def _vector_fit(
     data: list[_Lines], order: int, iterations: int, scale: float, rules: _Rules
 ) -> Complex:
     start = np.linspace(rules.low, rules.high, order) * 2 * math.pi
-    a = (-0.01 * start + 1j * start) / scale
+    a: Complex = np.asarray((-0.01 * start + 1j * start) / scale, dtype=complex)
     for _ in range(iterations):
         a = _relocate(data, a, scale)
     return a

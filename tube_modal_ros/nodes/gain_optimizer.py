@@ -22,7 +22,7 @@ from ..runtime import api
 from ..runtime.convert import frequency_response_from_msg
 from ..runtime.interfaces import msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains
-from ..tuning.retune import gains_from_measurement, measured_peaks
+from ..tuning.retune import check_retune, gains_from_measurement, measured_peaks
 from .common import SuiteNode, declare, main_for, scanner_parameters, setter, wait_for
 
 __all__ = ["GainOptimizerNode", "main"]
@@ -54,6 +54,24 @@ class GainOptimizerNode(SuiteNode):
             low=0.1,
             high=3600.0,
             apply=setter(self, "service_timeout"),
+        )
+        self.max_mode1_shift = declare(
+            self,
+            "retune.max_mode1_shift",
+            0.005,
+            "largest relative move of mode 1 that a retune may cause (else it is undone)",
+            low=0.0,
+            high=0.5,
+            apply=setter(self, "max_mode1_shift"),
+        )
+        self.min_static_ratio = declare(
+            self,
+            "retune.min_static_ratio",
+            0.25,
+            "smallest static gain after a retune, over the one before (else it is undone)",
+            low=0.0,
+            high=1.0,
+            apply=setter(self, "min_static_ratio"),
         )
         self.calls = api.ReentrantCallbackGroup()
         self.events = api.ReentrantCallbackGroup()
@@ -276,6 +294,12 @@ class GainOptimizerNode(SuiteNode):
             response.success = False
             response.message = _BUSY
             return response
+        try:
+            return self._retune(request, response)
+        finally:
+            self.busy.release()
+
+    def _retune(self, request: Any, response: Any) -> Any:
         applied = False
         previous = None if self.gains_in_force is None else self.gains_in_force.copy()
         try:
@@ -293,27 +317,38 @@ class GainOptimizerNode(SuiteNode):
             applied = True
             after_id, after = self._sweep(False, request.duration_s)
             peaks_after = measured_peaks(after, modes, around_hz=modes_hz)
+            check = check_retune(
+                peaks_before,
+                peaks_after,
+                suppress,
+                max_mode1_shift=self.max_mode1_shift,
+                min_static_ratio=self.min_static_ratio,
+            )
         except TubeModalError as exc:
             response.success = False
             response.message = str(exc)
             if applied and previous is not None:
                 response.message += self._restore(previous)
             return response
-        finally:
-            self.busy.release()
-        response.success = True
         response.gains = gains.tolist()
         response.natural_frequency = peaks_before.natural_frequency_hz.tolist()
         response.natural_frequency_after = peaks_after.natural_frequency_hz.tolist()
         response.peak_before_db = peaks_before.peak_db.tolist()
         response.peak_after_db = peaks_after.peak_db.tolist()
+        response.peak_before_std_db = peaks_before.peak_std_db.tolist()
+        response.peak_after_std_db = peaks_after.peak_std_db.tolist()
         response.sweep_before = before_id
         response.sweep_after = after_id
-        shift = peaks_after.natural_frequency_hz[0] / peaks_before.natural_frequency_hz[0] - 1
-        response.message = (
-            f"mode {suppress[0]} peak {peaks_before.peak_db[suppress[0] - 1]:.1f} -> "
-            f"{peaks_after.peak_db[suppress[0] - 1]:.1f} dB, mode 1 moved {shift:+.3%}"
-        )
+        response.success = check.ok
+        if check.ok:
+            response.message = check.reason
+            return response
+        self.health.count("retunes_undone")
+        response.message = f"verification failed: {check.reason}"
+        if previous is not None:
+            response.message += self._restore(previous)
+        else:
+            response.message += "; no earlier gains known to restore"
         return response
 
     def _restore(self, gains: np.ndarray) -> str:

@@ -20,7 +20,13 @@ from ..identification.fit import ModalFit, modal_fit
 from ..identification.frf import FrequencyResponse
 from .gains import GainResult, TuningCase, paper_problem, solve
 
-__all__ = ["MeasuredPeaks", "gains_from_measurement", "measured_peaks"]
+__all__ = [
+    "MeasuredPeaks",
+    "RetuneCheck",
+    "check_retune",
+    "gains_from_measurement",
+    "measured_peaks",
+]
 
 Array = NDArray[np.float64]
 
@@ -33,6 +39,9 @@ class MeasuredPeaks:
     damping_ratio: Array
     peak_db: Array
     fit: ModalFit
+    peak_std_db: Array  # standard uncertainty of each peak from the lines' noise (NaN: unknown)
+    static: float  # |H| at the lowest line of the input, from the fit
+    static_std: float  # its standard uncertainty (NaN: unknown)
 
 
 def measured_peaks(
@@ -50,19 +59,101 @@ def measured_peaks(
     the fitted poles nearest to them.
     """
     fit = modal_fit(response, modes, require=around_hz is None)
-    f_low = float(response.frequency_hz[response.excited[0, input_index]].min())
+    f_in, h_in, _ = response.for_input(input_index)
+    noise_in = (
+        response.noise[0, input_index, response.excited[0, input_index]]
+        if response.noise is not None
+        else np.full(len(f_in), np.nan)
+    )
+    relative_noise = noise_in / np.abs(h_in)
+    f_low = float(f_in.min())
     static = abs(complex(fit.frequency_response([f_low])[0, input_index, 0]))
+    static_rel = float(relative_noise[np.argmin(f_in)])
     centres = fit.natural_frequency_hz if around_hz is None else np.asarray(around_hz)
     frequencies = fit.natural_frequency_hz
     if around_hz is not None:
         poles = np.abs(fit.poles_rad_s) / (2 * math.pi)
         frequencies = np.asarray([poles[np.argmin(np.abs(poles - c))] for c in centres])
     peaks = []
+    stds = []
     for f0 in centres:
         f = np.linspace((1 - width) * f0, (1 + width) * f0, 2001)
-        largest = float(np.abs(fit.frequency_response(f)[0, input_index]).max())
-        peaks.append(20 * math.log10(largest / static))
-    return MeasuredPeaks(frequencies, fit.damping_ratio, np.asarray(peaks), fit)
+        magnitude = np.abs(fit.frequency_response(f)[0, input_index])
+        top = int(np.argmax(magnitude))
+        peaks.append(20 * math.log10(float(magnitude[top]) / static))
+        # The peak is read from the fit; its noise is that of the measured lines next to it.
+        near = np.argsort(np.abs(f_in - f[top]))[:2]
+        rel = math.hypot(float(np.mean(relative_noise[near])), static_rel)
+        stds.append(20 / math.log(10) * rel)
+    damping = fit.damping_ratio if around_hz is None else np.full(len(centres), np.nan)
+    return MeasuredPeaks(
+        natural_frequency_hz=frequencies,
+        damping_ratio=damping,
+        peak_db=np.asarray(peaks),
+        fit=fit,
+        peak_std_db=np.asarray(stds),
+        static=static,
+        static_std=static * static_rel,
+    )
+
+
+@dataclass(frozen=True)
+class RetuneCheck:
+    """Outcome of the verifying sweep of a retune."""
+
+    ok: bool
+    reason: str  # why not, or a summary of what changed
+    change_db: Array  # peak after minus before, per mode
+    change_std_db: Array  # its standard uncertainty
+    mode1_shift: float  # relative change of mode 1's frequency
+    static_ratio: float  # static gain after over before
+
+
+def check_retune(
+    before: MeasuredPeaks,
+    after: MeasuredPeaks,
+    suppress: Sequence[int],
+    *,
+    max_mode1_shift: float = 0.005,
+    min_static_ratio: float = 0.25,
+    min_drop_sigmas: float = 3.0,
+) -> RetuneCheck:
+    """Did the new drive do what it was for? Every suppressed mode's peak must fall by more
+    than ``min_drop_sigmas`` of its uncertainty, mode 1 must move less than
+    ``max_mode1_shift`` (relative) and the static gain keep ``min_static_ratio`` of before."""
+    change = after.peak_db - before.peak_db
+    change_std = np.hypot(after.peak_std_db, before.peak_std_db)
+    shift = float(after.natural_frequency_hz[0] / before.natural_frequency_hz[0] - 1)
+    ratio = after.static / before.static
+    problems = []
+    for mode in suppress:
+        k = mode - 1
+        sigma = float(change_std[k]) if np.isfinite(change_std[k]) else 0.0
+        if not change[k] < -min_drop_sigmas * sigma:
+            problems.append(
+                f"mode {mode} peak went {before.peak_db[k]:.1f} -> {after.peak_db[k]:.1f} dB "
+                f"({change[k]:+.1f} +- {sigma:.1f} dB), not down"
+            )
+    if abs(shift) > max_mode1_shift:
+        problems.append(f"mode 1 moved {shift:+.3%} (allowed +-{max_mode1_shift:.3%})")
+    if ratio < min_static_ratio:
+        problems.append(
+            f"static gain fell to {ratio:.3f} of before (allowed down to {min_static_ratio:g})"
+        )
+    summary = ", ".join(
+        f"mode {m} {before.peak_db[m - 1]:.1f} -> {after.peak_db[m - 1]:.1f} dB "
+        f"({change[m - 1]:+.1f} +- {change_std[m - 1]:.1f} dB)"
+        for m in suppress
+    )
+    summary += f", mode 1 moved {shift:+.3%}, static gain x{ratio:.3f}"
+    return RetuneCheck(
+        ok=not problems,
+        reason="; ".join(problems) if problems else summary,
+        change_db=change,
+        change_std_db=change_std,
+        mode1_shift=shift,
+        static_ratio=ratio,
+    )
 
 
 def gains_from_measurement(
