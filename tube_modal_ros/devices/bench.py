@@ -1,23 +1,29 @@
 """The simulated bench: amplifier -> plant -> sensor, streamed block by block.
 
 Its exact small-signal response (the composite of the three discrete systems it runs) is
-what an identification of the bench should find.
+what an identification of the bench should find. :class:`BenchTruth` describes a bench that
+is not the nominal model: the plant on another model (by default the axisymmetric solid with
+the flexible disk), a seeded spread of each section's piezo coefficient, the amplifier's
+per-channel phase mismatch and the sensor's noise; :func:`truth_from_parameters` reads it
+from the parameters that the plant_sim, amplifier and sensor nodes take.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..physics.modal import ModalModel, modal_model
+from ..physics.modal import ModalModel, modal_model, section_spread
 from ..physics.scanner import Scanner
 from .amplifier import Amplifier, AmplifierConfig
 from .plant import Plant
 from .sensor import Sensor, SensorConfig
 
-__all__ = ["Bench", "BenchRun"]
+__all__ = ["Bench", "BenchRun", "BenchTruth", "truth_from_parameters"]
 
 Array = NDArray[np.float64]
 
@@ -30,6 +36,74 @@ class BenchRun:
     voltages_v: Array
     displacement_m: Array
     measured_m: Array
+
+
+@dataclass(frozen=True)
+class BenchTruth:
+    """What the simulated bench is, as opposed to the nominal model of the scanner.
+
+    The defaults are those of the demo: the axisymmetric model (flexible disk and base),
+    3 % spread of the piezo coefficient, a phase mismatch of up to 1.6 degrees at 50 kHz
+    between amplifier channels, 1e-12 m/sqrt(Hz) sensor noise.
+    """
+
+    method: str = "axisymmetric"
+    modes: int = 30
+    piezo_spread: float = 0.03
+    spread_seed: int = 0
+    phase_mismatch_deg: tuple[float, ...] = (0.0, 0.8, 1.6, 0.4, 1.2)
+    noise_density_m_rthz: float = 1e-12
+    sensor_seed: int = 0
+    amplifier: Mapping[str, Any] = field(default_factory=dict)  # other AmplifierConfig fields
+    sensor: Mapping[str, Any] = field(default_factory=dict)  # other SensorConfig fields
+
+    def model(self, scanner: Scanner) -> ModalModel:
+        """The plant's modal model (channels tied as the scanner says)."""
+        factors = (
+            section_spread(scanner.n_sections, self.piezo_spread, self.spread_seed)
+            if self.piezo_spread > 0
+            else None
+        )
+        return modal_model(
+            scanner, self.method, self.modes, channels=True, section_factors=factors
+        )
+
+    def bench(self, scanner: Scanner, model: ModalModel | None = None) -> Bench:
+        """A bench of this truth (``model``: the plant's model, if already solved)."""
+        plant = model if model is not None else self.model(scanner)
+        channels = plant.n_inputs
+        mismatch = tuple(self.phase_mismatch_deg)
+        if len(mismatch) != channels:
+            mismatch = (mismatch + (0.0,) * channels)[:channels]
+        amplifier = AmplifierConfig(
+            channels=channels,
+            channel_names=plant.input_names,
+            phase_mismatch_deg=mismatch,
+            **dict(self.amplifier),
+        )
+        sensor = SensorConfig(
+            sample_rate_hz=amplifier.sample_rate_hz,
+            noise_density_m_rthz=self.noise_density_m_rthz,
+            seed=self.sensor_seed,
+            **dict(self.sensor),
+        )
+        return Bench(plant, amplifier, sensor)
+
+
+def truth_from_parameters(
+    plant_sim: Mapping[str, Any], amplifier: Mapping[str, Any], sensor: Mapping[str, Any]
+) -> BenchTruth:
+    """The truth that nodes with these parameters simulate (node defaults where absent)."""
+    channels_mismatch = amplifier.get("phase_mismatch_deg") or ()
+    return BenchTruth(
+        method=str(plant_sim.get("model.method", "fe")),
+        modes=int(plant_sim.get("model.modes", 30)),
+        piezo_spread=float(plant_sim.get("model.piezo_spread", 0.0)),
+        spread_seed=int(plant_sim.get("model.spread_seed", 0)),
+        phase_mismatch_deg=tuple(float(x) for x in channels_mismatch),
+        noise_density_m_rthz=float(sensor.get("sensor.noise_density_m_rthz", 1e-12)),
+        sensor_seed=int(sensor.get("sensor.seed", 0)),
+    )
 
 
 class Bench:

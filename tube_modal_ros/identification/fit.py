@@ -202,6 +202,12 @@ def modal_fit(
         message = f"stable_in={stable_in} exceeds the {len(orders)} orders given"
         raise IdentificationError(message)
     data, _ = _data(response, band_hz, min_coherence)
+    # An input's residues need fewer unknowns than lines: cap the orders at half the lines of
+    # the sparsest input, keeping as many orders (in steps of 2) as were asked for.
+    cap = max(2, min(len(d.s) for d in data) // 2)
+    if orders[-1] > cap:
+        orders = sorted({max(2, cap - 2 * k) for k in range(len(orders))})
+        stable_in = min(stable_in, len(orders))
     lines = np.unique(np.concatenate([np.abs(d.s) for d in data])) / (2 * math.pi)
     spacing = float(np.median(np.diff(lines))) if len(lines) > 1 else 1.0
     rules = _Rules(

@@ -22,7 +22,7 @@ from ..runtime import api
 from ..runtime.convert import frequency_response_from_msg
 from ..runtime.interfaces import msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains
-from ..tuning.retune import check_retune, gains_from_measurement, measured_peaks
+from ..tuning.retune import gains_from_measurement, run_retune
 from .common import SuiteNode, declare, main_for, scanner_parameters, setter, wait_for
 
 __all__ = ["GainOptimizerNode", "main"]
@@ -302,25 +302,18 @@ class GainOptimizerNode(SuiteNode):
     def _retune(self, request: Any, response: Any) -> Any:
         applied = False
         previous = None if self.gains_in_force is None else self.gains_in_force.copy()
-        try:
-            suppress = self._suppressed(request.suppress_modes)
-            modes = max(suppress)
-            before_id, before = self._sweep(False, request.duration_s)
-            _, sections = self._sweep(True, request.duration_s)
-            result = gains_from_measurement(sections, suppress, positive=bool(request.positive))
-            # Modes from the per-section fit; the drive's peaks are read around them.
-            modes_hz = result.frequency_hz
-            peaks_before = measured_peaks(before, modes, around_hz=modes_hz)
-            # Keep the command range: scale so that the largest gain is 1.
-            gains = result.section_gains / np.abs(result.section_gains).max()
+
+        def apply(gains: np.ndarray) -> None:
+            nonlocal applied
             self._apply(gains, "retune")
             applied = True
-            after_id, after = self._sweep(False, request.duration_s)
-            peaks_after = measured_peaks(after, modes, around_hz=modes_hz)
-            check = check_retune(
-                peaks_before,
-                peaks_after,
-                suppress,
+
+        try:
+            outcome = run_retune(
+                lambda per_section: self._sweep(per_section, request.duration_s),
+                apply,
+                self._suppressed(request.suppress_modes),
+                positive=bool(request.positive),
                 max_mode1_shift=self.max_mode1_shift,
                 min_static_ratio=self.min_static_ratio,
             )
@@ -330,15 +323,16 @@ class GainOptimizerNode(SuiteNode):
             if applied and previous is not None:
                 response.message += self._restore(previous)
             return response
-        response.gains = gains.tolist()
-        response.natural_frequency = peaks_before.natural_frequency_hz.tolist()
-        response.natural_frequency_after = peaks_after.natural_frequency_hz.tolist()
-        response.peak_before_db = peaks_before.peak_db.tolist()
-        response.peak_after_db = peaks_after.peak_db.tolist()
-        response.peak_before_std_db = peaks_before.peak_std_db.tolist()
-        response.peak_after_std_db = peaks_after.peak_std_db.tolist()
-        response.sweep_before = before_id
-        response.sweep_after = after_id
+        before, after, check = outcome.before, outcome.after, outcome.check
+        response.gains = outcome.gains.tolist()
+        response.natural_frequency = before.natural_frequency_hz.tolist()
+        response.natural_frequency_after = after.natural_frequency_hz.tolist()
+        response.peak_before_db = before.peak_db.tolist()
+        response.peak_after_db = after.peak_db.tolist()
+        response.peak_before_std_db = before.peak_std_db.tolist()
+        response.peak_after_std_db = after.peak_std_db.tolist()
+        response.sweep_before = outcome.sweep_before
+        response.sweep_after = outcome.sweep_after
         response.success = check.ok
         if check.ok:
             response.message = check.reason

@@ -1,8 +1,11 @@
 """``plant_sim`` node: the scanner's modal model, streamed exactly at the sample rate.
 
 Subscribes ``section_voltages``; publishes ``displacement`` and the latched ``modes``. The
-model comes from the ``scanner.*`` parameters (``model.method``: fe, ritz, rod or radial;
-``model.modes``). A block with ``first_sample`` 0 starts a new stream at rest.
+model comes from the ``scanner.*`` parameters (``model.method``: fe, ritz, rod, radial or
+axisymmetric; ``model.modes``), with a seeded per-section spread of the piezo coefficient
+(``model.piezo_spread``, ``model.spread_seed``) so that the simulated bench can differ from
+the nominal model the way a real tube differs from its datasheet. A block with
+``first_sample`` 0 starts a new stream at rest.
 """
 
 from __future__ import annotations
@@ -12,14 +15,16 @@ from typing import Any
 import numpy as np
 
 from ..devices.plant import Plant
-from ..errors import DeviceError, TubeModalError
-from ..physics.modal import modal_model
+from ..errors import DeviceError, ParameterError, TubeModalError
+from ..physics.modal import modal_model, section_spread
 from ..runtime import api
 from ..runtime.convert import block_samples, modal_summary, signal_block
 from ..runtime.interfaces import msg
 from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters, setter
 
-__all__ = ["PlantSimNode", "main"]
+__all__ = ["METHODS", "PlantSimNode", "main"]
+
+METHODS = ("fe", "ritz", "rod", "radial", "axisymmetric")
 
 
 class PlantSimNode(SuiteNode):
@@ -32,8 +37,32 @@ class PlantSimNode(SuiteNode):
             self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
         )
         declare_block_limit(self)
-        method = declare(self, "model.method", "fe", "fe, ritz, rod or radial", read_only=True)
+        method = declare(
+            self,
+            "model.method",
+            "fe",
+            "fe, ritz, rod, radial or axisymmetric",
+            read_only=True,
+        )
         modes = declare(self, "model.modes", 30, "modes kept", low=1, high=200, read_only=True)
+        spread = declare(
+            self,
+            "model.piezo_spread",
+            0.0,
+            "relative standard deviation of each section's piezo coefficient",
+            low=0.0,
+            high=0.3,
+            read_only=True,
+        )
+        seed = declare(
+            self,
+            "model.spread_seed",
+            0,
+            "seed of the spread",
+            low=0,
+            high=2**31 - 1,
+            read_only=True,
+        )
         self.voltage_limit = declare(
             self,
             "model.voltage_limit_v",
@@ -43,9 +72,17 @@ class PlantSimNode(SuiteNode):
             high=1e5,
             apply=setter(self, "voltage_limit"),
         )
-        self.model = modal_model(scanner, method, modes, channels=True)
+        if method not in METHODS:
+            message = f"model.method {method!r} must be one of {', '.join(METHODS)}"
+            raise ParameterError(message)
+        factors = section_spread(scanner.n_sections, spread, seed) if spread > 0 else None
+        self.model = modal_model(scanner, method, modes, channels=True, section_factors=factors)
         self.plant = Plant(self.model, self.sample_rate_hz)
-        self.health.values = {"model": f"{method}, {modes} modes", "scanner": scanner.name}
+        self.health.values = {
+            "model": f"{method}, {modes} modes",
+            "scanner": scanner.name,
+            "piezo_factors": "" if factors is None else ",".join(f"{f:.4f}" for f in factors),
+        }
         self.displacement = self.create_publisher(msg.SignalBlock, "displacement", api.SIGNAL)
         self.modes = self.create_publisher(msg.ModalSummary, "modes", api.LATCHED)
         self.create_subscription(msg.SignalBlock, "section_voltages", self.on_voltages, api.SIGNAL)

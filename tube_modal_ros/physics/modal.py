@@ -26,7 +26,7 @@ from ..errors import ModelError
 from .scanner import Scanner
 from .shell import DiscreteShell, ShellModes, discretize, solve_modes
 
-__all__ = ["ModalModel", "modal_model"]
+__all__ = ["ModalModel", "modal_model", "section_spread"]
 
 Array = NDArray[np.float64]
 
@@ -224,6 +224,19 @@ class ModalModel:
         real = roots[np.abs(roots.imag) <= 1e-9 * np.abs(roots)].real
         return np.sort(np.sqrt(real[real > 0]) / (2 * math.pi))
 
+    def scaled_inputs(self, factors: ArrayLike) -> ModalModel:
+        """The model with input j's actuation (modal gains and residual) times factor j, as a
+        section whose piezo coefficient is off by that factor."""
+        f = np.asarray(factors, dtype=float)
+        if f.shape != (self.n_inputs,) or not np.all(np.isfinite(f)):
+            message = f"factors must be {self.n_inputs} finite numbers, got {f.tolist()}"
+            raise ModelError(message)
+        return replace(
+            self,
+            modal_gain=self.modal_gain * f[None, :],
+            residual_m_per_v=self.residual_m_per_v * f,
+        )
+
     # construction -----------------------------------------------------------------------
     @classmethod
     def from_shell(cls, scanner: Scanner, modes: ShellModes) -> ModalModel:
@@ -256,6 +269,7 @@ def modal_model(
     elements: int = 80,
     terms: int = 24,
     channels: bool = False,
+    section_factors: ArrayLike | None = None,
 ) -> ModalModel:
     """Solve the shell model of ``scanner`` and return its modal model.
 
@@ -268,6 +282,9 @@ def modal_model(
         Modes kept; the static residual keeps the static gain exact.
     channels
         Tie sections into the scanner's amplifier channels (``channel_of_section``).
+    section_factors
+        Per section, a factor on its actuation (a spread of the piezo coefficient, see
+        :func:`section_spread`), applied before the sections are tied into channels.
     """
     if method == "axisymmetric":
         from .axisymmetric import solve_axisymmetric
@@ -276,6 +293,18 @@ def modal_model(
     else:
         modes = solve_modes(discretize(scanner, method, elements=elements, terms=terms), n_modes)
         model = ModalModel.from_shell(scanner, modes)
+    if section_factors is not None:
+        model = model.scaled_inputs(section_factors)
     if channels and scanner.n_channels != scanner.n_sections:
         return model.grouped(scanner.groups, scanner.channel_names)
     return model
+
+
+def section_spread(sections: int, spread: float, seed: int = 0) -> Array:
+    """Seeded factors 1 + spread x N(0, 1) per section (cut at 3 standard deviations): the
+    piezo coefficient of real sections differs by a few per cent from the datasheet."""
+    if not (math.isfinite(spread) and 0 <= spread <= 0.3):
+        message = f"piezo spread {spread!r} must be from 0 to 0.3 (a relative standard deviation)"
+        raise ModelError(message)
+    draw = np.random.default_rng(seed).standard_normal(sections)
+    return np.asarray(1 + spread * np.clip(draw, -3, 3), dtype=float)

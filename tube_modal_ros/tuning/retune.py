@@ -9,7 +9,7 @@ frequencies for the gain problem.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,9 +23,11 @@ from .gains import GainResult, TuningCase, paper_problem, solve
 __all__ = [
     "MeasuredPeaks",
     "RetuneCheck",
+    "RetuneOutcome",
     "check_retune",
     "gains_from_measurement",
     "measured_peaks",
+    "run_retune",
 ]
 
 Array = NDArray[np.float64]
@@ -132,7 +134,7 @@ def check_retune(
         if not change[k] < -min_drop_sigmas * sigma:
             problems.append(
                 f"mode {mode} peak went {before.peak_db[k]:.1f} -> {after.peak_db[k]:.1f} dB "
-                f"({change[k]:+.1f} +- {sigma:.1f} dB), not down"
+                f"({change[k]:+.1f} +- {sigma:.2f} dB), not down"
             )
     if abs(shift) > max_mode1_shift:
         problems.append(f"mode 1 moved {shift:+.3%} (allowed +-{max_mode1_shift:.3%})")
@@ -142,7 +144,7 @@ def check_retune(
         )
     summary = ", ".join(
         f"mode {m} {before.peak_db[m - 1]:.1f} -> {after.peak_db[m - 1]:.1f} dB "
-        f"({change[m - 1]:+.1f} +- {change_std[m - 1]:.1f} dB)"
+        f"({change[m - 1]:+.1f} +- {change_std[m - 1]:.2f} dB)"
         for m in suppress
     )
     summary += f", mode 1 moved {shift:+.3%}, static gain x{ratio:.3f}"
@@ -173,3 +175,53 @@ def gains_from_measurement(
     return solve(
         paper_problem(fit.frequency_response, fit.natural_frequency_hz, case), solver=solver
     )
+
+
+@dataclass(frozen=True)
+class RetuneOutcome:
+    """What :func:`run_retune` measured and did."""
+
+    gains: Array  # applied, largest magnitude 1
+    before: MeasuredPeaks
+    after: MeasuredPeaks
+    check: RetuneCheck
+    sweep_before: int
+    sweep_after: int
+
+
+def run_retune(
+    sweep: Callable[[bool], tuple[int, FrequencyResponse]],
+    apply: Callable[[Array], None],
+    suppress: Sequence[int] = (2,),
+    *,
+    positive: bool = True,
+    max_mode1_shift: float = 0.005,
+    min_static_ratio: float = 0.25,
+) -> RetuneOutcome:
+    """The retune sequence: sweep the current drive, sweep each section, optimise, apply,
+    sweep the new drive and check it (:func:`check_retune`).
+
+    ``sweep(per_section)`` runs a sweep and returns (sweep id, response); ``apply(gains)``
+    puts gains in force. Errors propagate; undoing ``apply`` when the check fails is the
+    caller's (it knows what was in force).
+    """
+    modes = max(suppress)
+    before_id, before = sweep(False)
+    _, sections = sweep(True)
+    result = gains_from_measurement(sections, suppress, positive=positive)
+    # Modes from the per-section fit; the drive's peaks are read around them.
+    modes_hz = result.frequency_hz
+    peaks_before = measured_peaks(before, modes, around_hz=modes_hz)
+    # Keep the command range: scale so that the largest gain is 1.
+    gains = result.section_gains / np.abs(result.section_gains).max()
+    apply(gains)
+    after_id, after = sweep(False)
+    peaks_after = measured_peaks(after, modes, around_hz=modes_hz)
+    check = check_retune(
+        peaks_before,
+        peaks_after,
+        suppress,
+        max_mode1_shift=max_mode1_shift,
+        min_static_ratio=min_static_ratio,
+    )
+    return RetuneOutcome(gains, peaks_before, peaks_after, check, before_id, after_id)
