@@ -28,3 +28,17 @@
         length_mm: 0.0           # 0: rigid mount
         radius_mm: 8.0
         material: steel
+
+# The simulated bench is not the nominal model above: plant_sim runs the axisymmetric solid
+# (flexible disk) with a 3 % spread of the sections' piezo coefficient, and the amplifier
+# channels differ in phase. gain_optimizer, `tube-modal optimize` and the report use the
+# nominal 1D model; a retune works from the measurement alone.
+/**/plant_sim:
+  ros__parameters:
+    model:
+      method: axisymmetric
+      piezo_spread: 0.03
+      spread_seed: 0
+/**/amplifier:
+  ros__parameters:
+    phase_mismatch_deg: [0.0, 0.8, 1.6, 0.4, 1.2]

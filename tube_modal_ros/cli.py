@@ -13,6 +13,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from .errors import TubeModalError
 
@@ -253,8 +254,8 @@ def _retune(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .config import default_config
-    from .devices.bench import Bench
+    from .config import default_config, load_parameter_file, parameters_for_node
+    from .devices.bench import truth_from_parameters
     from .identification.fit import modal_fit
     from .physics.modal import modal_model
     from .report import write_report
@@ -284,11 +285,27 @@ def _demo(args: argparse.Namespace) -> int:
             client.close()
         del suite
     model = modal_model(scanner, n_modes=30, channels=True)
-    exact = Bench(model).frequency_response(response.frequency_hz)[0]
+    # The bench the nodes simulated (the truth), as their parameters describe it: the
+    # identification is checked against its exact response, the retune on its true peaks.
+    entries = load_parameter_file(params)
+    truth = truth_from_parameters(
+        *(parameters_for_node(entries, f"/tube/{n}") for n in ("plant_sim", "amplifier", "sensor"))
+    )
+    truth_model = truth.model(scanner)
+    bench = truth.bench(scanner, truth_model)
+    exact = bench.frequency_response(response.frequency_hz)[0]
     band = (response.frequency_hz >= 1e3) & (response.frequency_hz <= 120e3)
     good = response.excited[0] & (response.coherence[0] >= 0.99) & band[None, :]
     ratio = response.h[0][good] / exact[good]
     fit = modal_fit(response, 2)
+    true_before, true_after = (
+        (
+            _true_peak_db(bench, truth_model.natural_frequency_hz[1], g)
+            for g in (np.ones(len(reply.gains)), np.asarray(reply.gains))
+        )
+        if reply.success
+        else (float("nan"), float("nan"))
+    )
     figures = write_report(scanner, out)
     change = [a - b for a, b in zip(reply.peak_after_db, reply.peak_before_db, strict=False)]
     result = {
@@ -298,6 +315,14 @@ def _demo(args: argparse.Namespace) -> int:
         "natural_frequency_hz": fit.natural_frequency_hz.tolist(),
         "damping_ratio": fit.damping_ratio.tolist(),
         "model_natural_frequency_hz": model.natural_frequency_hz[:2].tolist(),
+        "truth": {
+            "method": truth.method,
+            "piezo_spread": truth.piezo_spread,
+            "phase_mismatch_deg": list(truth.phase_mismatch_deg),
+            "natural_frequency_hz": truth_model.natural_frequency_hz[:2].tolist(),
+            "mode_2_peak_db": [true_before, true_after],
+        },
+        "natural_frequency_std_hz": [m.frequency_std_hz for m in fit.modes],
         "frf_lines": int(good.sum()),
         "frf_max_error": float(np.abs(np.abs(ratio) - 1).max()),
         "frf_max_phase_error_deg": float(np.degrees(np.abs(np.angle(ratio))).max()),
@@ -321,6 +346,11 @@ def _demo(args: argparse.Namespace) -> int:
         f"{result['frf_max_phase_error_deg']:.2f} deg against the exact bench response"
     )
     print(
+        f"the bench is the {truth.method} model ({truth.piezo_spread:.0%} piezo spread, phase "
+        f"mismatch up to {max(truth.phase_mismatch_deg, default=0.0):.1f} deg); the model "
+        "column is the nominal 1D model that the optimiser was not given"
+    )
+    print(
         f"{'mode':>4}  {'measured':>12}  {'model':>12}  {'damping':>8}  {'peak before':>11}  "
         f"{'peak after':>10}  {'change':>8}"
     )
@@ -332,9 +362,23 @@ def _demo(args: argparse.Namespace) -> int:
             f"{change[k]:+6.1f} dB"
         )
     print("retuned gains (sections 1-5): " + "  ".join(f"{g:.4f}" for g in reply.gains))
-    print(f"{reply.message}")
+    print(f"{'retune: ' if reply.success else 'retune failed: '}{reply.message}")
+    if reply.success:
+        print(
+            f"on the simulated bench itself: mode 2 peak {true_before:+.1f} -> "
+            f"{true_after:+.1f} dB above static ({true_after - true_before:+.1f} dB)"
+        )
     print(f"figures and summary in {out}/ (summary.md, demo.json)")
     return 0 if reply.success else 1
+
+
+def _true_peak_db(bench: Any, f0: float, gains: Any) -> float:
+    """Peak above static (dB) within 5 % of ``f0`` of the bench's exact drive response."""
+    import numpy as np
+
+    f = np.linspace(0.95 * f0, 1.05 * f0, 4001)
+    static = abs(complex(gains @ bench.frequency_response([100.0])[0][:, 0]))
+    return float(20 * np.log10(np.abs(gains @ bench.frequency_response(f)[0]).max() / static))
 
 
 def _reindex(args: argparse.Namespace) -> int:
