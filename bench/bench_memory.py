@@ -77,9 +77,7 @@ def main() -> int:
                 peak = peak_bytes(node, callback, block)
                 ratio = peak / baseline
                 worst = max(worst, ratio)
-                print(
-                    f"{name:30s} {n:9d} {baseline / 1e6:9.2f} {peak / 1e6:9.2f} {ratio:6.1f}"
-                )
+                print(f"{name:30s} {n:9d} {baseline / 1e6:9.2f} {peak / 1e6:9.2f} {ratio:6.1f}")
     print(f"worst peak / block ratio: {worst:.1f}")
     return 0
 

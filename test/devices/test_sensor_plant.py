@@ -25,7 +25,7 @@ DRIVE = RNG.standard_normal((5, 6000))
 @pytest.fixture(scope="module")
 def reference() -> np.ndarray:
     ss = MODEL.state_space()
-    a, b, c, d, _ = scipy.signal.cont2discrete((ss.A, ss.B, ss.C, ss.D), 1e-6, "zoh")
+    a, b, c, d, _ = scipy.signal.cont2discrete((ss.A, ss.B, ss.C, ss.D), 1e-6, "foh")
     x = np.zeros(a.shape[0])
     out = np.empty(DRIVE.shape[1])
     for k in range(DRIVE.shape[1]):
@@ -34,7 +34,7 @@ def reference() -> np.ndarray:
     return out
 
 
-def test_plant_equals_the_zoh_discretised_state_space(reference: np.ndarray) -> None:
+def test_plant_equals_the_foh_discretised_state_space(reference: np.ndarray) -> None:
     for chunk in (1, 7, 32, 64):
         y = Plant(MODEL, chunk=chunk).process(0, DRIVE)
         assert np.abs(y - reference).max() <= 1e-12 * np.abs(reference).max(), chunk
@@ -69,16 +69,18 @@ def test_plant_frequency_response_is_the_discrete_one() -> None:
     plant = Plant(MODEL)
     f = np.array([1e3, 19.4e3, 46e3, 110e3])
     ss = MODEL.state_space()
-    a, b, c, d, _ = scipy.signal.cont2discrete((ss.A, ss.B, ss.C, ss.D), 1e-6, "zoh")
+    a, b, c, d, _ = scipy.signal.cont2discrete((ss.A, ss.B, ss.C, ss.D), 1e-6, "foh")
     z = np.exp(2j * np.pi * f * 1e-6)
     expected = np.stack(
         [(c @ np.linalg.solve(zk * np.eye(a.shape[0]) - a, b) + d)[0] for zk in z], axis=-1
     )
     assert np.abs(plant.frequency_response(f)[0] - expected).max() <= 1e-9 * np.abs(expected).max()
-    # Far below the sample rate the held input barely matters: ZOH lags by omega T / 2.
-    low = plant.frequency_response([1e3])[0, :, 0] / MODEL.frequency_response([1e3])[0, :, 0]
-    assert np.abs(low) == pytest.approx(1.0, abs=1e-4)
-    assert np.angle(low) == pytest.approx(-np.pi * 1e3 * 1e-6, abs=1e-4)
+    # The input is linear between samples (a sampled continuous voltage): no lag, and the
+    # triangle hold's sinc^2 (fT) attenuation against the continuous model.
+    for f0 in (1e3, 58e3):
+        ratio = plant.frequency_response([f0])[0, :, 0] / MODEL.frequency_response([f0])[0, :, 0]
+        assert np.abs(np.angle(ratio)).max() < 1e-3, f0
+        assert np.abs(ratio) == pytest.approx(np.sinc(f0 * 1e-6) ** 2, rel=2e-3), f0
 
 
 def test_sensor_noise_is_reproducible_and_split_invariant() -> None:

@@ -63,7 +63,10 @@ def test_no_invented_modes_and_modes_1_and_2_found_over_20_seeds(noise) -> None:
         missing += len(fit.missing)
         if noise < 1e-11:
             assert not fit.missing, (seed, fit.missing)
-    print(f"noise {noise:g}: worst error f {worst['f']:.2e}, zeta {worst['zeta']:.3f}; {missing} missing")
+    print(
+        f"noise {noise:g}: worst error f {worst['f']:.2e}, zeta {worst['zeta']:.3f}; "
+        f"{missing} missing"
+    )
 
 
 def test_the_spurious_pole_of_seed_1_is_not_reported_as_mode_2() -> None:

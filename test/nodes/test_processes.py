@@ -7,6 +7,8 @@ import os
 import pytest
 
 from tube_modal_ros.config import default_config
+from tube_modal_ros.devices.bench import BenchTruth
+from tube_modal_ros.physics.scanner import Scanner
 from tube_modal_ros.runtime.interfaces import srv
 from tube_modal_ros.suite import Suite, SuiteClient
 
@@ -47,7 +49,11 @@ def test_sweep_and_retune_commands_against_running_nodes(tmp_path) -> None:
         )
         assert sweep.returncode == 0, sweep.stderr
         report = json.loads(sweep.stdout)
-        assert report["natural_frequency_hz"][0] == pytest.approx(19.43e3, rel=1e-3)
+        # The nodes simulate the truth of the configuration (the axisymmetric solid).
+        truth = BenchTruth(method="axisymmetric", piezo_spread=0.03).model(Scanner.pt130())
+        assert report["natural_frequency_hz"][0] == pytest.approx(
+            truth.natural_frequency_hz[0], rel=1e-3
+        )
         command = subprocess.run(
             [sys.executable, "-m", "tube_modal_ros.cli", "sweep", "--command", "--json"],
             env=env,

@@ -74,20 +74,26 @@ def test_modal_sum_equals_the_state_space_response(model: ModalModel) -> None:
     assert model.state_space().ninputs == 5
 
 
+def _direct_response(shell, frequency_hz: float, gains=None) -> float:
+    """Undamped tip response c^T (K - omega^2 M)^-1 f of a discretised shell, solved directly."""
+    f = shell.loads @ (np.ones(shell.loads.shape[1]) if gains is None else np.asarray(gains))
+    omega2 = (2 * math.pi * frequency_hz) ** 2
+    return float(shell.output @ np.linalg.solve(shell.stiffness - omega2 * shell.mass, f))
+
+
 def test_first_anti_resonance_near_c_over_2l_and_load_independent() -> None:
     c = math.sqrt(PT130.material.youngs_modulus_pa / PT130.material.density_kg_m3)
     expected = c / (2 * PT130.tube.length_m)
     firsts = []
     for mass_g in (0.3, 0.64, 1.436, 3.0):
-        m = modal_model(PT130.with_load(Load.rigid_mass(mass_g * 1e-3)), n_modes=30)
+        scanner = PT130.with_load(Load.rigid_mass(mass_g * 1e-3))
+        m = modal_model(scanner, n_modes=30)
+        shell = discretize(scanner)
         first = m.anti_resonances_hz()[0]
         firsts.append(first)
-        # It lies between modes 1 and 2, and the response vanishes there.
+        # It lies between modes 1 and 2, and the discretised model's response vanishes there.
         assert m.natural_frequency_hz[0] < first < m.natural_frequency_hz[1]
-        assert (
-            abs(m.with_gains(np.ones(5)).with_damping(0.0).frequency_response([first])[0, 0, 0])
-            < 1e-6 * m.static_gain().sum()
-        )
+        assert abs(_direct_response(shell, first)) < 1e-6 * abs(_direct_response(shell, 0.0))
     print(
         "first anti-resonance by load:",
         np.round(np.asarray(firsts) / 1e3, 3),

@@ -1,18 +1,23 @@
-"""Streaming plant: the modal model discretised exactly at the sample rate (zero-order hold).
+"""Streaming plant: the modal model discretised exactly at the sample rate.
 
 Each mode q_i'' + 2 zeta_i omega_i q_i' + omega_i^2 q_i = sum_j b_ij v_j is one complex
 first-order system z_i' = s_i z_i + F_i with q_i = 2 Re(r_i z_i), s_i the pole and
-r_i = 1 / (s_i - conj(s_i)). With the input held over each sample (ZOH) the exact discrete
-system is
+r_i = 1 / (s_i - conj(s_i)). The plant's input is the amplifier's output, a continuous
+voltage, so it is taken as linear between samples (first-order hold); only the amplifier's
+own input is held (zero-order hold, as a DAC holds it), so the simulated chain lags a
+physical one by no more than that hold. With F linear over each sample the exact discrete
+system, in the state w_i[k] = z_i[k] - beta1_i F_i[k], is
 
-    z_i[k+1] = lambda_i z_i[k] + beta_i F_i[k],   lambda_i = exp(s_i T),
-    beta_i = (lambda_i - 1) / s_i,   y[k] = sum_i 2 Re(r_i z_i[k]) + D v[k],
+    w_i[k+1] = lambda_i w_i[k] + beta_i F_i[k],   lambda_i = exp(s_i T),
+    beta_i = beta0_i + lambda_i beta1_i,   y[k] = sum_i 2 Re(r_i w_i[k]) + D' v[k],
 
-with D the static residual of the modes left out. A block is processed in chunks of P
-samples: within a chunk the response is a Toeplitz product of the inputs, the free response
-of the chunk's initial state, and the state is carried from chunk to chunk, so most of the
-work is done by matrix products instead of a loop over samples. The state carries across
-blocks, so any split of a signal into blocks gives the same output (up to rounding).
+with beta0 + beta1 = (lambda - 1) / s, beta1 = (lambda - 1 - s T) / (s^2 T), and D' the
+static residual of the modes left out plus the direct part sum_i 2 Re(r_i beta1_i) b_i.
+A block is processed in chunks of P samples: within a chunk the response is a Toeplitz
+product of the inputs, the free response of the chunk's initial state, and the state is
+carried from chunk to chunk, so most of the work is done by matrix products instead of a
+loop over samples. The state carries across blocks, so any split of a signal into blocks
+gives the same output (up to rounding).
 """
 
 from __future__ import annotations
@@ -68,9 +73,12 @@ class Plant:
         self.poles: Complex = -zeta * wn + 1j * wn * np.sqrt(1 - zeta**2)
         self.residues: Complex = 1.0 / (self.poles - np.conj(self.poles))
         self.lam: Complex = np.exp(self.poles * dt)
-        self.beta: Complex = (self.lam - 1.0) / self.poles
+        held = (self.lam - 1.0) / self.poles  # beta0 + beta1
+        beta1 = (self.lam - 1.0 - self.poles * dt) / (self.poles**2 * dt)
+        self.beta: Complex = held + (self.lam - 1.0) * beta1  # beta0 + lambda beta1
         self.b: Array = np.asarray(model.modal_gain, dtype=float)  # (n_modes, n_inputs)
-        self.d: Array = np.asarray(model.residual_m_per_v, dtype=float)
+        direct = 2 * np.real(self.residues * beta1) @ self.b
+        self.d: Array = np.asarray(model.residual_m_per_v, dtype=float) + direct
         self.n_inputs = model.n_inputs
         self._counter = SampleCounter("plant")
         self.state: Complex = np.zeros(model.n_modes, dtype=complex)

@@ -4,7 +4,8 @@ The measured signal is ``quantise(clip(F(x + n)))``: white displacement noise ``
 given density (m/sqrt(Hz), drawn from a seeded generator so a run is reproducible and any
 split into blocks draws the same numbers) is added to the true displacement ``x``, shaped by
 the sensor response ``F`` (a second-order Butterworth low-pass of 100 kHz by default, as a
-MicroSense-type probe), held in the measuring range and rounded to the resolution. Samples
+MicroSense-type probe, discretised with the displacement linear between samples), held in
+the measuring range and rounded to the resolution. Samples
 outside the range are counted and flagged.
 """
 
@@ -95,8 +96,11 @@ class Sensor:
 
     def __init__(self, config: SensorConfig) -> None:
         self.config = config
+        # The displacement is a continuous signal: linear between samples (first-order hold).
         self.filter = DiscreteFilter(
-            *butterworth(config.bandwidth_hz, config.filter_order), config.sample_rate_hz
+            *butterworth(config.bandwidth_hz, config.filter_order),
+            config.sample_rate_hz,
+            hold="foh",
         )
         self._counter = SampleCounter("sensor")
         self._rng = np.random.default_rng(config.seed)

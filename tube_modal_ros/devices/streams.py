@@ -102,7 +102,7 @@ def butterworth(bandwidth_hz: float, order: int) -> tuple[Array, Array]:
 
 @dataclass
 class DiscreteFilter:
-    """A SISO filter discretised exactly (zero-order hold) and run with carried state.
+    """A SISO filter discretised exactly and run with carried state.
 
     Parameters
     ----------
@@ -111,6 +111,9 @@ class DiscreteFilter:
         z^-1 when ``discrete`` is true.
     sample_rate_hz
         Sample rate of the stream.
+    hold
+        How the input behaves between samples: ``zoh`` (held, as a DAC output) or ``foh``
+        (linear, as a continuous signal that was sampled).
     """
 
     numerator: Array
@@ -118,13 +121,17 @@ class DiscreteFilter:
     sample_rate_hz: float
 
     discrete: bool = False
+    hold: str = "zoh"
 
     def __post_init__(self) -> None:
         if self.discrete:
             b, a = self.numerator, self.denominator
         else:
             dt = 1.0 / self.sample_rate_hz
-            b, a, _ = scipy.signal.cont2discrete((self.numerator, self.denominator), dt, "zoh")
+            if self.hold not in ("zoh", "foh"):
+                message = f"hold must be zoh or foh, got {self.hold!r}"
+                raise DeviceError(message)
+            b, a, _ = scipy.signal.cont2discrete((self.numerator, self.denominator), dt, self.hold)
         self.b = np.atleast_1d(np.squeeze(np.asarray(b, dtype=float)))
         self.a = np.atleast_1d(np.asarray(a, dtype=float))
         self.b = self.b / self.a[0]

@@ -47,7 +47,7 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-VERSION = 1
+VERSION = 2
 
 
 def cache_dir() -> Path:
@@ -109,7 +109,7 @@ class AxisymmetricModel:
     natural_frequency_hz: Array
     modal_gain: Array  # (modes, sections): u_z(top) * Gamma, in m/V (rad/s)^2
     static_m_per_v: Array  # direct static solve per section
-    disk_share: Array  # kinetic-energy share of the disk per mode
+    disk_share: Array  # share of the disk in the strain (deformation) energy per mode
     axial_share: Array  # share of axial motion in the tube's kinetic energy
     dofs: int
     elements: int
@@ -252,8 +252,22 @@ def _solve(scanner: Scanner, n_modes: int, size: float) -> AxisymmetricModel:
         ),
     }
 
-    stiffness, mass, kinetic = _assemble(mesh, element, regions, materials)
+    stiffness, mass, kinetic, strain = _assemble(mesh, element, regions, materials)
     size_dofs = full.N
+    if load.kind == "mass":
+        # A rigid mass bonded to the top face: its mass spread over the face (2 pi r
+        # weighted), moving with the face axially.
+        from skfem import FacetBasis
+
+        top_face = mesh.facets_satisfying(lambda x: np.isclose(x[1], length))
+        face_area = math.pi * (ro**2 - ri**2)
+        areal = load.mass_kg / face_area
+
+        @BilinearForm
+        def tip_form(u, v, w):  # type: ignore[no-untyped-def]
+            return 2 * math.pi * w.x[0] * areal * u[1] * v[1]
+
+        mass = mass + asm(tip_form, FacetBasis(mesh, element, facets=top_face))
 
     @BilinearForm
     def axial_mass(u, v, w):  # type: ignore[no-untyped-def]
@@ -307,11 +321,13 @@ def _solve(scanner: Scanner, n_modes: int, size: float) -> AxisymmetricModel:
     vectors = vectors / norms
     static = output @ scipy.sparse.linalg.spsolve(k_free, f_free)
     gain = (output @ vectors)[:, None] * (vectors.T @ f_free)
-    total = np.einsum("ij,ij->j", vectors, m_free @ vectors)
-    disk_mass = kinetic.get("disk")
+    # A disk mode is one whose deformation energy is mostly in the disk (a disk that moves
+    # rigidly with the tube carries kinetic energy but no strain energy).
+    strain_total = np.einsum("ij,ij->j", vectors, k_free @ vectors)
+    disk_stiffness = strain.get("disk")
     disk_share = (
-        np.einsum("ij,ij->j", vectors, disk_mass[free][:, free] @ vectors) / total
-        if disk_mass is not None
+        np.einsum("ij,ij->j", vectors, disk_stiffness[free][:, free] @ vectors) / strain_total
+        if disk_stiffness is not None
         else np.zeros(count)
     )
     tube_mass = kinetic["tube"][free][:, free]
@@ -334,13 +350,15 @@ def _strain(u, radius):  # type: ignore[no-untyped-def]
 
 
 def _assemble(mesh, element, regions, materials):  # type: ignore[no-untyped-def]
-    """Stiffness, mass and per-region mass matrices (2 pi r weighted) over ``regions``."""
+    """Stiffness, mass, per-region mass and per-region stiffness matrices (2 pi r weighted)
+    over ``regions``."""
     from skfem import Basis, BilinearForm, asm
 
     size = Basis(mesh, element).N
     stiffness = scipy.sparse.csr_matrix((size, size))
     mass = scipy.sparse.csr_matrix((size, size))
     kinetic = {}
+    strain = {}
     for name, elements in regions.items():
         if elements.size == 0:
             continue
@@ -362,11 +380,13 @@ def _assemble(mesh, element, regions, materials):  # type: ignore[no-untyped-def
         def m_form(u, v, w, rho=rho):  # type: ignore[no-untyped-def]
             return 2 * math.pi * w.x[0] * rho * (u[0] * v[0] + u[1] * v[1])
 
-        stiffness = stiffness + asm(k_form, basis)
+        region_stiffness = asm(k_form, basis)
+        stiffness = stiffness + region_stiffness
+        strain[name] = region_stiffness
         region_mass = asm(m_form, basis)
         mass = mass + region_mass
         kinetic[name] = region_mass
-    return stiffness, mass, kinetic
+    return stiffness, mass, kinetic, strain
 
 
 def plate_frequencies(
@@ -384,7 +404,7 @@ def plate_frequencies(
     element = ElementVector(ElementQuad2())
     basis = Basis(mesh, element)
     regions = {"plate": np.arange(mesh.t.shape[1])}
-    stiffness, mass, _ = _assemble(
+    stiffness, mass, _, _ = _assemble(
         mesh, element, regions, {"plate": (_isotropic_matrix(material), material.density_kg_m3)}
     )
     rim = mesh.facets_satisfying(lambda x: np.isclose(x[0], radius_m))

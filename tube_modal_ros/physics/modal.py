@@ -16,8 +16,8 @@ Frequency data has one layout: ``h[output, input, frequency]``, frequencies in H
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -63,6 +63,9 @@ class ModalModel:
     character: tuple[str, ...] = ()
     load_mass_kg: float = 0.0
     method: str = "fe"
+    # gains per input -> anti-resonances (Hz) from a direct solve of the discretised model,
+    # where the model that produced the modes is at hand (1D methods)
+    direct_zeros: Callable[[Array], Array] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         n_modes, n_inputs = np.shape(self.modal_gain)
@@ -135,11 +138,13 @@ class ModalModel:
         if mix.ndim != 2 or mix.shape[0] != self.n_inputs or mix.shape[1] != len(names):
             message = f"matrix must be ({self.n_inputs}, {len(names)}), got {mix.shape}"
             raise ModelError(message)
+        zeros = self.direct_zeros
         return replace(
             self,
             modal_gain=self.modal_gain @ mix,
             residual_m_per_v=self.residual_m_per_v @ mix,
             input_names=tuple(names),
+            direct_zeros=None if zeros is None else (lambda g: zeros(mix @ g)),
         )
 
     def with_gains(self, gains: ArrayLike, name: str = "command") -> ModalModel:
@@ -192,17 +197,26 @@ class ModalModel:
         d = np.asarray(self.residual_m_per_v)[None, :]
         return control.ss(a, b, c, d, inputs=list(self.input_names), outputs=[self.output_name])
 
-    def anti_resonances_hz(self, gains: ArrayLike | None = None) -> Array:
-        """Undamped anti-resonances of the input combination ``gains`` (default: all ones).
+    def anti_resonances_hz(self, gains: ArrayLike | None = None, *, direct: bool = True) -> Array:
+        """Undamped anti-resonances of the input combination ``gains`` (default: all ones),
+        up to the highest natural frequency of the model.
 
-        They are the real positive roots lambda = omega^2 of
-        R + sum_i r_i / (omega_i^2 - lambda) = 0, found as eigenvalues of
-        diag(omega_i^2) + ones r^T / R (or of the equivalent pencil when R = 0).
+        Where the discretised model is at hand (1D methods) and ``direct`` is true, they are
+        the zeros of its transfer function, c^T (K - lambda M)^-1 f = 0, solved directly as
+        the finite eigenvalues of the bordered pencil [[K, f], [c^T, 0]] - lambda [[M, 0],
+        [0, 0]]. Otherwise they come from the modal sum: the real positive roots
+        lambda = omega^2 of R + sum_i r_i / (omega_i^2 - lambda) = 0, found as eigenvalues
+        of diag(omega_i^2) + ones r^T / R (or of the equivalent pencil when R = 0); these
+        depend on how many modes are kept.
         """
         g = np.ones(self.n_inputs) if gains is None else np.asarray(gains, dtype=float)
         if g.shape != (self.n_inputs,):
             message = f"gains must have {self.n_inputs} entries, got {g.shape}"
             raise ModelError(message)
+        top = float(np.max(self.natural_frequency_hz))
+        if direct and self.direct_zeros is not None:
+            zeros = self.direct_zeros(g)
+            return zeros[zeros <= top]
         r = self.modal_gain @ g
         residual = float(self.residual_m_per_v @ g)
         w2 = self.omega_rad_s**2
@@ -222,7 +236,8 @@ class ModalModel:
                 poly = np.polyadd(poly, term)
             roots = np.roots(poly)
         real = roots[np.abs(roots.imag) <= 1e-9 * np.abs(roots)].real
-        return np.sort(np.sqrt(real[real > 0]) / (2 * math.pi))
+        found = np.sort(np.sqrt(real[real > 0]) / (2 * math.pi))
+        return found[found <= top]
 
     def scaled_inputs(self, factors: ArrayLike) -> ModalModel:
         """The model with input j's actuation (modal gains and residual) times factor j, as a
@@ -258,6 +273,7 @@ class ModalModel:
             character=modes.character,
             load_mass_kg=scanner.load.mass_kg,
             method=model.method,
+            direct_zeros=lambda g: transfer_zeros_hz(model, g),
         )
 
 
@@ -308,3 +324,24 @@ def section_spread(sections: int, spread: float, seed: int = 0) -> Array:
         raise ModelError(message)
     draw = np.random.default_rng(seed).standard_normal(sections)
     return np.asarray(1 + spread * np.clip(draw, -3, 3), dtype=float)
+
+
+def transfer_zeros_hz(model: DiscreteShell, section_gains: ArrayLike) -> Array:
+    """Undamped zeros (Hz) of the tip response of a discretised shell to the sections driven
+    with ``section_gains``: the finite, real, positive eigenvalues lambda = omega^2 of the
+    bordered pencil [[K, f], [c^T, 0]] - lambda [[M, 0], [0, 0]], f = loads @ gains."""
+    import scipy.linalg
+
+    g = np.asarray(section_gains, dtype=float)
+    f = model.loads @ g
+    n = model.size
+    a = np.zeros((n + 1, n + 1))
+    a[:n, :n] = model.stiffness
+    a[:n, n] = f
+    a[n, :n] = model.output
+    b = np.zeros((n + 1, n + 1))
+    b[:n, :n] = model.mass
+    values = scipy.linalg.eigvals(a, b)
+    finite = values[np.isfinite(values)]
+    real = finite[np.abs(finite.imag) <= 1e-8 * np.abs(finite)].real
+    return np.sort(np.sqrt(real[real > 0]) / (2 * math.pi))

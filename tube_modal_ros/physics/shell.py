@@ -25,7 +25,8 @@ Methods
     corrected exponent and sign (PHYSICS.md). U is spanned by (L / gamma_i) phi_i' and
     (L / zeta_i) psi_i'; W by the clamped-clamped psi_i only, which meet W = W' = 0 at both
     ends: the clamped-free phi_i, which the paper also puts into W, violate W(L) = W'(L) = 0
-    and are left out of W. Near-dependent directions of the basis are removed through the
+    and are left out of W where a load holds the top end (they are kept for an unloaded,
+    free top end). Near-dependent directions of the basis are removed through the
     eigen-decomposition of its mass matrix before the eigenvalue problem is solved.
 ``rod``
     w = 0: an axial rod of modulus E / (1 - nu^2) with the tip mass (FE).
@@ -317,7 +318,11 @@ def _discretize_fe(scanner: Scanner, method: str, elements: int) -> DiscreteShel
     if use_u:
         fixed.add(u_of[0])
     if use_w:
-        fixed.update({w_of[0], wp_of[0], w_of[last], wp_of[last]})
+        # The foot is clamped; a load bonded to the top end holds it radially, an unloaded
+        # top end is free.
+        fixed.update({w_of[0], wp_of[0]})
+        if scanner.load.kind != "none":
+            fixed.update({w_of[last], wp_of[last]})
     free = np.asarray([i for i in range(size) if i not in fixed])
     output = np.zeros(size)
     if use_u:
@@ -453,15 +458,21 @@ def _discretize_ritz(scanner: Scanner, terms: int) -> DiscreteShell:
         ]
         return np.stack(columns, axis=-1)
 
+    # W = W' = 0 at the foot always and at a loaded top end; an unloaded top end is free, and
+    # there the clamped-free functions are admissible in W too.
+    free_top = scanner.load.kind == "none"
+    w_roots = (gamma, zeta) if free_top else (zeta,)
+
     def w_basis(z: Array, derivative: int) -> Array:
         x = np.asarray(z) / length
         columns = [
             beam_function(root, i + 1, x, derivative) / length**derivative
-            for i, root in enumerate(zeta)
+            for roots in w_roots
+            for i, root in enumerate(roots)
         ]
         return np.stack(columns, axis=-1)
 
-    n_u, n_w = 2 * terms, terms
+    n_u, n_w = 2 * terms, terms * len(w_roots)
     size = n_u + n_w
     z, wq = _quadrature(scanner, pieces=max(40, 6 * terms))
     u0 = np.concatenate([u_basis(z, 0), np.zeros((len(z), n_w))], axis=1)

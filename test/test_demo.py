@@ -1,0 +1,73 @@
+"""The README's main job: ``tube-modal demo`` (what ``tools/demo.sh`` runs after installing).
+
+The simulated bench is the axisymmetric truth of ``config/pt130.yaml``; the demo's numbers are
+checked against that truth's own exact solution, not against the demo's estimates.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+
+from tube_modal_ros.config import default_config
+from tube_modal_ros.devices.bench import BenchTruth
+from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
+from tube_modal_ros.runtime.testing import private_domain_id
+
+ROOT = Path(__file__).resolve().parents[1]
+warnings.simplefilter("ignore", ThinShellWarning)
+
+
+def _demo(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, "-m", "tube_modal_ros.cli", "demo", "--json", "--out", str(out)]
+    domain = ["--domain-id", str(private_domain_id())]
+    return subprocess.run(
+        [*command, *domain, *extra],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+        check=False,
+    )
+
+
+def test_demo_sh_runs_the_demo() -> None:
+    lines = (ROOT / "tools" / "demo.sh").read_text().splitlines()
+    assert lines[-1] == 'exec .venv/bin/tube-modal demo "$@"'
+
+
+def test_demo_identifies_and_retunes_the_bench_that_is_not_the_model(tmp_path) -> None:
+    done = _demo(tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(done.stdout)
+    truth = BenchTruth(method="axisymmetric", piezo_spread=0.03).model(Scanner.pt130())
+    assert result["retune_success"], result["retune_message"]
+    assert result["frf_max_error"] <= 0.01 and result["frf_max_phase_error_deg"] <= 1.0
+    assert result["natural_frequency_hz"] == pytest.approx(
+        truth.natural_frequency_hz[:2], rel=2e-3
+    )
+    # The nominal model differs: its mode 2 is the 1D tube's, not the flexible disk's.
+    assert result["model_natural_frequency_hz"][1] > 1.2 * result["natural_frequency_hz"][1]
+    before, after = result["truth"]["mode_2_peak_db"]
+    assert before - after >= 20.0
+    assert all(g >= 0 for g in result["gains"])
+    assert len(result["bags"]) == 4
+
+
+def test_demo_exits_1_when_the_retune_fails_its_verification(tmp_path) -> None:
+    params = tmp_path / "strict.yaml"
+    params.write_text(
+        Path(default_config("pt130")).read_text()
+        + "/**/gain_optimizer:\n  ros__parameters:\n    retune:\n      max_mode1_shift: 0.0\n"
+    )
+    done = _demo(tmp_path / "out", "--params-file", str(params))
+    assert done.returncode == 1, done.stderr[-2000:]
+    result = json.loads(done.stdout)
+    assert not result["retune_success"]
+    assert result["retune_message"].startswith("verification failed: mode 1 moved")
+    assert "previous gains are restored" in result["retune_message"]
