@@ -57,6 +57,12 @@ def test_demo_identifies_and_retunes_the_bench_that_is_not_the_model(tmp_path) -
     assert before - after >= 20.0
     assert all(g >= 0 for g in result["gains"])
     assert len(result["bags"]) == 4
+    # The paper's point: positive gains suppress the thin disk's disk-dominated mode 2 less.
+    thin, thick = result["disk_comparison"]
+    assert thin["mode_2_character"] == "disk" and thick["mode_2_character"] == "axial"
+    assert thin["case_2"]["mode_2_change_db"] > thick["case_2"]["mode_2_change_db"] + 5
+    assert thin["case_2"]["residual"] > 5 * thick["case_2"]["residual"]
+    assert "positive gains do worse" in (tmp_path / "summary.md").read_text()
 
 
 def test_demo_exits_1_when_the_retune_fails_its_verification(tmp_path) -> None:

@@ -258,7 +258,7 @@ def _demo(args: argparse.Namespace) -> int:
     from .devices.bench import truth_from_parameters
     from .identification.fit import modal_fit
     from .physics.modal import modal_model
-    from .report import write_report
+    from .report import disk_comparison, disk_comparison_lines, write_report
     from .runtime.interfaces import srv
     from .suite import Suite, SuiteClient
 
@@ -307,6 +307,24 @@ def _demo(args: argparse.Namespace) -> int:
         else (float("nan"), float("nan"))
     )
     figures = write_report(scanner, out)
+    disks = disk_comparison(scanner)
+    disk_lines = disk_comparison_lines(disks)
+    summary = out / "summary.md"
+    bench_lines = [
+        "",
+        "## The demo's bench",
+        "",
+        f"plant_sim simulated the {truth.method} model with a {truth.piezo_spread:.0%} piezo "
+        f"spread; measured modes "
+        + ", ".join(f"{f / 1e3:.3f}" for f in fit.natural_frequency_hz)
+        + " kHz against the nominal 1D model's "
+        + ", ".join(f"{f / 1e3:.3f}" for f in model.natural_frequency_hz[:2])
+        + " kHz. Retune: "
+        + reply.message,
+        "",
+        *disk_lines,
+    ]
+    summary.write_text(summary.read_text(encoding="utf-8") + "\n".join(bench_lines) + "\n")
     change = [a - b for a, b in zip(reply.peak_after_db, reply.peak_before_db, strict=False)]
     result = {
         "scanner": scanner.name,
@@ -332,6 +350,7 @@ def _demo(args: argparse.Namespace) -> int:
         "peak_before_db": list(reply.peak_before_db),
         "peak_after_db": list(reply.peak_after_db),
         "peak_change_db": change,
+        "disk_comparison": disks,
         "out": str(out),
         "figures": figures["figures"],
         "bags": sorted(str(p) for p in (out / "bags").glob("sweep_*")),
@@ -368,6 +387,7 @@ def _demo(args: argparse.Namespace) -> int:
             f"on the simulated bench itself: mode 2 peak {true_before:+.1f} -> "
             f"{true_after:+.1f} dB above static ({true_after - true_before:+.1f} dB)"
         )
+    print(disk_lines[-1])
     print(f"figures and summary in {out}/ (summary.md, demo.json)")
     return 0 if reply.success else 1
 

@@ -32,6 +32,71 @@ def _disk(scanner: Scanner, thickness_m: float) -> Scanner:
     return scanner.with_load(Load.disk(material, radius, thickness_m))
 
 
+def disk_comparison(
+    scanner: Scanner, thicknesses_m: tuple[float, ...] = (0.76e-3, 1.56e-3)
+) -> list[dict[str, Any]]:
+    """Positive gains on the exact responses of the solid model with a flexible disk of each
+    thickness: paper case 2 (keep mode 1, suppress 2-5) and case 3 (suppress mode 2 only).
+
+    With a thin disk mode 2 is the disk's own bending, not a beam-like extension, and positive
+    gains suppress it less (paper, section 6.2)."""
+    rows = []
+    for thickness in thicknesses_m:
+        model = modal_model(_disk(scanner, thickness), "axisymmetric", 30)
+        row: dict[str, Any] = {
+            "thickness_mm": thickness * 1e3,
+            "natural_frequency_hz": model.natural_frequency_hz[:2].tolist(),
+            "mode_2_character": model.character[1],
+        }
+        for k in (2, 3):
+            result = optimize_gains(model.frequency_response, model.natural_frequency_hz, k)
+            row[f"case_{k}"] = {
+                "gains": result.normalized.tolist(),
+                "residual": result.residual,
+                "mode_2_change_db": float(result.peak_change_db[1]),
+            }
+        rows.append(row)
+    return rows
+
+
+def disk_comparison_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """The comparison as Markdown, with the conclusion it supports."""
+    lines = [
+        "## Positive gains and the flexible disk (solid model, exact responses)",
+        "",
+        "| disk (mm) | f1, f2 (kHz) | mode 2 | case 2: mode-2 change (dB), residual |"
+        " case 3: mode-2 change (dB) |",
+        "|---|---|---|---|---|",
+    ]
+    for row in rows:
+        f1, f2 = (f / 1e3 for f in row["natural_frequency_hz"])
+        lines.append(
+            f"| {row['thickness_mm']:.2f} | {f1:.2f}, {f2:.2f} | {row['mode_2_character']} | "
+            f"{row['case_2']['mode_2_change_db']:+.1f}, {row['case_2']['residual']:.2e} | "
+            f"{row['case_3']['mode_2_change_db']:+.1f} |"
+        )
+    thin, thick = rows[0], rows[-1]
+    worse = thin["case_2"]["mode_2_change_db"] > thick["case_2"]["mode_2_change_db"]
+    lines += [
+        "",
+        (
+            f"With positive gains mode 2 of the {thin['thickness_mm']:.2f} mm disk "
+            f"({thin['mode_2_character']}-dominated) falls by "
+            f"{-thin['case_2']['mode_2_change_db']:.1f} dB (case 2) and "
+            f"{-thin['case_3']['mode_2_change_db']:.1f} dB (case 3), against "
+            f"{-thick['case_2']['mode_2_change_db']:.1f} and "
+            f"{-thick['case_3']['mode_2_change_db']:.1f} dB with the "
+            f"{thick['thickness_mm']:.2f} mm disk: "
+            + (
+                "positive gains do worse on the disk-dominated mode."
+                if worse
+                else "here the thin disk does not do worse."
+            )
+        ),
+    ]
+    return lines
+
+
 def write_report(scanner: Scanner, out_dir: Path, *, n_modes: int = 30) -> dict[str, Any]:
     """Write the figures and ``summary.md`` into ``out_dir``; return the numbers."""
     out = Path(out_dir)
