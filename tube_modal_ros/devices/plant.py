@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import DeviceError
@@ -37,7 +36,7 @@ __all__ = ["Plant"]
 Array = NDArray[np.float64]
 Complex = NDArray[np.complex128]
 
-_LOOP_CHUNKS = 256
+_GROUP = 16  # chunks solved together in the scan over chunk states
 
 
 class Plant:
@@ -114,6 +113,16 @@ class Plant:
         self._free = np.vstack([omega.real, -omega.imag])  # (2n, P)
         self._lam_chunk = powers[:, p]
         self._powers = powers
+        # Groups of _GROUP chunks for the scan: local[j] = sum_{i <= j} L^(j - i) V[i], L the
+        # chunk factor, as one matrix product (the transposed lower-triangular power matrix).
+        steps = np.arange(_GROUP)
+        chunk_powers = self._lam_chunk[:, None] ** steps[None, :]  # L^0 .. L^(Q-1)
+        lag = steps[None, :] - steps[:, None]  # j - i over (i, j)
+        self._group_matrix = np.where(
+            lag[None] >= 0, chunk_powers[:, np.clip(lag, 0, None)], 0
+        ).astype(complex)
+        self._group_powers = self._lam_chunk[:, None] ** (steps[None, :] + 1)  # L^(j+1)
+        self._lam_group = self._lam_chunk**_GROUP
 
     # streaming --------------------------------------------------------------------------
     def process(self, first_sample: int, voltages_v: ArrayLike) -> Array:
@@ -167,21 +176,33 @@ class Plant:
         return out
 
     def _scan(self, z0: Complex, increments: Complex) -> Complex:
-        """States at chunk starts: Z[:, 0] = z0, Z[:, m+1] = Lambda^P Z[:, m] + V[:, m]."""
+        """States at chunk starts: Z[:, 0] = z0, Z[:, m+1] = Lambda^P Z[:, m] + V[:, m].
+
+        The same block trick one level up: groups of Q chunks are solved at once from their
+        first state with a lower-triangular matrix of powers of Lambda^P, and only the group
+        starts are carried in a loop (count / Q steps).
+        """
         n_modes, count = increments.shape
+        q = _GROUP
+        groups = -(-count // q)
+        if groups * q == count:
+            padded = increments
+        else:
+            padded = np.zeros((n_modes, groups * q), dtype=complex)
+            padded[:, :count] = increments
+        local = np.matmul(padded.reshape(n_modes, groups, q), self._group_matrix)
+        group_starts = np.empty((n_modes, groups + 1), dtype=complex)
+        group_starts[:, 0] = z0
+        current = z0
+        last = local[:, :, q - 1]
+        factor = self._lam_group
+        for g in range(groups):
+            current = factor * current + last[:, g]
+            group_starts[:, g + 1] = current
+        states = self._group_powers[:, None, :] * group_starts[:, :groups, None] + local
         starts = np.empty((n_modes, count + 1), dtype=complex)
         starts[:, 0] = z0
-        factor = self._lam_chunk
-        if count <= _LOOP_CHUNKS:
-            current = z0.copy()
-            for m in range(count):
-                current = factor * current + increments[:, m]
-                starts[:, m + 1] = current
-            return starts
-        for i in range(n_modes):
-            starts[i, 1:], _ = scipy.signal.lfilter(
-                [1.0], [1.0, -factor[i]], increments[i], zi=[factor[i] * z0[i]]
-            )
+        starts[:, 1:] = states.reshape(n_modes, groups * q)[:, :count]
         return starts
 
     def reset(self) -> None:
