@@ -22,6 +22,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -73,6 +74,97 @@ def through_graph(processes: bool, domain: int) -> tuple[float, float]:
 
 
 NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+PROFILER = ROOT / "bench" / "sampling_profile.py"
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _rss_mb(pid: int) -> tuple[float, float]:
+    """(resident, peak resident) MB of a process (/proc/PID/status VmRSS, VmHWM)."""
+    values = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, rest = line.partition(":")
+        if key in ("VmRSS", "VmHWM"):
+            values[key] = int(rest.split()[0]) / 1024
+    return values["VmRSS"], values["VmHWM"]
+
+
+def profiled_graph(domain: int, out_dir: Path, sweeps: int = 5) -> dict:
+    """The five nodes in separate processes under the sampling profiler: CPU seconds per
+    simulated second of each, split by category, and resident memory after each sweep."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "OPENBLAS_NUM_THREADS": "1"}
+    children = {}
+    for name in NODES:
+        command = [
+            sys.executable,
+            str(PROFILER),
+            str(out_dir / f"{name}.json"),
+            *run_command(name, default_config("pt130"), "tube")[3:],
+        ]
+        children[name] = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL)
+    client = SuiteClient(domain_id=domain)
+    memory: dict[str, list[float]] = {name: [] for name in NODES}
+    try:
+        client.sweep(per_section=True)  # discovery, first-touch costs
+        for child in children.values():
+            child.send_signal(signal.SIGUSR1)
+        cpu0 = {name: _cpu_s(c.pid) for name, c in children.items()}
+        start = time.perf_counter()
+        for k in range(sweeps):
+            client.sweep(per_section=True)
+            if k == 1:
+                wall = time.perf_counter() - start
+                cpu1 = {name: _cpu_s(c.pid) for name, c in children.items()}
+                for child in children.values():
+                    child.send_signal(signal.SIGUSR2)
+            for name, child in children.items():
+                memory[name].append(_rss_mb(child.pid)[0])
+        peak = {name: _rss_mb(c.pid)[1] for name, c in children.items()}
+    finally:
+        client.close()
+        for child in children.values():
+            child.send_signal(signal.SIGINT)
+        for child in children.values():
+            child.wait(30)
+    simulated = 2 * SIMULATED_S
+    nodes = {}
+    for name in NODES:
+        counts = json.loads((out_dir / f"{name}.json").read_text())["counts"]
+        busy = sum(counts.values()) or 1
+        cpu = (cpu1[name] - cpu0[name]) / simulated
+        nodes[name] = {
+            "cpu_s_per_s": cpu,
+            "split": {k: v / busy for k, v in sorted(counts.items(), key=lambda kv: -kv[1])},
+            "rss_mb": memory[name],
+            "peak_mb": peak[name],
+        }
+    return {"rate": simulated / wall, "nodes": nodes}
+
+
+def print_profile(profile: dict) -> None:
+    cores = os.cpu_count() or 1
+    total = sum(n["cpu_s_per_s"] for n in profile["nodes"].values())
+    print(
+        f"profile of two 0.5 s sweeps, five processes ({profile['rate']:.2f} x real time): "
+        f"CPU seconds per simulated second"
+    )
+    for name, node in profile["nodes"].items():
+        split = ", ".join(f"{k} {v:.0%}" for k, v in node["split"].items() if v >= 0.02)
+        print(f"  {name:<15} {node['cpu_s_per_s']:6.2f}   {split}")
+    print(
+        f"  {'all':<15} {total:6.2f}   -> at most {cores / total:.2f} x real time on "
+        f"{cores} cores"
+    )
+    print("resident memory (MB) after each of five consecutive sweeps, and the peak:")
+    for name, node in profile["nodes"].items():
+        rss = " ".join(f"{m:6.1f}" for m in node["rss_mb"])
+        growth = node["rss_mb"][-1] - node["rss_mb"][1]
+        print(f"  {name:<15} {rss}   peak {node['peak_mb']:6.1f}   growth {growth:+.1f}")
 
 
 @contextlib.contextmanager
@@ -201,6 +293,8 @@ def main() -> None:
         f"target: >= 5 x real time in separate processes -> {many:.2f} "
         f"({'met' if many >= 5 else 'NOT met'})"
     )
+    with tempfile.TemporaryDirectory() as folder:
+        print_profile(profiled_graph(domain + 2, Path(folder)))
     ros2_part(many, base)
 
 

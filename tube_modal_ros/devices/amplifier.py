@@ -141,12 +141,23 @@ class AmplifierConfig:
         return filters
 
 
+def _cascade(stages: list[DiscreteFilter]) -> DiscreteFilter:
+    """One discrete filter equal to ``stages`` in series."""
+    if len(stages) == 1:
+        return stages[0]
+    b, a = np.ones(1), np.ones(1)
+    for stage in stages:
+        b, a = np.convolve(b, stage.b), np.convolve(a, stage.a)  # in powers of z^-1
+    return DiscreteFilter(b, a, stages[0].sample_rate_hz, discrete=True)
+
+
 class Amplifier:
     """Streaming amplifier with carried filter states, limits and counters."""
 
     def __init__(self, config: AmplifierConfig, gains: ArrayLike | None = None) -> None:
         self.config = config
-        self.filters = [config.channel_filters(k) for k in range(config.channels)]
+        # Each channel's stages run as one filter (their product): one pass per channel.
+        self.filters = [[_cascade(config.channel_filters(k))] for k in range(config.channels)]
         self._counter = SampleCounter("amplifier")
         self.gains = np.ones(config.channels)
         if gains is not None:
@@ -216,15 +227,21 @@ class Amplifier:
     def _limit(self, linear: Array) -> Array:
         cfg = self.config
         step = cfg.max_step_v
-        out = np.empty_like(linear)
         previous = self.output_v.copy()
+        if not linear.shape[1]:
+            return linear
         # Fast path: where no sample needs limiting, the output is the linear signal.
-        deltas = np.diff(np.concatenate([previous[:, None], linear], axis=1), axis=1)
-        inside = (linear >= cfg.limit_low_v) & (linear <= cfg.limit_high_v)
-        calm = np.abs(deltas) <= step
+        inside = (linear.min(axis=1) >= cfg.limit_low_v) & (linear.max(axis=1) <= cfg.limit_high_v)
+        largest = np.abs(linear[:, 0] - previous)
+        if linear.shape[1] > 1:
+            largest = np.maximum(largest, np.abs(np.diff(linear, axis=1)).max(axis=1))
+        quiet = inside & (largest <= step)
+        if quiet.all():
+            self.output_v = linear[:, -1].copy()
+            return linear
+        out = linear.copy()
         for k in range(cfg.channels):
-            if inside[k].all() and calm[k].all():
-                out[k] = linear[k]
+            if quiet[k]:
                 continue
             y = previous[k]
             row = linear[k]

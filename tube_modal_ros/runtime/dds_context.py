@@ -53,6 +53,8 @@ LOOPBACK_CONFIG = """<?xml version="1.0" encoding="UTF-8" ?>
     <General>
       <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
       <AllowMulticast>false</AllowMulticast>
+      <MaxMessageSize>65000B</MaxMessageSize>
+      <FragmentSize>63000B</FragmentSize>
     </General>
     <Discovery>
       <ParticipantIndex>auto</ParticipantIndex>
