@@ -1,8 +1,10 @@
 """Streaming plant speed (5 inputs, 30 modes, 1 MHz) and FRF estimation throughput.
 
 Baseline, measured in the same run: python-control's ``forced_response`` on the same
-discrete system (the ZOH discretisation of the modal state space), on a shorter signal
-(it steps sample by sample in Python), scaled to simulated seconds per wall second.
+discrete system (the first-order-hold discretisation of the modal state space that the plant
+uses), on a shorter signal (it steps sample by sample in Python), scaled to simulated
+seconds per wall second. Also: how the plant's cost grows with the number of sections (5,
+10, 20), of modes (30, 60, 120) and with the sample rate (1, 2, 5 MHz).
 
     python bench/bench_devices.py
 """
@@ -39,12 +41,60 @@ def rate(call, simulated_s: float, repeats: int = 5) -> float:
     return simulated_s / statistics.median(times)
 
 
+def _plant_rate(model, block: int, fs: float) -> float:  # type: ignore[no-untyped-def]
+    """Simulated seconds per wall second of the plant on ``block``-sample blocks at ``fs``."""
+    plant = Plant(model, fs)
+    signal = np.random.default_rng(1).standard_normal((block, model.n_inputs))
+    blocks = max(4, 100_000 // block)
+    state = {"next": 0}
+
+    def run() -> None:
+        for _ in range(blocks):
+            plant.process_samples(state["next"], signal)
+            state["next"] += block
+
+    return rate(run, blocks * block / fs, 3)
+
+
+def scaling(model) -> None:  # type: ignore[no-untyped-def]
+    """How the plant's cost grows with sections, modes and sample rate (5000-sample blocks)."""
+    print(
+        "plant cost scaling, 5000-sample blocks (x real time; cost per sample vs 5 / 30 / 1 MHz):"
+    )
+    base = _plant_rate(model, 5000, FS)
+    print(f"  5 sections, 30 modes, 1 MHz       {base:8.1f} x real time   cost x1.00")
+    for sections in (10, 20):
+        scanner = Scanner.from_parameters(
+            {"scanner.sections.count": sections, "scanner.sections.gap_mm": 0.1}
+        )
+        m = modal_model(scanner, n_modes=30)
+        r = _plant_rate(m, 5000, FS)
+        print(
+            f"  {sections:2d} sections, 30 modes, 1 MHz      {r:8.1f} x real time   "
+            f"cost x{base / r:.2f}"
+        )
+    for modes in (60, 120):
+        m = modal_model(Scanner.pt130(), n_modes=modes)
+        r = _plant_rate(m, 5000, FS)
+        print(
+            f"  5 sections, {modes:3d} modes, 1 MHz      {r:8.1f} x real time   "
+            f"cost x{base / r:.2f}"
+        )
+    for fs in (2e6, 5e6):
+        r = _plant_rate(model, 5000, fs)
+        # at fs the plant must run fs / 1e6 times as many samples per simulated second
+        print(
+            f"  5 sections, 30 modes, {fs / 1e6:.0f} MHz       {r:8.1f} x real time   "
+            f"cost per sample x{base / r / (fs / FS):.2f}"
+        )
+
+
 def main() -> None:
     warnings.simplefilter("ignore", ThinShellWarning)
     model = modal_model(Scanner.pt130(), n_modes=30)
     rng = np.random.default_rng(0)
     rows = []
-    for block in (1_000, 10_000, 200_000):
+    for block in (1_000, 5_000, 10_000, 200_000):
         plant = Plant(model, FS)
         signal = rng.standard_normal((block, 5))
         state = {"next": 0}
@@ -57,17 +107,17 @@ def main() -> None:
 
         rows.append((f"plant, {block}-sample blocks", rate(run, blocks * block / FS)))
     ss = model.state_space()
-    discrete = control.sample_system(ss, 1 / FS, method="zoh")
+    discrete = control.sample_system(ss, 1 / FS, method="foh")
     short = rng.standard_normal((5, 20_000))
     baseline = rate(lambda: control.forced_response(discrete, U=short), short.shape[1] / FS, 3)
     rows.append(("python-control forced_response", baseline))
     print("simulated seconds per wall second (5 inputs, 30 modes, 1 MHz):")
     for name, value in rows:
         print(f"  {name:<34} {value:10.1f} x real time   {value / baseline:8.1f} x baseline")
-    best = max(v for _, v in rows[:-1])
+    at_5000 = dict(rows)["plant, 5000-sample blocks"]
     print(
-        f"target: >= 100 x real time and >= 10 x forced_response -> {best:.1f} x real time, "
-        f"{best / baseline:.0f} x forced_response"
+        f"target: >= 50 x real time at 5000-sample blocks -> {at_5000:.1f} x real time "
+        f"({'met' if at_5000 >= 50 else 'NOT met'}), {at_5000 / baseline:.0f} x forced_response"
     )
 
     ex = multisine(5, resolution_hz=500.0, periods=240, transient_periods=10)
@@ -75,6 +125,7 @@ def main() -> None:
     per_line_rate = rate(lambda: per_line(ex, y), 1.0) * ex.total_samples
     u = rng.standard_normal((5, 500_000))
     welch_rate = rate(lambda: welch_h1(u, u[0], FS, nperseg=4096), 1.0, 3) * u.shape[1]
+    scaling(model)
     print("FRF estimation throughput (samples of output per second):")
     print(f"  per-line multisine, 5 inputs      {per_line_rate / 1e6:8.1f} M samples/s")
     print(f"  Welch H1, 5 inputs                {welch_rate / 1e6:8.1f} M samples/s")
