@@ -210,11 +210,13 @@ class Amplifier:
     def drive(self, first_sample: int, drive_v: ArrayLike) -> Array:
         """Drive each channel with its own signal (channels, n); returns the outputs in V."""
         names = self.config.names
-        x = as_block(drive_v, self.config.channels, "amplifier")
+        # Channel rows contiguous (a sample-major block arrives transposed): the filters and
+        # the limit checks then run on contiguous memory.
+        x = np.ascontiguousarray(as_block(drive_v, self.config.channels, "amplifier"))
         check_finite(x, first_sample, "amplifier", names)
         count = x.shape[1]
         self._counter.check(first_sample, count)
-        linear = np.empty_like(x)
+        linear = np.empty(x.shape)
         for k, chain in enumerate(self.filters):
             row = x[k]
             for stage in chain:
