@@ -1,6 +1,6 @@
 """Sweeps through the five nodes over DDS: simulated time per wall time, and a retune.
 
-A 0.5 s sweep at 1 MHz (five sections, 5000-sample blocks, flow-controlled) through
+A 0.5 s sweep at 1 MHz (five sections, 20000-sample blocks, flow-controlled) through
 amplifier -> plant_sim -> sensor -> frf_identifier, with every node in this process and
 with one process per node, then the wall time of a full retune (three sweeps, the fit,
 the optimisation, set_gains). Baseline in the same run: the same bench (devices only, no
@@ -42,7 +42,7 @@ from tube_modal_ros.suite import Suite, SuiteClient, run_command
 
 ROOT = Path(__file__).resolve().parent.parent
 SIMULATED_S = 0.5
-BLOCK = 5000  # the frf_identifier's default sweep.block_samples
+BLOCK = 20000  # the frf_identifier's default sweep.block_samples
 
 
 def devices_only() -> float:

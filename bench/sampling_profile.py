@@ -61,7 +61,7 @@ class Sampler:
         self.out = out
         self.interval = interval_s
         self.counts: Counter[str] = Counter()
-        self.others: Counter[str] = Counter()  # innermost frames of "other", for a look
+        self.others: Counter[str] = Counter()  # innermost frames, for a closer look
         self.lock = threading.Lock()
         self.last: dict[int, float] = {}
         self.seen: dict[int, str] = {}  # last category a thread was seen working in
@@ -94,10 +94,9 @@ class Sampler:
                     if ident != me and used > 0:
                         name = self.seen.get(ident, "other") if waiting else category(frame)
                         self.counts[name] += used
-                        if name == "other":
-                            code = frame.f_code
-                            where = f"{Path(code.co_filename).name}:{code.co_name}"
-                            self.others[where] += used
+                        code = frame.f_code
+                        where = f"{name}: {Path(code.co_filename).name}:{code.co_name}"
+                        self.others[where] += used
                     elif ident == me:
                         self.counts["profiler"] += used
 
@@ -115,7 +114,7 @@ class Sampler:
             counts["DDS threads (C)"] = max(0.0, process - sum(counts.values()))
             data = {
                 "counts": counts,
-                "other": dict(self.others.most_common(8)),
+                "innermost": dict(self.others.most_common(12)),
                 "seconds": time.monotonic() - self.started,
             }
         partial = self.out.with_name(self.out.name + ".partial")
@@ -134,7 +133,8 @@ def main() -> int:
     try:
         return cli(sys.argv[2:])
     finally:
-        sampler.write()
+        if not out.exists():  # keep a snapshot that SIGUSR2 asked for
+            sampler.write()
 
 
 if __name__ == "__main__":

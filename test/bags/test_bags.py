@@ -102,7 +102,9 @@ def test_bag_decodes_with_only_its_stored_definitions(tmp_path: Path, storage: s
             seen += 1
             if connection.topic == "/tube/measured_displacement":
                 assert message.channels == 1 and message.unit == "m"
-        assert seen == sum(info.msgcount for info in reader.topics.values()) > 50
+        # 65 periods of 2000 samples in 20000-sample blocks on four signal topics, the
+        # statuses and the estimate
+        assert seen == sum(info.msgcount for info in reader.topics.values()) > 4 * 7
         qos = [c.ext.offered_qos_profiles for c in reader.connections]
         assert all(qos)
 

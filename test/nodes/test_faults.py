@@ -24,6 +24,7 @@ from tube_modal_ros.suite import SuiteClient, run_command
 
 REPEATS = int(os.environ.get("TUBE_MODAL_FAULT_REPEATS", "10"))
 NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+FINE = 5000  # samples per block where a test counts the blocks of one sweep
 NS = "tube"
 
 
@@ -44,10 +45,16 @@ class Graph:
         self.children[name] = child
         return child
 
-    def start_suite(self) -> tuple[SuiteClient, list]:
-        """Start the five nodes; a client and the list its sweep statuses go to."""
+    def start_suite(self, block: int | None = None) -> tuple[SuiteClient, list]:
+        """Start the five nodes (with ``block`` samples per sweep block, if given); a client
+        and the list its sweep statuses go to."""
         for name in NODES:
-            self.start(name)
+            extra = (
+                ("-p", f"sweep.block_samples:={block}")
+                if block and name == "frf_identifier"
+                else ()
+            )
+            self.start(name, *extra)
         client = SuiteClient(domain_id=self.domain)
         statuses: list = []
         client.on_progress = statuses.append
@@ -158,7 +165,7 @@ def _quiet(call) -> None:
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: Path) -> None:
     graph = Graph(60 + os.getpid() % 30 + (storage == "sqlite3"))
-    client, statuses = graph.start_suite()
+    client, statuses = graph.start_suite(block=FINE)
     times = []
     try:
         for k in range(REPEATS):
@@ -176,7 +183,7 @@ def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: 
             # first one it got to the cut, none may be missing.
             assert len(blocks) >= 10, blocks
             steps = {b - a for a, b in itertools.pairwise(blocks)}
-            assert steps <= {5000}, f"gap in the recorded blocks: {sorted(steps)}"
+            assert steps <= {FINE}, f"gap in the recorded blocks: {sorted(steps)}"
             _wait_ended(sweep, statuses)
         print(f"bag_recorder ({storage}): {REPEATS} cuts, max exit {max(times):.2f} s, no gap")
         assert max(times) <= 2.0, times
@@ -188,7 +195,7 @@ def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> None:
     graph = Graph(100 + os.getpid() % 20 + (storage == "sqlite3"))
-    client, statuses = graph.start_suite()
+    client, statuses = graph.start_suite(block=FINE)
     bag = tmp_path / "killed"
     try:
         recorder = graph.start(
@@ -219,5 +226,5 @@ def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> 
     )
     print(f"reindex ({storage}): {len(blocks)} measured blocks recovered after SIGKILL")
     assert len(blocks) >= 10
-    assert {b - a for a, b in itertools.pairwise(blocks)} <= {5000}
+    assert {b - a for a, b in itertools.pairwise(blocks)} <= {FINE}
     assert (tmp_path / "killed.unindexed").is_dir()

@@ -117,9 +117,9 @@ class Plant:
         # chunk factor, as one matrix product (the transposed lower-triangular power matrix).
         steps = np.arange(_GROUP)
         chunk_powers = self._lam_chunk[:, None] ** steps[None, :]  # L^0 .. L^(Q-1)
-        lag = steps[None, :] - steps[:, None]  # j - i over (i, j)
+        offset = steps[None, :] - steps[:, None]  # j - i over (i, j)
         self._group_matrix = np.where(
-            lag[None] >= 0, chunk_powers[:, np.clip(lag, 0, None)], 0
+            offset[None] >= 0, chunk_powers[:, np.clip(offset, 0, None)], 0
         ).astype(complex)
         self._group_powers = self._lam_chunk[:, None] ** (steps[None, :] + 1)  # L^(j+1)
         self._lam_group = self._lam_chunk**_GROUP

@@ -47,6 +47,9 @@ def as_block(samples: ArrayLike, channels: int, device: str) -> Array:
 
 def check_finite(block: Array, first_sample: int, device: str, names: Sequence[str]) -> None:
     """Raise :class:`DeviceError` naming the first non-finite channel and sample."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if math.isfinite(float(np.sum(block))):
+            return  # a finite sum has no NaN or Inf in it (an overflowing one is checked below)
     bad = ~np.isfinite(block)
     if bad.any():
         columns = np.nonzero(bad.any(axis=0))[0]

@@ -68,7 +68,7 @@ class FrfIdentifierNode(SuiteNode):
             "amplitude": ("sweep.amplitude_v", 5.0, "RMS per channel in V", 1e-6, 100.0),
             "periods": ("sweep.periods", 240, "periods averaged", 1, 100000),
             "transient": ("sweep.transient_periods", 10, "periods discarded", 0, 10000),
-            "block": ("sweep.block_samples", 5000, "samples per block", 16, 1_000_000),
+            "block": ("sweep.block_samples", 20000, "samples per block", 16, 1_000_000),
             "in_flight": ("sweep.in_flight", 8, "blocks ahead of measurements", 1, 1000),
             "timeout": ("sweep.timeout_s", 5.0, "seconds without progress", 0.01, 3600.0),
             "max_duration": (

@@ -133,9 +133,10 @@ def block_samples(
         )
         raise InterfaceError(message)
     data = np.asarray(block.data, dtype=float).reshape(-1, channels)
-    finite = np.isfinite(data)
-    if not finite.all():
-        bad = int(np.nonzero(~finite.all(axis=1))[0][0])
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = float(np.sum(data))  # finite: no NaN or Inf; an overflowing sum is checked below
+    if not math.isfinite(total) and not np.isfinite(data).all():
+        bad = int(np.nonzero(~np.isfinite(data).all(axis=1))[0][0])
         message = f"block sample {block.first_sample + bad} holds NaN or Inf"
         raise InterfaceError(message)
     return data
