@@ -6,9 +6,11 @@ exceptions a refused parameter declaration raises) and ``widen_override(node, na
 default)`` (an integer from a parameter file or ``-p`` for a double parameter is taken as a
 double, under rclpy too). This module adds the suite's QoS profiles:
 ``LATCHED`` (reliable, transient local, depth 1) for state that late joiners need, and
-``SIGNAL`` (reliable, volatile, depth 200) for sample streams under flow control; the depth
+``SIGNAL`` (reliable, volatile, depth 50) for sample streams under flow control; the depth
 lets a reader that was descheduled for a moment (a bag recorder) have lost fragments resent
-while the writer still holds them, and costs memory only while a reader lags.
+while the writer still holds them: 1 s of a 1 MHz stream in the default 20000-sample blocks.
+A writer keeps its last ``depth`` samples whether or not they were acknowledged, so the depth
+also bounds each writer's memory: 50 five-channel blocks of 20000 samples are 40 MB.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ LATCHED: Any = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 SIGNAL: Any = QoSProfile(
-    depth=200,
+    depth=50,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
