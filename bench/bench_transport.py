@@ -231,7 +231,7 @@ def main() -> None:
                 f"  {name:>17}: {result['samples_per_s'] / 1e6:8.2f} M samples/s "
                 f"({result['blocks_received']}/{result['blocks_sent']} blocks received)"
             )
-        print(f"  {'ratio':>17}: {ratio:8.3f}  (target >= 0.8, and >= 10 M samples/s)")
+        print(f"  {'ratio':>17}: {ratio:8.3f}  (target >= 0.9, and >= 10 M samples/s)")
         report[history] = {"plain": plain, "ours": ours, "ratio": ratio}
     report["rosidl_float64"] = rosidl_forms()
     print(json.dumps(report))
