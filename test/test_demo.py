@@ -7,6 +7,7 @@ checked against that truth's own exact solution, not against the demo's estimate
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import warnings
@@ -77,3 +78,32 @@ def test_demo_exits_1_when_the_retune_fails_its_verification(tmp_path) -> None:
     assert not result["retune_success"]
     assert result["retune_message"].startswith("verification failed: mode 1 moved")
     assert "previous gains are restored" in result["retune_message"]
+
+
+NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
+
+
+def test_demo_prints_what_the_readme_shows(tmp_path) -> None:
+    readme = (ROOT / "README.md").read_text()
+    start = readme.index("```text\nidentified")
+    shown = readme[start + len("```text\n") : readme.index("```", start + 8)].strip().splitlines()
+    command = [sys.executable, "-m", "tube_modal_ros.cli", "demo", "--out", str(tmp_path)]
+    done = subprocess.run(
+        [*command, "--domain-id", str(private_domain_id())],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    printed = {NUMBER.sub("#", line): line for line in done.stdout.splitlines()}
+    for line in shown:
+        skeleton = NUMBER.sub("#", line)
+        assert skeleton in printed, f"the demo no longer prints a line like: {line}"
+        for want, got in zip(NUMBER.findall(line), NUMBER.findall(printed[skeleton]), strict=True):
+            # the same numbers, up to the last digit shown (other BLAS, other rounding)
+            assert float(got) == pytest.approx(float(want), rel=0.02, abs=0.15), (
+                line,
+                printed[skeleton],
+            )
