@@ -174,10 +174,14 @@ def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: 
             time.sleep(1.5)  # the recorder's readers are matched before the sweep starts
             sweep = _sweep_under_way(client, statuses, progress=0.3)
             times.append(graph.term("bag_recorder"))
+            # A sweep whose first blocks came back late is restarted from sample 0
+            # (sweep.start_retry_s): both copies of those blocks are in the bag.
             blocks = sorted(
-                m.first_sample
-                for topic, _, _, m in read_messages(bag)
-                if topic.endswith("/measured_displacement") and m.sweep_id == sweep
+                {
+                    m.first_sample
+                    for topic, _, _, m in read_messages(bag)
+                    if topic.endswith("/measured_displacement") and m.sweep_id == sweep
+                }
             )
             # Blocks before the recorder's readers were matched never reached it; from the
             # first one it got to the cut, none may be missing.
@@ -219,10 +223,12 @@ def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> 
         check=False,
     )
     assert done.returncode == 0, done.stderr
-    blocks = sorted(
-        m.first_sample
-        for topic, _, _, m in read_messages(bag)
-        if topic.endswith("/measured_displacement") and m.sweep_id == sweep
+    blocks = sorted(  # distinct blocks: a restarted sweep sends its first blocks twice
+        {
+            m.first_sample
+            for topic, _, _, m in read_messages(bag)
+            if topic.endswith("/measured_displacement") and m.sweep_id == sweep
+        }
     )
     print(f"reindex ({storage}): {len(blocks)} measured blocks recovered after SIGKILL")
     assert len(blocks) >= 10
