@@ -27,6 +27,7 @@ import numpy as np
 from cyclonedds.idl import IdlStruct, make_idl_struct
 from cyclonedds.idl import types as _idl_types
 from cyclonedds.idl._machinery import PlainCdrV2SequenceOfPrimitiveMachine, StructMachine
+from cyclonedds.idl._support import Buffer
 from rosbags.typesys.store import Nodetype
 
 from ..errors import InterfaceError
@@ -82,7 +83,10 @@ class _Float64Sequence(PlainCdrV2SequenceOfPrimitiveMachine):
         buffer.write("I", 4, array.size)
         if array.size:
             buffer.align(8)
-            buffer.write_bytes(array.tobytes())
+            size = array.nbytes
+            buffer.ensure_size(size)  # grow once, then copy the values straight in
+            buffer._bytes[buffer._pos : buffer._pos + size] = memoryview(array).cast("B")  # type: ignore[arg-type]
+            buffer._pos += size
 
     def deserialize(self, buffer: Any, *args: Any, **kwargs: Any) -> Any:
         buffer.align(4)
@@ -95,6 +99,26 @@ class _Float64Sequence(PlainCdrV2SequenceOfPrimitiveMachine):
         ).astype(float)
         buffer._pos += 8 * count
         return array
+
+
+class _OneCopyBuffer(Buffer):
+    """Cyclone's serialisation buffer, handing its bytes out in one copy rather than two."""
+
+    def asbytes(self) -> bytes:
+        return bytes(memoryview(self._bytes)[: self._pos])
+
+
+def _one_copy_serialize(
+    self: Any, buffer: Any = None, endianness: Any = None, use_version_2: Any = None
+) -> bytes:
+    """``serialize`` of the message classes, into a :class:`_OneCopyBuffer` (DataWriter.write
+    asks ``sample.serialize`` without a buffer)."""
+    return self.__idl__.serialize(  # type: ignore[no-any-return]
+        self,
+        buffer=buffer if buffer is not None else _OneCopyBuffer(),
+        endianness=endianness,
+        use_version_2=use_version_2,
+    )
 
 
 def _replace_sequences(cls: type[IdlStruct]) -> None:
@@ -286,6 +310,7 @@ class DdsInterfaces:
         for field_name, factory in defaults.items():
             setattr(cls, field_name, dataclasses.field(default_factory=factory))
         cls = dataclasses.dataclass(cls)
+        cls.serialize = _one_copy_serialize  # type: ignore[method-assign]
         for const_name, _, value in self.definitions.constants(typename):
             setattr(cls, const_name, value)
         cls.__ros_typename__ = typename  # type: ignore[attr-defined]
