@@ -157,8 +157,7 @@ def print_profile(profile: dict) -> None:
         split = ", ".join(f"{k} {v:.0%}" for k, v in node["split"].items() if v >= 0.02)
         print(f"  {name:<15} {node['cpu_s_per_s']:6.2f}   {split}")
     print(
-        f"  {'all':<15} {total:6.2f}   -> at most {cores / total:.2f} x real time on "
-        f"{cores} cores"
+        f"  {'all':<15} {total:6.2f}   -> at most {cores / total:.2f} x real time on {cores} cores"
     )
     print("resident memory (MB) after each of five consecutive sweeps, and the peak:")
     for name, node in profile["nodes"].items():

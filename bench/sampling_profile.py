@@ -61,7 +61,7 @@ class Sampler:
         self.out = out
         self.interval = interval_s
         self.counts: Counter[str] = Counter()
-        self.others: Counter[str] = Counter()  # innermost frames, for a closer look
+        self.innermost: Counter[str] = Counter()  # by innermost frame, for a closer look
         self.lock = threading.Lock()
         self.last: dict[int, float] = {}
         self.seen: dict[int, str] = {}  # last category a thread was seen working in
@@ -96,14 +96,14 @@ class Sampler:
                         self.counts[name] += used
                         code = frame.f_code
                         where = f"{name}: {Path(code.co_filename).name}:{code.co_name}"
-                        self.others[where] += used
+                        self.innermost[where] += used
                     elif ident == me:
                         self.counts["profiler"] += used
 
     def reset(self, *_: object) -> None:
         with self.lock:
             self.counts.clear()
-            self.others.clear()
+            self.innermost.clear()
             self.started = time.monotonic()
             self.process_start = time.process_time()
 
@@ -114,7 +114,7 @@ class Sampler:
             counts["DDS threads (C)"] = max(0.0, process - sum(counts.values()))
             data = {
                 "counts": counts,
-                "innermost": dict(self.others.most_common(12)),
+                "innermost": dict(self.innermost.most_common(12)),
                 "seconds": time.monotonic() - self.started,
             }
         partial = self.out.with_name(self.out.name + ".partial")

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
@@ -18,23 +16,15 @@ import pytest
 from tube_modal_ros.config import default_config
 from tube_modal_ros.devices.bench import BenchTruth
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
-from tube_modal_ros.runtime.testing import private_domain_id
+from tube_modal_ros.runtime.testing import private_domain_id, run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 warnings.simplefilter("ignore", ThinShellWarning)
 
 
-def _demo(out: Path, *extra: str) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "tube_modal_ros.cli", "demo", "--json", "--out", str(out)]
-    domain = ["--domain-id", str(private_domain_id())]
-    return subprocess.run(
-        [*command, *domain, *extra],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=ROOT,
-        check=False,
-    )
+def _demo(out: Path, *extra: str):
+    domain = ("--domain-id", str(private_domain_id()))
+    return run_cli("demo", "--json", "--out", str(out), *domain, *extra, timeout=600, cwd=ROOT)
 
 
 def test_demo_sh_runs_the_demo() -> None:
@@ -87,15 +77,8 @@ def test_demo_prints_what_the_readme_shows(tmp_path) -> None:
     readme = (ROOT / "README.md").read_text()
     start = readme.index("```text\nidentified")
     shown = readme[start + len("```text\n") : readme.index("```", start + 8)].strip().splitlines()
-    command = [sys.executable, "-m", "tube_modal_ros.cli", "demo", "--out", str(tmp_path)]
-    done = subprocess.run(
-        [*command, "--domain-id", str(private_domain_id())],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=ROOT,
-        check=False,
-    )
+    domain = ("--domain-id", str(private_domain_id()))
+    done = run_cli("demo", "--out", str(tmp_path), *domain, timeout=600, cwd=ROOT)
     assert done.returncode == 0, done.stderr[-2000:]
     printed = {NUMBER.sub("#", line): line for line in done.stdout.splitlines()}
     for line in shown:

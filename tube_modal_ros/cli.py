@@ -13,7 +13,6 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
 from .errors import TubeModalError
 
@@ -300,7 +299,7 @@ def _demo(args: argparse.Namespace) -> int:
     fit = modal_fit(response, 2)
     true_before, true_after = (
         (
-            _true_peak_db(bench, truth_model.natural_frequency_hz[1], g)
+            bench.drive_peak(g, truth_model.natural_frequency_hz[1], points=4001)[0]
             for g in (np.ones(len(reply.gains)), np.asarray(reply.gains))
         )
         if reply.success
@@ -390,15 +389,6 @@ def _demo(args: argparse.Namespace) -> int:
     print(disk_lines[-1])
     print(f"figures and summary in {out}/ (summary.md, demo.json)")
     return 0 if reply.success else 1
-
-
-def _true_peak_db(bench: Any, f0: float, gains: Any) -> float:
-    """Peak above static (dB) within 5 % of ``f0`` of the bench's exact drive response."""
-    import numpy as np
-
-    f = np.linspace(0.95 * f0, 1.05 * f0, 4001)
-    static = abs(complex(gains @ bench.frequency_response([100.0])[0][:, 0]))
-    return float(20 * np.log10(np.abs(gains @ bench.frequency_response(f)[0]).max() / static))
 
 
 def _reindex(args: argparse.Namespace) -> int:

@@ -19,6 +19,15 @@ FIVE = {
 }
 
 
+def call_service(
+    graph: Any, client: Any, srv_type: Any, name: str, request: Any, timeout: float = 120.0
+) -> Any:
+    """Call service ``name`` from ``client`` once it is ready; the reply (None on timeout)."""
+    c = client.create_client(srv_type, name)
+    assert graph.spin_until(c.service_is_ready, 10.0), name
+    return graph.spin_until_future_complete(c.call_async(request), timeout)
+
+
 def five_nodes(graph: Any, namespace: str) -> dict[str, Any]:
     """The five nodes, built on ``graph``'s context and added to its executor."""
     return {

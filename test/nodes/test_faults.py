@@ -10,7 +10,6 @@ import itertools
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -20,6 +19,7 @@ import pytest
 from tube_modal_ros.config import default_config
 from tube_modal_ros.runtime.bags import read_messages
 from tube_modal_ros.runtime.interfaces import msg, srv
+from tube_modal_ros.runtime.testing import run_cli
 from tube_modal_ros.suite import SuiteClient, run_command
 
 REPEATS = int(os.environ.get("TUBE_MODAL_FAULT_REPEATS", "10"))
@@ -215,13 +215,7 @@ def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> 
         client.close()
         graph.close()
     assert not (bag / "metadata.yaml").exists()
-    done = subprocess.run(
-        [sys.executable, "-m", "tube_modal_ros.cli", "reindex", str(bag), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+    done = run_cli("reindex", str(bag), "--json", timeout=120)
     assert done.returncode == 0, done.stderr
     blocks = sorted(  # distinct blocks: a restarted sweep sends its first blocks twice
         {

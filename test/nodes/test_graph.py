@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
+from suite_nodes import call_service as _call
 from suite_nodes import five_nodes
 
 from tube_modal_ros.devices.bench import Bench
@@ -31,12 +32,6 @@ def suite():
         nodes = five_nodes(graph, NS)
         client = graph.node("test_client", NS)
         yield graph, nodes, client
-
-
-def _call(graph, client, srv_type, name, request, timeout=120.0):
-    c = client.create_client(srv_type, name)
-    assert graph.spin_until(c.service_is_ready, 10.0), name
-    return graph.spin_until_future_complete(c.call_async(request), timeout)
 
 
 def test_sweep_matches_the_composite_model(suite) -> None:

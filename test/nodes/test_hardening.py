@@ -7,6 +7,7 @@ input is refused with a reason that names the value, or counted, and the node go
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import signal
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from suite_nodes import five_nodes
+from suite_nodes import call_service, five_nodes
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.errors import BagError, ConfigError, ParameterError
@@ -32,7 +33,7 @@ from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.bags import BagRecorder, read_messages, sweep_from_bag
 from tube_modal_ros.runtime.convert import float64_array, signal_block
 from tube_modal_ros.runtime.interfaces import msg, srv
-from tube_modal_ros.runtime.testing import TestGraph, private_domain_id
+from tube_modal_ros.runtime.testing import TestGraph, private_domain_id, run_cli
 from tube_modal_ros.suite import Suite, SuiteClient
 
 warnings.simplefilter("ignore", ThinShellWarning)
@@ -49,10 +50,7 @@ def suite():
         yield graph, nodes, client
 
 
-def _call(graph, client, srv_type, name, request, timeout=60.0):
-    c = client.create_client(srv_type, name)
-    assert graph.spin_until(c.service_is_ready, 10.0), name
-    return graph.spin_until_future_complete(c.call_async(request), timeout)
+_call = functools.partial(call_service, timeout=60.0)
 
 
 def _sweep_done(graph, client, **fields) -> None:
@@ -291,7 +289,6 @@ def test_start_up_gains_are_checked_as_set_gains_checks_them() -> None:
             AmplifierNode(context=graph.context, namespace=NS)
 
 
-
 def test_a_restarted_amplifier_keeps_its_gains_in_the_gains_file(tmp_path) -> None:
     path = tmp_path / "gains.json"
     args = ["--ros-args", "-p", f"gains_file:={path}"]
@@ -323,6 +320,7 @@ def test_a_restarted_amplifier_keeps_its_gains_in_the_gains_file(tmp_path) -> No
         with pytest.raises(ParameterError, match=r"is not a gains file.*remove it"):
             AmplifierNode(context=graph.context, namespace=NS)
 
+
 # 9, 10 ---------------------------------------------------------------------------------------
 BAD_CONFIGS = {
     "channel_of_section": (
@@ -343,13 +341,7 @@ def test_bad_scanner_configuration_is_refused_alike_by_model_and_nodes(case, tmp
     body, named = BAD_CONFIGS[case]
     path = tmp_path / f"{case}.yaml"
     path.write_text(f"/**:\n  ros__parameters:\n    scanner:\n      {body}\n")
-    done = subprocess.run(
-        [sys.executable, "-m", "tube_modal_ros.cli", "model", "--params-file", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+    done = run_cli("model", "--params-file", str(path), timeout=120)
     assert done.returncode == 2 and named in done.stderr and "Traceback" not in done.stderr
     key = {"damping": "modal_damping_ratios", "ranges": "z_ranges_mm", "typo": "lenght_mm"}
     with TestGraph(args=["--ros-args", "--params-file", str(path)]) as graph:
@@ -366,13 +358,8 @@ def test_binary_parameter_file_is_refused_in_one_line(tmp_path) -> None:
         ["model", "--params-file", str(path)],
         ["run", "sensor", "--params-file", str(path)],
     ):
-        done = subprocess.run(
-            [sys.executable, "-m", "tube_modal_ros.cli", *command],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            check=False,
-            env={**os.environ, "ROS_DOMAIN_ID": str(private_domain_id())},
+        done = run_cli(
+            *command, timeout=120, env={**os.environ, "ROS_DOMAIN_ID": str(private_domain_id())}
         )
         assert done.returncode == 2, done.stderr
         assert "not UTF-8 text" in done.stderr and "Traceback" not in done.stderr, done.stderr
@@ -497,12 +484,12 @@ def test_play_ends_when_the_bag_ends(tmp_path) -> None:
     for k in range(3):
         recorder.write("/tube/section_gains", msg.SectionGains(gains=[1.0] * 5, source=f"r{k}"))
     recorder.close()
-    done = subprocess.run(
-        [sys.executable, "-m", "tube_modal_ros.cli", "play", str(bag), "--rate", "0"],
-        capture_output=True,
-        text=True,
+    done = run_cli(
+        "play",
+        str(bag),
+        "--rate",
+        "0",
         timeout=60,
-        check=False,
         env={**os.environ, "ROS_DOMAIN_ID": str(private_domain_id())},
     )
     assert done.returncode == 0, done.stderr
@@ -529,13 +516,7 @@ def test_corrupt_bag_records_give_a_clear_error(tmp_path) -> None:
         read_messages(bag)
     with pytest.raises(BagError, match="cannot be decoded"):
         sweep_from_bag(bag)
-    done = subprocess.run(
-        [sys.executable, "-m", "tube_modal_ros.cli", "analyze", str(bag)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+    done = run_cli("analyze", str(bag), timeout=120)
     assert done.returncode == 2 and "cannot be decoded" in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
 
@@ -553,14 +534,7 @@ def test_participant_limit_is_explained_in_one_line() -> None:
     )
     try:
         time.sleep(3.0)
-        second = subprocess.run(
-            [sys.executable, "-m", "tube_modal_ros.cli", "run", "sensor"],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=60,
-            check=False,
-        )
+        second = run_cli("run", "sensor", env=env, timeout=60)
     finally:
         first.send_signal(signal.SIGINT)
         first.communicate(timeout=30)

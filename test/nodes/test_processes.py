@@ -10,6 +10,7 @@ from tube_modal_ros.config import default_config
 from tube_modal_ros.devices.bench import BenchTruth
 from tube_modal_ros.physics.scanner import Scanner
 from tube_modal_ros.runtime.interfaces import srv
+from tube_modal_ros.runtime.testing import run_cli
 from tube_modal_ros.suite import Suite, SuiteClient
 
 
@@ -33,20 +34,11 @@ def test_sweep_and_retune_across_processes() -> None:
 
 def test_sweep_and_retune_commands_against_running_nodes(tmp_path) -> None:
     import json
-    import subprocess
-    import sys
 
     domain = 170 + os.getpid() % 30
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
     with Suite(default_config("pt130"), domain_id=domain, processes=True):
-        sweep = subprocess.run(
-            [sys.executable, "-m", "tube_modal_ros.cli", "sweep", "--json"],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=180,
-            check=False,
-        )
+        sweep = run_cli("sweep", "--json", env=env, timeout=180)
         assert sweep.returncode == 0, sweep.stderr
         report = json.loads(sweep.stdout)
         # The nodes simulate the truth of the configuration (the axisymmetric solid).
@@ -54,23 +46,9 @@ def test_sweep_and_retune_commands_against_running_nodes(tmp_path) -> None:
         assert report["natural_frequency_hz"][0] == pytest.approx(
             truth.natural_frequency_hz[0], rel=1e-3
         )
-        command = subprocess.run(
-            [sys.executable, "-m", "tube_modal_ros.cli", "sweep", "--command", "--json"],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=180,
-            check=False,
-        )
+        command = run_cli("sweep", "--command", "--json", env=env, timeout=180)
         assert command.returncode == 0, command.stderr
         assert json.loads(command.stdout)["inputs"] == ["command"]
-        retune = subprocess.run(
-            [sys.executable, "-m", "tube_modal_ros.cli", "retune", "--json"],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
-            check=False,
-        )
+        retune = run_cli("retune", "--json", env=env, timeout=300)
         assert retune.returncode == 0, retune.stderr
         assert json.loads(retune.stdout)["peak_change_db"][1] < -20

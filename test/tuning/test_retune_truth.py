@@ -7,7 +7,6 @@ measurements; its result is judged on the truth's exact response, not on its own
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
@@ -47,14 +46,7 @@ class _Rig:
 
 def _truth_peaks(bench: Bench, f_modes, gains):
     """Peak above static (dB) and peak frequency around each truth mode, exact response."""
-    static = abs(complex(gains @ bench.frequency_response([100.0])[0][:, 0]))
-    out = []
-    for f0 in f_modes:
-        f = np.linspace(0.95 * f0, 1.05 * f0, 8001)
-        magnitude = np.abs(gains @ bench.frequency_response(f)[0])
-        top = int(np.argmax(magnitude))
-        out.append((20 * math.log10(magnitude[top] / static), f[top]))
-    return out
+    return [bench.drive_peak(gains, f0) for f0 in f_modes]
 
 
 def test_retune_over_20_seeds_of_the_realistic_demo() -> None:

@@ -178,6 +178,18 @@ class Bench:
         self.sensor.reset()
         self.next_sample = 0
 
+    def drive_peak(
+        self, gains: ArrayLike, f0_hz: float, *, width: float = 0.05, points: int = 8001
+    ) -> tuple[float, float]:
+        """Peak of the exact response to the channels driven with ``gains`` within
+        ``width`` of ``f0_hz``: (dB above its value at 100 Hz, frequency of the peak)."""
+        g = np.asarray(gains, dtype=float)
+        static = abs(complex(g @ self.frequency_response([100.0])[0][:, 0]))
+        f = np.linspace((1 - width) * f0_hz, (1 + width) * f0_hz, points)
+        magnitude = np.abs(g @ self.frequency_response(f)[0])
+        top = int(np.argmax(magnitude))
+        return float(20 * np.log10(magnitude[top] / static)), float(f[top])
+
     def frequency_response(self, frequency_hz: ArrayLike) -> NDArray[np.complex128]:
         """Exact small-signal response drive -> measurement, ``h[1, channels, n_freq]``."""
         f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))

@@ -136,8 +136,7 @@ class Plant:
         if v.ndim != 2 or v.shape[1] != self.n_inputs:
             message = f"plant: expected samples of shape (n, {self.n_inputs}), got {v.shape}"
             raise DeviceError(message)
-        if not np.isfinite(v.sum()):
-            check_finite(v.T, first_sample, "plant", self.model.input_names)
+        check_finite(v.T, first_sample, "plant", self.model.input_names)
         n = v.shape[0]
         self._counter.check(first_sample, n)
         y = self._run(np.ascontiguousarray(v))

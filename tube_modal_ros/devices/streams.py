@@ -45,11 +45,19 @@ def as_block(samples: ArrayLike, channels: int, device: str) -> Array:
     return block
 
 
+def all_finite(values: Array) -> bool:
+    """True if ``values`` holds no NaN or Inf: a finite sum says so at once, and only an
+    overflowing or non-finite sum needs the element-wise check."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if math.isfinite(float(np.sum(values))):
+            return True
+    return bool(np.isfinite(values).all())
+
+
 def check_finite(block: Array, first_sample: int, device: str, names: Sequence[str]) -> None:
     """Raise :class:`DeviceError` naming the first non-finite channel and sample."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        if math.isfinite(float(np.sum(block))):
-            return  # a finite sum has no NaN or Inf in it (an overflowing one is checked below)
+    if all_finite(block):
+        return
     bad = ~np.isfinite(block)
     if bad.any():
         columns = np.nonzero(bad.any(axis=0))[0]

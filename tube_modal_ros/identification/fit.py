@@ -126,7 +126,7 @@ class _Lines:
 
 def _data(
     response: FrequencyResponse, band_hz: tuple[float, float] | None, min_coherence: float
-) -> tuple[list[_Lines], bool]:
+) -> list[_Lines]:
     rows = []
     noise = response.noise
     use_noise = noise is not None
@@ -155,7 +155,7 @@ def _data(
         else:
             weight = 1.0 / np.maximum(magnitude, 1e-3 * np.median(magnitude))
         out.append(_Lines(np.asarray(2j * math.pi * f, dtype=complex), h, weight))
-    return out, use_noise
+    return out
 
 
 def modal_fit(
@@ -201,7 +201,7 @@ def modal_fit(
     if stable_in > len(orders):
         message = f"stable_in={stable_in} exceeds the {len(orders)} orders given"
         raise IdentificationError(message)
-    data, _ = _data(response, band_hz, min_coherence)
+    data = _data(response, band_hz, min_coherence)
     # An input's residues need fewer unknowns than lines: cap the orders at half the lines of
     # the sparsest input, keeping as many orders (in steps of 2) as were asked for.
     cap = max(2, min(len(d.s) for d in data) // 2)
@@ -264,8 +264,7 @@ def modal_fit(
             f"mode {named} missing: {len(found)} mode(s) found in "
             f"{rules.low / 1e3:.1f}-{rules.high / 1e3:.1f} kHz, {n_modes} asked for"
             + (
-                " (at " + ", ".join(f"{m.natural_frequency_hz / 1e3:.3f}" for m in found)
-                + " kHz)"
+                " (at " + ", ".join(f"{m.natural_frequency_hz / 1e3:.3f}" for m in found) + " kHz)"
                 if found
                 else ""
             )

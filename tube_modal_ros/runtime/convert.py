@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..devices.streams import all_finite
 from ..errors import InterfaceError
 from ..identification.frf import FrequencyResponse
 from ..physics.modal import ModalModel
@@ -133,9 +134,7 @@ def block_samples(
         )
         raise InterfaceError(message)
     data = np.asarray(block.data, dtype=float).reshape(-1, channels)
-    with np.errstate(over="ignore", invalid="ignore"):
-        total = float(np.sum(data))  # finite: no NaN or Inf; an overflowing sum is checked below
-    if not math.isfinite(total) and not np.isfinite(data).all():
+    if not all_finite(data):
         bad = int(np.nonzero(~np.isfinite(data).all(axis=1))[0][0])
         message = f"block sample {block.first_sample + bad} holds NaN or Inf"
         raise InterfaceError(message)

@@ -15,6 +15,8 @@ unlikely to use.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from types import TracebackType
@@ -22,9 +24,25 @@ from typing import Any, TypeVar
 
 from . import api
 
-__all__ = ["TestGraph", "private_domain_id"]
+__all__ = ["TestGraph", "private_domain_id", "run_cli"]
 
 N = TypeVar("N")
+
+
+def run_cli(
+    *args: str, timeout: float = 120.0, env: dict[str, str] | None = None, cwd: Any = None
+) -> subprocess.CompletedProcess[str]:
+    """``tube-modal ARGS`` in a child process of this interpreter; its exit status and text
+    output (never raises on a non-zero status)."""
+    return subprocess.run(
+        [sys.executable, "-m", "tube_modal_ros.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=cwd,
+        check=False,
+    )
 
 
 def private_domain_id() -> int:
