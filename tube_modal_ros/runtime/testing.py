@@ -14,6 +14,7 @@ unlikely to use.
 
 from __future__ import annotations
 
+import gc
 import os
 import subprocess
 import sys
@@ -117,6 +118,9 @@ class TestGraph:
         for node in self.nodes:
             node.destroy_node()
         self.context.shutdown()
+        # Drop what the graph leaves for the garbage collector (DDS entity wrappers) now,
+        # not in the middle of the next graph's construction.
+        gc.collect()
 
     def __enter__(self) -> TestGraph:
         return self
