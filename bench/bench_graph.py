@@ -11,7 +11,8 @@ the five nodes under rclpy (``ros2 run``, one process each), and the ``set_gains
 trip is timed from an rclpy client to the amplifier on either runtime (target: under 10 ms
 to the DDS runtime), with the rclpy-to-rclpy round trip as its baseline.
 
-    python bench/bench_graph.py
+    python bench/bench_graph.py          # the above
+    python bench/bench_graph.py --flow   # sweep rate by block size and blocks in flight
 """
 
 from __future__ import annotations
@@ -71,6 +72,36 @@ def through_graph(processes: bool, domain: int) -> tuple[float, float]:
         finally:
             client.close()
     return sweep_rate, retune_s
+
+
+def flow_scan(domain: int, blocks=(5000, 10000, 20000, 50000), depths=(2, 4, 8, 16)) -> None:
+    """Sweep rate in five processes for each block size and in-flight depth of the
+    frf_identifier's flow control (``sweep.block_samples``, ``sweep.in_flight``)."""
+    base = default_config("pt130").read_text()
+    rates: dict[tuple[int, int], float] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for k, (block, depth) in enumerate((b, d) for b in blocks for d in depths):
+            params = Path(folder) / f"flow_{block}_{depth}.yaml"
+            params.write_text(
+                base
+                + "/**/frf_identifier:\n  ros__parameters:\n"
+                + f"    sweep.block_samples: {block}\n    sweep.in_flight: {depth}\n"
+            )
+            with Suite(params, domain_id=domain + k % 2, processes=True):
+                client = SuiteClient(domain_id=domain + k % 2)
+                try:
+                    client.sweep(per_section=True)
+                    start = time.perf_counter()
+                    client.sweep(per_section=True)
+                    rates[block, depth] = SIMULATED_S / (time.perf_counter() - start)
+                finally:
+                    client.close()
+    print("0.5 s sweep, five processes, x real time by block size (rows) and blocks in flight:")
+    print("  block   " + "".join(f"{d:>8d}" for d in depths))
+    for block in blocks:
+        print(f"  {block:>6d}  " + "".join(f"{rates[block, d]:8.2f}" for d in depths))
+    best = max(rates, key=rates.__getitem__)
+    print(f"  fastest: {best[0]} samples, {best[1]} in flight ({rates[best]:.2f} x real time)")
 
 
 NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
@@ -276,8 +307,11 @@ def ros2_part(many: float, base: float) -> None:
 
 def main() -> None:
     warnings.simplefilter("ignore", ThinShellWarning)
-    base = devices_only()
     domain = 150 + os.getpid() % 40
+    if "--flow" in sys.argv[1:]:
+        flow_scan(domain)
+        return
+    base = devices_only()
     one, retune_one = through_graph(False, domain)
     many, retune_many = through_graph(True, domain + 1)
     print(f"0.5 s sweep at 1 MHz, 5 sections, {BLOCK}-sample blocks:")

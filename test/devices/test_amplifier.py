@@ -73,6 +73,27 @@ def test_steps_are_slew_limited_and_counted() -> None:
     assert amp.clipped_samples[0] > 0 and amp.output_v[0] == 130.0
 
 
+def test_a_wide_slow_signal_is_not_limited() -> None:
+    """Spanning more than one slew step is not a step larger than one: a slow ramp over
+    most of the range passes unchanged, and one fast sample in it is limited."""
+    config = AmplifierConfig(channels=2, bandwidth_hz=400e3, slew_rate_v_per_us=5.0)
+    ramp = np.vstack([np.linspace(0.0, 120.0, 4000), np.linspace(0.0, -25.0, 4000)])
+    slow = Amplifier(config)
+    out = slow.drive(0, ramp)
+    unlimited = Amplifier(
+        AmplifierConfig(channels=2, bandwidth_hz=400e3, slew_rate_v_per_us=1e6)
+    ).drive(0, ramp)
+    assert np.array_equal(out, unlimited)
+    assert slow.slew_limited_samples.tolist() == [0, 0] and slow.clipped_samples.tolist() == [0, 0]
+    fast = ramp.copy()
+    fast[1, 2000] += 60.0
+    limited = Amplifier(config)
+    out_fast = limited.drive(0, fast)
+    assert limited.slew_limited_samples[0] == 0 and limited.slew_limited_samples[1] > 0
+    assert np.array_equal(out_fast[0], out[0])
+    assert np.abs(np.diff(out_fast[1])).max() <= 5.0 * (1 + 1e-12)
+
+
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_input_names_channel_and_sample(bad: float) -> None:
     amp = Amplifier(CONFIG)

@@ -70,3 +70,18 @@ def test_chirp_slots_and_stepped_sine_layout() -> None:
 def test_bad_excitation_requests(call, text: str) -> None:
     with pytest.raises(IdentificationError, match=text):
         call()
+
+
+@pytest.mark.parametrize(
+    ("first", "count"),
+    [(0, 1), (5, 12), (1990, 10), (1999, 2), (12345, 20000), (0, 4000), (2000, 6000), (7, 0)],
+)
+def test_sample_ranges_equal_the_period_indexed_sample_by_sample(first: int, count: int) -> None:
+    ex = multisine(5, resolution_hz=500.0, periods=20, transient_periods=1)  # 2000 per period
+    reference = ex.period[:, np.arange(first, first + count) % ex.period_samples]
+    assert np.array_equal(ex.samples(first, count), reference)
+    rows = ex.sample_major(first, count)
+    assert rows.shape == (count, 5) and rows.flags.c_contiguous
+    assert np.array_equal(rows, reference.T)
+    with pytest.raises(ValueError, match="read-only"):
+        ex.sample_major(0, 10)[0, 0] = 1.0  # a view of the period: nobody may change it

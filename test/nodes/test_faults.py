@@ -18,7 +18,7 @@ import pytest
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.runtime.bags import read_messages
-from tube_modal_ros.runtime.interfaces import msg, srv
+from tube_modal_ros.runtime.interfaces import diagnostic_msgs, msg, srv
 from tube_modal_ros.runtime.testing import run_cli
 from tube_modal_ros.suite import SuiteClient, run_command
 
@@ -162,16 +162,40 @@ def _quiet(call) -> None:
         pass
 
 
+class RecorderReports:
+    """The recorder's health reports (once a second from a constructed node): after its
+    first one, a new recorder process is past start-up, its readers and signal handlers in
+    place."""
+
+    def __init__(self, client: SuiteClient) -> None:
+        self.seen = threading.Event()
+        client.node.create_subscription(
+            diagnostic_msgs.DiagnosticArray, "/diagnostics", self._on_diagnostics, 10
+        )
+
+    def _on_diagnostics(self, array: object) -> None:
+        if any("bag_recorder" in s.hardware_id for s in array.status):  # type: ignore[attr-defined]
+            self.seen.set()
+
+    def start(self, graph: Graph, *extra: str) -> subprocess.Popen[bytes]:
+        """Start a recorder and wait for its first report."""
+        self.seen.clear()
+        child = graph.start("bag_recorder", *extra)
+        assert self.seen.wait(60), "the recorder never reported"
+        time.sleep(0.3)  # the sensor's writer matches the recorder's reader as we did
+        return child
+
+
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: Path) -> None:
     graph = Graph(60 + os.getpid() % 30 + (storage == "sqlite3"))
     client, statuses = graph.start_suite(block=FINE)
+    reports = RecorderReports(client)
     times = []
     try:
         for k in range(REPEATS):
             bag = tmp_path / f"{storage}_{k}"
-            graph.start("bag_recorder", "-p", f"bag.path:={bag}", "-p", f"bag.storage:={storage}")
-            time.sleep(1.5)  # the recorder's readers are matched before the sweep starts
+            reports.start(graph, "-p", f"bag.path:={bag}", "-p", f"bag.storage:={storage}")
             sweep = _sweep_under_way(client, statuses, progress=0.3)
             times.append(graph.term("bag_recorder"))
             # A sweep whose first blocks came back late is restarted from sample 0
@@ -202,10 +226,9 @@ def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> 
     client, statuses = graph.start_suite(block=FINE)
     bag = tmp_path / "killed"
     try:
-        recorder = graph.start(
-            "bag_recorder", "-p", f"bag.path:={bag}", "-p", f"bag.storage:={storage}"
+        recorder = RecorderReports(client).start(
+            graph, "-p", f"bag.path:={bag}", "-p", f"bag.storage:={storage}"
         )
-        time.sleep(1.5)
         sweep = _sweep_under_way(client, statuses, progress=0.5)
         time.sleep(0.6)  # past the recorder's next commit (sqlite3) and chunk (mcap)
         recorder.kill()

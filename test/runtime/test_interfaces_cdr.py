@@ -11,10 +11,12 @@ import random
 import struct
 from typing import Any
 
+import numpy as np
 import pytest
 from rosbags.typesys.store import Nodetype
 
 from tube_modal_ros.errors import InterfaceError
+from tube_modal_ros.runtime.dds_types import SendBuffer
 from tube_modal_ros.runtime.interfaces import dds_interfaces, definitions, msg, srv
 
 RANGES = {
@@ -121,3 +123,33 @@ def test_wire_type_names_follow_rmw_cyclonedds() -> None:
 def test_unknown_service_names_the_known_ones() -> None:
     with pytest.raises(InterfaceError, match="SetGains"):
         dds_interfaces.service("tube_modal_ros/srv/Nope")
+
+
+def test_kept_send_buffer_writes_rosbags_cdr_after_longer_messages() -> None:
+    """A publisher's buffer is reused without zeroing: what a longer message left there must
+    not show through the padding of a shorter one."""
+    buffer = SendBuffer()
+    rng = random.Random(7)
+    for typename in [*definitions.messages, *definitions.messages[::-1]]:
+        for _ in range(3):
+            sample = _message(typename, rng)
+            expected = _rosbags_bytes(sample, typename)
+            sent = bytes(buffer.message(sample, False))
+            assert sent == expected.ljust(-(-len(expected) // 4) * 4, b"\0")
+    long_block = msg.SignalBlock(channels=5, data=np.full(5 * 2000, np.nan), unit="x" * 33)
+    buffer.message(long_block, False)
+    short = msg.SignalBlock(channels=1, data=np.arange(3.0), unit="V")
+    expected = _rosbags_bytes(short, "tube_modal_ros/msg/SignalBlock")
+    assert bytes(buffer.message(short, False)) == expected.ljust(-(-len(expected) // 4) * 4, b"\0")
+
+
+def test_received_float64_arrays_are_read_in_place() -> None:
+    block = msg.SignalBlock(channels=2, data=np.arange(6.0))
+    raw = bytes(block.serialize(use_version_2=False))
+    back = msg.SignalBlock.deserialize(raw)
+    assert np.array_equal(back.data, np.arange(6.0))
+    assert back.data.base is not None and not back.data.flags.writeable  # a view of raw
+    with pytest.raises(ValueError, match="read-only"):
+        back.data[0] = 1.0
+    from_bytearray = msg.SignalBlock.deserialize(bytearray(raw))
+    assert np.array_equal(from_bytearray.data, np.arange(6.0))

@@ -233,11 +233,12 @@ class Amplifier:
         if not linear.shape[1]:
             return linear
         # Fast path: where no sample needs limiting, the output is the linear signal.
-        inside = (linear.min(axis=1) >= cfg.limit_low_v) & (linear.max(axis=1) <= cfg.limit_high_v)
-        largest = np.abs(linear[:, 0] - previous)
-        if linear.shape[1] > 1:
-            largest = np.maximum(largest, np.abs(np.diff(linear, axis=1)).max(axis=1))
-        quiet = inside & (largest <= step)
+        low, high = linear.min(axis=1), linear.max(axis=1)
+        inside = (low >= cfg.limit_low_v) & (high <= cfg.limit_high_v)
+        quiet = inside & (np.abs(linear[:, 0] - previous) <= step)
+        # No step within a row exceeds its span; only rows spanning more need the steps.
+        for k in np.nonzero(quiet & (high - low > step))[0]:
+            quiet[k] = np.abs(np.diff(linear[k])).max() <= step
         if quiet.all():
             self.output_v = linear[:, -1].copy()
             return linear

@@ -14,6 +14,7 @@ of them in blocks.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -106,15 +107,40 @@ class Excitation:
         return np.asarray(self.lines[channel] * self.resolution_hz, dtype=float)
 
     def samples(self, first_sample: int, count: int) -> Array:
-        """Drive of all channels for samples ``first_sample .. first_sample + count - 1``."""
+        """Drive of all channels for samples ``first_sample .. first_sample + count - 1``,
+        (channels, count)."""
+        return self.sample_major(first_sample, count).T
+
+    @functools.cached_property
+    def _rows(self) -> Array:
+        rows = np.ascontiguousarray(self.period.T)  # (period_samples, channels)
+        rows.flags.writeable = False
+        return rows
+
+    def sample_major(self, first_sample: int, count: int) -> Array:
+        """The same samples as :meth:`samples`, sample-major (count, channels), as a
+        ``SignalBlock`` carries them: copied from the period in whole slices (a read-only
+        view of it where the range lies within one period)."""
         if first_sample < 0 or count < 0 or first_sample + count > self.total_samples:
             message = (
                 f"samples {first_sample}..{first_sample + count} are outside the excitation "
                 f"[0, {self.total_samples})"
             )
             raise IdentificationError(message)
-        index = (np.arange(first_sample, first_sample + count)) % self.period_samples
-        return self.period[:, index]
+        rows = self._rows
+        size = rows.shape[0]
+        start = first_sample % size
+        if start + count <= size:
+            return rows[start : start + count]
+        out = np.empty((count, rows.shape[1]))
+        head = size - start
+        out[:head] = rows[start:]
+        full, tail = divmod(count - head, size)
+        if full:
+            out[head : head + full * size].reshape(full, size, -1)[:] = rows
+        if tail:
+            out[head + full * size :] = rows[:tail]
+        return out
 
     def crest_factor(self) -> Array:
         """Peak over RMS of each channel (of its active part)."""

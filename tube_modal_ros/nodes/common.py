@@ -26,6 +26,7 @@ from ..physics.scanner import SCANNER_PARAMETER_DEFAULTS, Scanner, ThinShellWarn
 from ..runtime import api
 from ..runtime.convert import MAX_BLOCK_SAMPLES, diagnostics
 from ..runtime.interfaces import diagnostic_msgs
+from ..runtime.memory import keep_freed_blocks
 
 # What a node's construction may raise for a bad parameter value: reported, exit status 2.
 START_ERRORS: tuple[type[Exception], ...] = (TubeModalError, *api.PARAMETER_ERRORS)
@@ -361,6 +362,7 @@ def wait_for(
 
 def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads: int = 4) -> int:
     """Run one node until SIGINT or SIGTERM (rclpy-style main with try/finally)."""
+    keep_freed_blocks()  # the node owns this process: blocks reuse freed heap memory
     if api.RUNTIME == "dds":
         logging.basicConfig(
             level=logging.INFO, format="[%(levelname)s] [%(asctime)s] [%(name)s]: %(message)s"

@@ -56,7 +56,12 @@ from .dds_qos import (
     qos_profile_services_default,
     to_cyclone,
 )
-from .dds_types import ServiceType
+from .dds_types import FAST_PATH, SendBuffer, ServiceType
+
+try:  # the C call behind DataWriter.write, which takes any buffer; write() copies first
+    from cyclonedds._clayer import ddspy_write as _ddspy_write
+except ImportError:  # pragma: no cover - another cyclonedds layout: DataWriter.write
+    _ddspy_write = None
 from .parameters import (
     Parameter,
     ParameterDescriptor,
@@ -202,6 +207,9 @@ class Publisher:
         self._writer = DataWriter(
             node.context.participant, dds_topic, to_cyclone(qos, user_data=tag)
         )
+        direct = FAST_PATH and _ddspy_write is not None and hasattr(self._writer, "_ref")
+        self._buffer = SendBuffer() if direct else None
+        self._buffer_lock = threading.Lock()
 
     @property
     def topic(self) -> str:
@@ -217,7 +225,17 @@ class Publisher:
             )
             raise InterfaceError(message)
         try:
-            self._writer.write(msg)
+            if self._buffer is None:
+                self._writer.write(msg)
+                return
+            with self._buffer_lock:  # one kept buffer, written into by one thread at a time
+                view = self._buffer.message(msg, self._writer._use_version_2)
+                try:
+                    code = _ddspy_write(self._writer._ref, view)  # copied before it returns
+                finally:
+                    view.release()
+            if code < 0:
+                raise DDSException(code, f"Occurred while writing sample in {self._writer!r}")
         except DDSException as exc:
             message = f"publishing on {self.topic_name} failed: {exc}"
             raise InterfaceError(message) from exc

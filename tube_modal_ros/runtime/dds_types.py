@@ -6,10 +6,14 @@ DDS type name is ``pkg::msg::dds_::Name_``, as rmw_cyclonedds_cpp names it. Stru
 ``serialize_cdr`` produces. Every field has a default (zero, empty string, empty sequence,
 default nested message), so classes construct from keywords like rosidl classes do.
 
-Received ``float64[]`` fields are numpy arrays (sent ones may be lists or arrays); the bytes
-are those of the plain CDR either way. At import a check writes a few values with both the
-numpy machine and cyclonedds' own; if they differ (a cyclonedds release changed its
-internals), the stock machine is kept and a ``RuntimeWarning`` says so.
+Received ``float64[]`` fields are read-only numpy arrays over the received bytes (sent ones
+may be lists or arrays); the bytes are those of the plain CDR either way. A message is read in
+place, without cyclonedds' copy of the whole message into a ``bytearray`` first, and a
+publisher serialises into a buffer it keeps and hands that to the writer as it is
+(:class:`SendBuffer`), so a block costs one copy on the Python side of each end. At import a
+check writes a few values with both the numpy machine and cyclonedds' own; if they differ (a
+cyclonedds release changed its internals), the stock machine is kept and a ``RuntimeWarning``
+says so.
 
 A service ``pkg/srv/Name`` has user classes ``Request`` and ``Response`` and two wire types,
 ``pkg::srv::dds_::Name_Request_`` and ``..._Response_``, that prefix the body with the 16-byte
@@ -27,13 +31,13 @@ import numpy as np
 from cyclonedds.idl import IdlStruct, make_idl_struct
 from cyclonedds.idl import types as _idl_types
 from cyclonedds.idl._machinery import PlainCdrV2SequenceOfPrimitiveMachine, StructMachine
-from cyclonedds.idl._support import Buffer
+from cyclonedds.idl._support import Buffer, Endianness
 from rosbags.typesys.store import Nodetype
 
 from ..errors import InterfaceError
 from .definitions import InterfaceDefinitions
 
-__all__ = ["DdsInterfaces", "ServiceType", "dds_typename"]
+__all__ = ["FAST_PATH", "DdsInterfaces", "SendBuffer", "ServiceType", "dds_typename"]
 
 idl: Any = _idl_types
 
@@ -96,9 +100,11 @@ class _Float64Sequence(PlainCdrV2SequenceOfPrimitiveMachine):
         buffer.align(8)
         array = np.frombuffer(
             buffer._bytes, dtype=buffer._endian + "f8", count=count, offset=buffer._pos
-        ).astype(float)
+        )
         buffer._pos += 8 * count
-        return array
+        if not array.dtype.isnative:
+            return array.astype(float)
+        return array  # a view of the message's bytes
 
 
 class _OneCopyBuffer(Buffer):
@@ -106,6 +112,64 @@ class _OneCopyBuffer(Buffer):
 
     def asbytes(self) -> bytes:
         return bytes(memoryview(self._bytes)[: self._pos])
+
+
+class SendBuffer(Buffer):
+    """A serialisation buffer that a publisher keeps: grown once, never zeroed as a whole.
+
+    cyclonedds allocates and zeroes a fresh buffer for every message; this one keeps its
+    memory and zeroes only the alignment padding it skips, so the bytes are those of a fresh
+    buffer. :meth:`message` serialises a sample and returns a view of its bytes, padded to a
+    multiple of 4 as DDS writes them, valid until the next call.
+    """
+
+    def zero_out(self) -> None:
+        pass  # every byte up to _pos is written, padding included
+
+    def align(self, alignment: int) -> Buffer:
+        start = self._pos
+        super().align(alignment)
+        if self._pos > start:
+            end, self._pos = self._pos, start
+            self.ensure_size(end - start)
+            self._bytes[start:end] = bytes(end - start)
+            self._pos = end
+        return self
+
+    def message(self, sample: Any, use_version_2: bool | None) -> memoryview:
+        sample.__idl__.serialize(sample, buffer=self, use_version_2=use_version_2)
+        padding = -self._pos % 4
+        if padding:
+            self.ensure_size(padding)
+            self._bytes[self._pos : self._pos + padding] = bytes(padding)
+            self._pos += padding
+        return memoryview(self._bytes)[: self._pos]
+
+    def asbytes(self) -> bytes:
+        return b""  # the bytes are read through message()
+
+
+class _ViewBuffer(Buffer):
+    """A received message read where it lies (cyclonedds' Buffer copies it first)."""
+
+    def __init__(self, data: bytes, align_offset: int = 0) -> None:
+        self._bytes = data  # type: ignore[assignment]
+        self._pos = 0
+        self._size = len(data)
+        self._align_offset = align_offset
+        self._align_max = 8
+        self.set_endianness(Endianness.native())
+
+
+def _in_place_deserialize(
+    cls: Any, data: Any, has_header: bool = True, use_version_2: bool | None = None
+) -> Any:
+    """``deserialize`` of the message classes, reading ``data`` without copying it."""
+    if not isinstance(data, Buffer):
+        if not isinstance(data, bytes):
+            data = bytes(data)  # received arrays are views: of bytes that cannot change
+        data = _ViewBuffer(data, align_offset=4 if has_header else 0)
+    return cls.__idl__.deserialize(data, has_header=has_header, use_version_2=use_version_2)
 
 
 def _one_copy_serialize(
@@ -137,7 +201,9 @@ def _replace_sequences(cls: type[IdlStruct]) -> None:
 def _fast_path_check() -> str | None:
     """Why the numpy ``float64[]`` machine cannot be used with this cyclonedds, or None.
 
-    It must write exactly the bytes of cyclonedds' own machine and read them back.
+    It must write exactly the bytes of cyclonedds' own machine, also through a
+    :class:`SendBuffer` that held a longer message before (padding zeroed, padded to 4 as
+    the writer pads), and read them back in place.
     """
     try:
         fields = {"n": idl.uint32, "data": idl.sequence[idl.float64], "tail": idl.uint8}
@@ -145,12 +211,17 @@ def _fast_path_check() -> str | None:
         fast: Any = make_idl_struct("FastPathNumpy", "tube_modal_ros.check.Numpy", fields)
         _replace_sequences(fast)
         values = [0.0, -1.5, 1e300, 2.0**-1074, 3.141592653589793]
+        send = SendBuffer()
+        send.message(fast(n=9, data=np.full(300, np.nan), tail=255), None)  # stale bytes
         for use_version_2 in (False, True):
             expected = stock(n=3, data=values, tail=7).serialize(use_version_2=use_version_2)
             got = fast(n=3, data=np.array(values), tail=7).serialize(use_version_2=use_version_2)
             if bytes(got) != bytes(expected):
                 return f"bytes differ (XCDR{2 if use_version_2 else 1})"
-            back = fast.deserialize(expected)
+            sent = send.message(fast(n=3, data=np.array(values), tail=7), use_version_2)
+            if bytes(sent) != expected.ljust(-(-len(expected) // 4) * 4, b"\0"):
+                return f"bytes differ through the send buffer (XCDR{2 if use_version_2 else 1})"
+            back = _in_place_deserialize(fast, expected)
             if list(np.asarray(back.data)) != values or back.tail != 7:
                 return "round trip differs"
     except Exception as exc:  # any change of cyclonedds' internals
@@ -166,6 +237,10 @@ if _FAST_PATH_PROBLEM is not None:
         RuntimeWarning,
         stacklevel=1,
     )
+
+
+FAST_PATH = _FAST_PATH_PROBLEM is None
+"""Whether messages are written from and read into numpy arrays and kept buffers."""
 
 
 def _numpy_sequences(cls: type[IdlStruct]) -> None:
@@ -311,6 +386,8 @@ class DdsInterfaces:
             setattr(cls, field_name, dataclasses.field(default_factory=factory))
         cls = dataclasses.dataclass(cls)
         cls.serialize = _one_copy_serialize  # type: ignore[method-assign]
+        if FAST_PATH:
+            cls.deserialize = classmethod(_in_place_deserialize)  # type: ignore[assignment]
         for const_name, _, value in self.definitions.constants(typename):
             setattr(cls, const_name, value)
         cls.__ros_typename__ = typename  # type: ignore[attr-defined]
