@@ -237,7 +237,7 @@ class Amplifier:
         inside = (low >= cfg.limit_low_v) & (high <= cfg.limit_high_v)
         quiet = inside & (np.abs(linear[:, 0] - previous) <= step)
         # No step within a row exceeds its span; only rows spanning more need the steps.
-        for k in np.nonzero(quiet & (high - low > step))[0]:
+        for k in np.nonzero(quiet & (high - low > step))[0].tolist():
             quiet[k] = np.abs(np.diff(linear[k])).max() <= step
         if quiet.all():
             self.output_v = linear[:, -1].copy()
