@@ -39,6 +39,7 @@ from tube_modal_ros.identification.excitation import multisine
 from tube_modal_ros.physics.modal import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 from tube_modal_ros.runtime.interfaces import srv
+from tube_modal_ros.runtime.memory import keep_freed_blocks
 from tube_modal_ros.suite import Suite, SuiteClient, run_command
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -307,6 +308,7 @@ def ros2_part(many: float, base: float) -> None:
 
 def main() -> None:
     warnings.simplefilter("ignore", ThinShellWarning)
+    keep_freed_blocks()  # as `tube-modal` and every node process do (baseline included)
     domain = 150 + os.getpid() % 40
     if "--flow" in sys.argv[1:]:
         flow_scan(domain)

@@ -629,6 +629,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # pool contending with the other nodes for the cores. Set before numpy loads.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from .physics.scanner import ThinShellWarning
+    from .runtime.memory import keep_freed_blocks
+
+    keep_freed_blocks()  # the command owns its process: streamed blocks reuse freed memory
 
     warnings.filterwarnings("ignore", category=ThinShellWarning)  # reported as a note
     parser, handlers = _parser()

@@ -37,6 +37,7 @@ Array = NDArray[np.float64]
 Complex = NDArray[np.complex128]
 
 _GROUP = 16  # chunks solved together in the scan over chunk states
+_LOOP = 48  # most groups whose starts are carried by a loop rather than a further level
 
 
 class Plant:
@@ -96,33 +97,40 @@ class Plant:
             toeplitz[:, rows, rows - lag] = h[lag - 1][:, None]
         self._toeplitz_full = toeplitz
         self._weights = powers[:, p - 1 :: -1][:, :p] * self.beta[:, None]  # lambda^(P-1-q) beta
-        # One product per block: a chunk row [v_1(0..P-1), v_2(0..P-1), ...] times the first
-        # P columns gives the forced response y(0..P-1), times the next 2n columns the real
-        # and imaginary parts of the state increment over the chunk.
         # One product per block: a sample-major chunk row [v(0, :), v(1, :), ..., v(P-1, :)]
         # times the first P columns gives the forced response y(0..P-1), times the next 2n
-        # columns the real and imaginary parts of the state increment over the chunk.
+        # columns the state increment over the chunk as (Re, Im) pairs per mode, which the
+        # product's columns past P then read as complex numbers without a copy.
         increment = np.einsum("iq,ij->qji", self._weights, self.b)  # (P, inputs, n)
+        interleaved = np.stack([increment.real, increment.imag], axis=3).reshape(
+            p, self.n_inputs, 2 * increment.shape[2]
+        )
         forced = toeplitz.transpose(2, 0, 1)  # (q, j, p) = T_j[p, q]
         self._chunk_matrix = np.ascontiguousarray(
-            np.concatenate([forced, increment.real, increment.imag], axis=2).reshape(
-                p * self.n_inputs, -1
-            )
+            np.concatenate([forced, interleaved], axis=2).reshape(p * self.n_inputs, -1)
         )
         omega = 2 * self.residues[:, None] * powers[:, :p]  # (n, P)
-        self._free = np.vstack([omega.real, -omega.imag])  # (2n, P)
+        # free response of chunk-start states read as (Re, Im) pairs: Re(w z) = Re w Re z -
+        # Im w Im z, rows interleaved as the states' floats
+        self._free = np.stack([omega.real, -omega.imag], axis=1).reshape(-1, p)  # (2n, P)
         self._lam_chunk = powers[:, p]
         self._powers = powers
-        # Groups of _GROUP chunks for the scan: local[j] = sum_{i <= j} L^(j - i) V[i], L the
-        # chunk factor, as one matrix product (the transposed lower-triangular power matrix).
-        steps = np.arange(_GROUP)
-        chunk_powers = self._lam_chunk[:, None] ** steps[None, :]  # L^0 .. L^(Q-1)
-        offset = steps[None, :] - steps[:, None]  # j - i over (i, j)
-        self._group_matrix = np.where(
-            offset[None] >= 0, chunk_powers[:, np.clip(offset, 0, None)], 0
-        ).astype(complex)
-        self._group_powers = self._lam_chunk[:, None] ** (steps[None, :] + 1)  # L^(j+1)
-        self._lam_group = self._lam_chunk**_GROUP
+        self._levels: list[tuple[Complex, Complex, Complex]] = []
+
+    def _level(self, depth: int) -> tuple[Complex, Complex, Complex]:
+        """Scan matrices of level ``depth`` (chunk factor L^(Q^depth)): the lower-triangular
+        powers (n, Q, Q) with local[j] = sum_{i <= j} f^(j - i) V[i], the powers f^(j+1)
+        (n, Q) that carry a group's start into it, and the factor over a whole group."""
+        while len(self._levels) <= depth:
+            factor = self._lam_chunk ** (_GROUP ** len(self._levels))
+            steps = np.arange(_GROUP)
+            powers = factor[:, None] ** steps[None, :]  # f^0 .. f^(Q-1)
+            offset = steps[None, :] - steps[:, None]  # j - i over (i, j)
+            lower = np.where(offset[None] >= 0, powers[:, np.clip(offset, 0, None)], 0)
+            self._levels.append(
+                (lower.astype(complex), factor[:, None] ** (steps[None, :] + 1), factor**_GROUP)
+            )
+        return self._levels[depth]
 
     # streaming --------------------------------------------------------------------------
     def process(self, first_sample: int, voltages_v: ArrayLike) -> Array:
@@ -150,17 +158,14 @@ class Plant:
         full, rest = divmod(n, p)
         out = np.empty(n)
         z = self.state
-        n_modes = len(z)
         if full:
             cut = full * p
             product = v[:cut].reshape(full, p * self.n_inputs) @ self._chunk_matrix
-            forced = product[:, :p]
-            increments = (product[:, p : p + n_modes] + 1j * product[:, p + n_modes :]).T
-            starts = self._scan(z, increments)  # (n_modes, full + 1)
-            begin = starts[:, :full]
-            free = np.hstack([begin.real.T, begin.imag.T]) @ self._free
-            out[:cut] = (forced + free).ravel()
-            z = starts[:, full]
+            increments = product[:, p:].view(complex)  # (full, n_modes), no copy
+            starts = self._scan(z, increments)  # (full + 1, n_modes)
+            free = starts[:full].view(float) @ self._free
+            np.add(product[:, :p], free, out=out[:cut].reshape(full, p))
+            z = starts[full].copy()
         if rest:
             tail = v[full * p :].T
             f_tail = self.b @ tail
@@ -174,34 +179,38 @@ class Plant:
         self.state = z
         return out
 
-    def _scan(self, z0: Complex, increments: Complex) -> Complex:
-        """States at chunk starts: Z[:, 0] = z0, Z[:, m+1] = Lambda^P Z[:, m] + V[:, m].
+    def _scan(self, z0: Complex, increments: Complex, depth: int = 0) -> Complex:
+        """States at chunk starts (count + 1, n_modes): Z[0] = z0, Z[m+1] = L Z[m] + V[m],
+        L = Lambda^P at depth 0 (Lambda^(P Q^depth) deeper).
 
-        The same block trick one level up: groups of Q chunks are solved at once from their
-        first state with a lower-triangular matrix of powers of Lambda^P, and only the group
-        starts are carried in a loop (count / Q steps).
+        Groups of Q chunks are solved at once from their first state by one product with a
+        lower-triangular matrix of powers of L, and the group starts, a scan of the same
+        kind one level up (factor L^Q), recursively, until one group remains.
         """
-        n_modes, count = increments.shape
+        count, n_modes = increments.shape
         q = _GROUP
+        lower, carry, whole = self._level(depth)
+        starts = np.empty((count + 1, n_modes), dtype=complex)
+        starts[0] = z0
+        if count <= 1:
+            if count:
+                starts[1] = self._lam_chunk ** (q**depth) * z0 + increments[0]
+            return starts
         groups = -(-count // q)
-        if groups * q == count:
-            padded = increments
+        padded = np.zeros((n_modes, groups * q), dtype=complex)
+        padded[:, :count] = increments.T
+        local = np.matmul(padded.reshape(n_modes, groups, q), lower)  # (n, groups, Q)
+        if groups <= _LOOP:  # a short loop costs less than another level
+            group_starts = np.empty((n_modes, groups), dtype=complex)
+            current = z0
+            ends = local[:, :, q - 1]
+            for g in range(groups):
+                group_starts[:, g] = current
+                current = whole * current + ends[:, g]
         else:
-            padded = np.zeros((n_modes, groups * q), dtype=complex)
-            padded[:, :count] = increments
-        local = np.matmul(padded.reshape(n_modes, groups, q), self._group_matrix)
-        group_starts = np.empty((n_modes, groups + 1), dtype=complex)
-        group_starts[:, 0] = z0
-        current = z0
-        last = local[:, :, q - 1]
-        factor = self._lam_group
-        for g in range(groups):
-            current = factor * current + last[:, g]
-            group_starts[:, g + 1] = current
-        states = self._group_powers[:, None, :] * group_starts[:, :groups, None] + local
-        starts = np.empty((n_modes, count + 1), dtype=complex)
-        starts[:, 0] = z0
-        starts[:, 1:] = states.reshape(n_modes, groups * q)[:, :count]
+            group_starts = self._scan(z0, local[:, :, q - 1].T, depth + 1)[:groups].T
+        states = carry[:, None, :] * group_starts[:, :, None] + local
+        starts[1:] = states.reshape(n_modes, groups * q)[:, :count].T
         return starts
 
     def reset(self) -> None:

@@ -19,7 +19,7 @@ __all__ = ["MMAP_THRESHOLD", "TRIM_THRESHOLD", "keep_freed_blocks"]
 
 MMAP_THRESHOLD = 32 * 1024 * 1024
 """Allocations up to this size come from the heap (glibc's largest allowed value)."""
-TRIM_THRESHOLD = 256 * 1024 * 1024
+TRIM_THRESHOLD = 64 * 1024 * 1024
 """Free memory at the top of the heap kept before any is returned to the system."""
 
 _M_TRIM_THRESHOLD = -1
