@@ -89,6 +89,59 @@ def scaling(model) -> None:  # type: ignore[no-untyped-def]
         )
 
 
+def breakdown(model) -> None:  # type: ignore[no-untyped-def]
+    """Where a 5000-sample block's time goes, and the bound that the arithmetic sets.
+
+    The block product (forced response and state increments of every chunk) is one
+    floating-point matrix product; its rate is compared with a large square product's in
+    the same run (the machine's attainable rate), which bounds the plant from above.
+    """
+    block = 5000
+    plant = Plant(model, FS)
+    v = np.random.default_rng(2).standard_normal((block, model.n_inputs))
+    p = plant.chunk
+    full = block // p
+    rows = v.reshape(full, p * model.n_inputs)
+    matrix = plant._chunk_matrix
+    product = rows @ matrix
+    increments = product[:, p:].view(complex)
+    starts = plant._scan(plant.state, increments)
+
+    def per_block(call, repeats: int = 200) -> float:  # type: ignore[no-untyped-def]
+        call()
+        times = []
+        for _ in range(5):
+            start = time.perf_counter()
+            for _ in range(repeats):
+                call()
+            times.append((time.perf_counter() - start) / repeats)
+        return min(times)
+
+    whole = per_block(lambda: plant._run(v))
+    parts = {
+        "block product": per_block(lambda: rows @ matrix),
+        "scan of chunk states": per_block(lambda: plant._scan(plant.state, increments)),
+        "free response": per_block(lambda: starts[:full].view(float) @ plant._free),
+    }
+    square = np.random.default_rng(3).standard_normal((600, 600))
+    peak = 2 * 600**3 / per_block(lambda: square @ square, 10)
+    flops = 2 * rows.shape[0] * rows.shape[1] * matrix.shape[1]
+    budget = block / FS / 50
+    print(
+        f"plant, one {block}-sample block: {whole * 1e6:.0f} us "
+        f"(50 x real time allows {budget * 1e6:.0f} us)"
+    )
+    for name, seconds in parts.items():
+        print(f"  {name:<22} {seconds * 1e6:7.0f} us")
+    print(f"  rest (checks, tail)    {(whole - sum(parts.values())) * 1e6:7.0f} us")
+    print(
+        f"  block product: {flops / 1e6:.1f} Mflop at {flops / parts['block product'] / 1e9:.1f} "
+        f"GFLOP/s, a 600 x 600 product here {peak / 1e9:.1f} GFLOP/s: at that rate the product "
+        f"alone takes {flops / peak * 1e6:.0f} us -> at most {block / FS / (flops / peak):.0f} x "
+        "real time for the whole plant"
+    )
+
+
 def main() -> None:
     warnings.simplefilter("ignore", ThinShellWarning)
     model = modal_model(Scanner.pt130(), n_modes=30)
@@ -125,6 +178,7 @@ def main() -> None:
     per_line_rate = rate(lambda: per_line(ex, y), 1.0) * ex.total_samples
     u = rng.standard_normal((5, 500_000))
     welch_rate = rate(lambda: welch_h1(u, u[0], FS, nperseg=4096), 1.0, 3) * u.shape[1]
+    breakdown(model)
     scaling(model)
     print("FRF estimation throughput (samples of output per second):")
     print(f"  per-line multisine, 5 inputs      {per_line_rate / 1e6:8.1f} M samples/s")

@@ -21,6 +21,7 @@ import contextlib
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -47,13 +48,30 @@ SIMULATED_S = 0.5
 BLOCK = 20000  # the frf_identifier's default sweep.block_samples
 
 
+REPEATS = 3  # timed sweeps per figure (the median; the machine's speed varies)
+
+
 def devices_only() -> float:
     bench = Bench(modal_model(Scanner.pt130(), n_modes=30, channels=True))
     ex = multisine(5, resolution_hz=500.0, periods=240, transient_periods=10)
-    start = time.perf_counter()
-    for first in range(0, ex.total_samples, BLOCK):
-        bench.step(first, ex.samples(first, BLOCK))
-    return SIMULATED_S / (time.perf_counter() - start)
+    rates = []
+    for _ in range(REPEATS):
+        bench.reset()
+        start = time.perf_counter()
+        for first in range(0, ex.total_samples, BLOCK):
+            bench.step(first, ex.samples(first, BLOCK))
+        rates.append(SIMULATED_S / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def timed_sweeps(client: SuiteClient) -> float:
+    """Median x real time of REPEATS sweeps."""
+    rates = []
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        client.sweep(per_section=True)
+        rates.append(SIMULATED_S / (time.perf_counter() - start))
+    return statistics.median(rates)
 
 
 def through_graph(processes: bool, domain: int) -> tuple[float, float]:
@@ -61,9 +79,7 @@ def through_graph(processes: bool, domain: int) -> tuple[float, float]:
         client = SuiteClient(domain_id=domain)
         try:
             client.sweep(per_section=True)  # discovery, first-touch costs
-            start = time.perf_counter()
-            client.sweep(per_section=True)
-            sweep_rate = SIMULATED_S / (time.perf_counter() - start)
+            sweep_rate = timed_sweeps(client)
             start = time.perf_counter()
             reply = client.call(
                 "retune", srv.Retune.Request(suppress_modes=[2], positive=True), 600.0
@@ -92,9 +108,7 @@ def flow_scan(domain: int, blocks=(5000, 10000, 20000, 50000), depths=(2, 4, 8, 
                 client = SuiteClient(domain_id=domain + k % 2)
                 try:
                     client.sweep(per_section=True)
-                    start = time.perf_counter()
-                    client.sweep(per_section=True)
-                    rates[block, depth] = SIMULATED_S / (time.perf_counter() - start)
+                    rates[block, depth] = timed_sweeps(client)
                 finally:
                     client.close()
     print("0.5 s sweep, five processes, x real time by block size (rows) and blocks in flight:")
@@ -245,9 +259,7 @@ def rclpy_sweep(env: dict[str, str], domain: int) -> float:
         client = SuiteClient(domain_id=domain)
         try:
             client.sweep(per_section=True)
-            start = time.perf_counter()
-            client.sweep(per_section=True)
-            return SIMULATED_S / (time.perf_counter() - start)
+            return timed_sweeps(client)
         finally:
             client.close()
 
