@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from tube_modal_ros.devices.kernels import chunk_scan
 from tube_modal_ros.devices.plant import Plant
 from tube_modal_ros.devices.sensor import Sensor, SensorConfig
 from tube_modal_ros.errors import DeviceError
@@ -51,20 +50,17 @@ def test_plant_block_split_invariance() -> None:
     assert np.abs(sample_major - whole).max() <= 1e-12 * np.abs(whole).max()
 
 
-def test_compiled_and_numpy_scans_give_the_same_output() -> None:
-    """The compiled chunk scan (numba, a dependency) and the numpy one (grouped products,
-    one level up past 48 groups) agree, on blocks of a few chunks up to 2500 of them."""
-    assert chunk_scan() is not None
+def test_long_blocks_scan_their_groups_one_level_up() -> None:
+    """Past 48 groups of 16 chunks the group starts are scanned by the same grouped product
+    one level up: 50 000 samples in one block or in blocks of a few chunks agree."""
     drive = np.random.default_rng(5).standard_normal((5, 50_000))
-    compiled, grouped = Plant(MODEL), Plant(MODEL)
-    grouped._compiled_scan = None
-    first = 0
+    whole = Plant(MODEL).process(0, drive)
+    plant = Plant(MODEL)
+    first, parts = 0, []
     for size in (7, 20, 333, 4000, 45_640):
-        a = compiled.process(first, drive[:, first : first + size])
-        b = grouped.process(first, drive[:, first : first + size])
-        assert np.abs(a - b).max() <= 1e-13 * np.abs(a).max(), size
+        parts.append(plant.process(first, drive[:, first : first + size]))
         first += size
-    assert np.abs(compiled.state - grouped.state).max() <= 1e-13 * np.abs(compiled.state).max()
+    assert np.abs(np.concatenate(parts) - whole).max() <= 1e-12 * np.abs(whole).max()
 
 
 def test_plant_refuses_gaps_and_keeps_its_state() -> None:

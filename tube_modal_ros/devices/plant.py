@@ -29,7 +29,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import DeviceError
 from ..physics.modal import ModalModel
-from .kernels import chunk_scan
 from .streams import SampleCounter, as_block, check_finite
 
 __all__ = ["Plant"]
@@ -55,7 +54,7 @@ class Plant:
         on it beyond rounding).
     """
 
-    def __init__(self, model: ModalModel, sample_rate_hz: float = 1e6, chunk: int = 20) -> None:
+    def __init__(self, model: ModalModel, sample_rate_hz: float = 1e6, chunk: int = 40) -> None:
         if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0):
             message = f"sample_rate_hz must be > 0, got {sample_rate_hz!r}"
             raise DeviceError(message)
@@ -83,7 +82,6 @@ class Plant:
         self.n_inputs = model.n_inputs
         self._counter = SampleCounter("plant")
         self.state: Complex = np.zeros(model.n_modes, dtype=complex)
-        self._compiled_scan = chunk_scan()
         self._prepare(self.chunk)
 
     def _prepare(self, p: int) -> None:
@@ -190,9 +188,6 @@ class Plant:
         kind one level up (factor L^Q), recursively, until one group remains.
         """
         count, n_modes = increments.shape
-        if depth == 0 and self._compiled_scan is not None:
-            out = np.empty((count + 1, n_modes), dtype=complex)
-            return self._compiled_scan(z0, increments, self._lam_chunk, out)  # type: ignore[no-any-return]
         q = _GROUP
         lower, carry, whole = self._level(depth)
         starts = np.empty((count + 1, n_modes), dtype=complex)
