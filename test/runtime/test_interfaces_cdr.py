@@ -143,6 +143,18 @@ def test_kept_send_buffer_writes_rosbags_cdr_after_longer_messages() -> None:
     assert bytes(buffer.message(short, False)) == expected.ljust(-(-len(expected) // 4) * 4, b"\0")
 
 
+def test_a_kept_send_buffer_lets_an_outsized_block_go() -> None:
+    buffer = SendBuffer()
+    big = msg.SignalBlock(channels=5, data=np.zeros(5 * 400_000))  # 16 MB
+    buffer.message(big, False).release()
+    assert len(buffer._bytes) > 16_000_000
+    small = msg.SignalBlock(channels=5, data=np.arange(5 * 20_000, dtype=float))
+    expected = _rosbags_bytes(small, "tube_modal_ros/msg/SignalBlock")
+    assert bytes(buffer.message(small, False)) == expected  # the large buffer still serves
+    assert bytes(buffer.message(small, False)) == expected  # now a fitting one
+    assert len(buffer._bytes) < 4 * len(expected)
+
+
 def test_received_float64_arrays_are_read_in_place() -> None:
     block = msg.SignalBlock(channels=2, data=np.arange(6.0))
     raw = bytes(block.serialize(use_version_2=False))

@@ -120,8 +120,13 @@ class SendBuffer(Buffer):
     cyclonedds allocates and zeroes a fresh buffer for every message; this one keeps its
     memory and zeroes only the alignment padding it skips, so the bytes are those of a fresh
     buffer. :meth:`message` serialises a sample and returns a view of its bytes, padded to a
-    multiple of 4 as DDS writes them, valid until the next call.
+    multiple of 4 as DDS writes them, valid until the next call. A buffer grown past
+    :attr:`KEEP_BYTES` by one large message is let go once a message needs less than a quarter
+    of it, so that one outsized block does not hold its memory for good.
     """
+
+    KEEP_BYTES = 8 * 1024 * 1024
+    _last = 0
 
     def zero_out(self) -> None:
         pass  # every byte up to _pos is written, padding included
@@ -137,12 +142,16 @@ class SendBuffer(Buffer):
         return self
 
     def message(self, sample: Any, use_version_2: bool | None) -> memoryview:
+        if self._size > self.KEEP_BYTES and 4 * self._last < self._size:
+            self._bytes = bytearray(512)
+            self._size = 512
         sample.__idl__.serialize(sample, buffer=self, use_version_2=use_version_2)
         padding = -self._pos % 4
         if padding:
             self.ensure_size(padding)
             self._bytes[self._pos : self._pos + padding] = bytes(padding)
             self._pos += padding
+        self._last = self._pos
         return memoryview(self._bytes)[: self._pos]
 
     def asbytes(self) -> bytes:
