@@ -194,7 +194,7 @@ class Plant:
         starts[0] = z0
         if count <= 1:
             if count:
-                starts[1] = self._lam_chunk ** (q**depth) * z0 + increments[0]
+                starts[1] = carry[:, 0] * z0 + increments[0]  # carry[:, 0]: the level's factor
             return starts
         groups = -(-count // q)
         padded = np.zeros((n_modes, groups * q), dtype=complex)

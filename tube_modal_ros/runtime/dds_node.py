@@ -57,17 +57,17 @@ from .dds_qos import (
     to_cyclone,
 )
 from .dds_types import FAST_PATH, SendBuffer, ServiceType
-
-try:  # the C call behind DataWriter.write, which takes any buffer; write() copies first
-    from cyclonedds._clayer import ddspy_write as _ddspy_write
-except ImportError:  # pragma: no cover - another cyclonedds layout: DataWriter.write
-    _ddspy_write = None
 from .parameters import (
     Parameter,
     ParameterDescriptor,
     SetParametersResult,
     check_value,
 )
+
+try:  # the C call behind DataWriter.write, which takes any buffer; write() copies first
+    from cyclonedds._clayer import ddspy_write as _ddspy_write
+except ImportError:  # pragma: no cover - another cyclonedds layout: DataWriter.write
+    _ddspy_write = None
 
 __all__ = [
     "CallbackGroup",
