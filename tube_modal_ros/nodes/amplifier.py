@@ -31,6 +31,8 @@ __all__ = ["AmplifierNode", "main"]
 class AmplifierNode(SuiteNode):
     """The amplifier as a ROS 2 node."""
 
+    spin_threads = 1  # no callback waits for another: one thread, no hand-offs
+
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
         super().__init__("amplifier", "amplifier", namespace=namespace, context=context)
         scanner = scanner_parameters(self)

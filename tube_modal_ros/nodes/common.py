@@ -361,7 +361,10 @@ def wait_for(
 
 
 def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads: int = 4) -> int:
-    """Run one node until SIGINT or SIGTERM (rclpy-style main with try/finally)."""
+    """Run one node until SIGINT or SIGTERM (rclpy-style main with try/finally).
+
+    A node class whose ``spin_threads`` is 1 (its callbacks never wait for another
+    callback) spins in this thread alone; others in a pool of ``threads``."""
     keep_freed_blocks()  # the node owns this process: blocks reuse freed heap memory
     if api.RUNTIME == "dds":
         logging.basicConfig(
@@ -369,7 +372,8 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
         )
     api.init(args=args)
     node = None
-    executor = api.MultiThreadedExecutor(threads)
+    threads = getattr(factory, "spin_threads", threads)
+    executor = api.SingleThreadedExecutor() if threads == 1 else api.MultiThreadedExecutor(threads)
     stop = threading.Event()
 
     def on_signal(signum: int, _frame: Any) -> None:

@@ -30,6 +30,8 @@ METHODS = ("fe", "ritz", "rod", "radial", "axisymmetric")
 class PlantSimNode(SuiteNode):
     """The simulated tube as a ROS 2 node."""
 
+    spin_threads = 1  # no callback waits for another: one thread, no hand-offs
+
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
         super().__init__("plant_sim", "plant", namespace=namespace, context=context)
         scanner = scanner_parameters(self)

@@ -27,6 +27,8 @@ __all__ = ["SensorNode", "main"]
 class SensorNode(SuiteNode):
     """The capacitive sensor as a ROS 2 node."""
 
+    spin_threads = 1  # no callback waits for another: one thread, no hand-offs
+
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
         super().__init__("sensor", "sensor", namespace=namespace, context=context)
         self.sample_rate_hz = declare(
