@@ -50,9 +50,9 @@ def test_plant_block_split_invariance() -> None:
     assert np.abs(sample_major - whole).max() <= 1e-12 * np.abs(whole).max()
 
 
-def test_long_blocks_scan_their_groups_one_level_up() -> None:
-    """Past 48 groups of 16 chunks the group starts are scanned by the same grouped product
-    one level up: 50 000 samples in one block or in blocks of a few chunks agree."""
+def test_long_blocks_agree_with_blocks_of_a_few_chunks() -> None:
+    """The chunk-state scan over 1250 chunks (50 000 samples in one block) agrees with
+    blocks of a few chunks, a partial chunk and blocks of other lengths."""
     drive = np.random.default_rng(5).standard_normal((5, 50_000))
     whole = Plant(MODEL).process(0, drive)
     plant = Plant(MODEL)

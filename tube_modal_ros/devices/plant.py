@@ -15,9 +15,9 @@ with beta0 + beta1 = (lambda - 1) / s, beta1 = (lambda - 1 - s T) / (s^2 T), and
 static residual of the modes left out plus the direct part sum_i 2 Re(r_i beta1_i) b_i.
 A block is processed in chunks of P samples: within a chunk the response is a Toeplitz
 product of the inputs, the free response of the chunk's initial state, and the state is
-carried from chunk to chunk, so most of the work is done by matrix products instead of a
-loop over samples. The state carries across blocks, so any split of a signal into blocks
-gives the same output (up to rounding).
+carried from chunk to chunk (one banded triangular solve over all chunks and modes), so most
+of the work is done by matrix products instead of a loop over samples. The state carries
+across blocks, so any split of a signal into blocks gives the same output (up to rounding).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.lapack import ztbtrs
 
 from ..errors import DeviceError
 from ..physics.modal import ModalModel
@@ -36,8 +37,7 @@ __all__ = ["Plant"]
 Array = NDArray[np.float64]
 Complex = NDArray[np.complex128]
 
-_GROUP = 16  # chunks solved together in the scan over chunk states
-_LOOP = 48  # most groups whose starts are carried by a loop rather than a further level
+_BANDS_KEPT = 4  # chunk counts whose scan matrix is kept (block sizes seen last)
 
 
 class Plant:
@@ -115,22 +115,23 @@ class Plant:
         self._free = np.stack([omega.real, -omega.imag], axis=1).reshape(-1, p)  # (2n, P)
         self._lam_chunk = powers[:, p]
         self._powers = powers
-        self._levels: list[tuple[Complex, Complex, Complex]] = []
+        self._bands: dict[int, Complex] = {}
 
-    def _level(self, depth: int) -> tuple[Complex, Complex, Complex]:
-        """Scan matrices of level ``depth`` (chunk factor L^(Q^depth)): the lower-triangular
-        powers (n, Q, Q) with local[j] = sum_{i <= j} f^(j - i) V[i], the powers f^(j+1)
-        (n, Q) that carry a group's start into it, and the factor over a whole group."""
-        while len(self._levels) <= depth:
-            factor = self._lam_chunk ** (_GROUP ** len(self._levels))
-            steps = np.arange(_GROUP)
-            powers = factor[:, None] ** steps[None, :]  # f^0 .. f^(Q-1)
-            offset = steps[None, :] - steps[:, None]  # j - i over (i, j)
-            lower = np.where(offset[None] >= 0, powers[:, np.clip(offset, 0, None)], 0)
-            self._levels.append(
-                (lower.astype(complex), factor[:, None] ** (steps[None, :] + 1), factor**_GROUP)
-            )
-        return self._levels[depth]
+    def _band(self, count: int) -> Complex:
+        """The scan over ``count`` chunks as a unit lower bidiagonal system in LAPACK band
+        storage: row 1 holds -L of each mode below the diagonal, mode after mode, with a
+        zero where one mode's chunks end and the next mode's begin."""
+        band = self._bands.get(count)
+        if band is None:
+            if len(self._bands) >= _BANDS_KEPT:
+                self._bands.pop(next(iter(self._bands)))
+            n_modes = self._lam_chunk.size
+            band = np.zeros((2, n_modes * count), dtype=complex, order="F")
+            band[0] = 1.0
+            below = band[1].reshape(n_modes, count)
+            below[:, : count - 1] = -self._lam_chunk[:, None]
+            self._bands[count] = band
+        return band
 
     # streaming --------------------------------------------------------------------------
     def process(self, first_sample: int, voltages_v: ArrayLike) -> Array:
@@ -179,38 +180,25 @@ class Plant:
         self.state = z
         return out
 
-    def _scan(self, z0: Complex, increments: Complex, depth: int = 0) -> Complex:
+    def _scan(self, z0: Complex, increments: Complex) -> Complex:
         """States at chunk starts (count + 1, n_modes): Z[0] = z0, Z[m+1] = L Z[m] + V[m],
-        L = Lambda^P at depth 0 (Lambda^(P Q^depth) deeper).
-
-        Groups of Q chunks are solved at once from their first state by one product with a
-        lower-triangular matrix of powers of L, and the group starts, a scan of the same
-        kind one level up (factor L^Q), recursively, until one group remains.
-        """
+        L = Lambda^P, solved for every mode at once as one banded triangular system (the
+        recurrence itself, run by LAPACK)."""
         count, n_modes = increments.shape
-        q = _GROUP
-        lower, carry, whole = self._level(depth)
         starts = np.empty((count + 1, n_modes), dtype=complex)
         starts[0] = z0
-        if count <= 1:
-            if count:
-                starts[1] = carry[:, 0] * z0 + increments[0]  # carry[:, 0]: the level's factor
+        if not count:
             return starts
-        groups = -(-count // q)
-        padded = np.zeros((n_modes, groups * q), dtype=complex)
-        padded[:, :count] = increments.T
-        local = np.matmul(padded.reshape(n_modes, groups, q), lower)  # (n, groups, Q)
-        if groups <= _LOOP:  # a short loop costs less than another level
-            group_starts = np.empty((n_modes, groups), dtype=complex)
-            current = z0
-            ends = local[:, :, q - 1]
-            for g in range(groups):
-                group_starts[:, g] = current
-                current = whole * current + ends[:, g]
-        else:
-            group_starts = self._scan(z0, local[:, :, q - 1].T, depth + 1)[:groups].T
-        states = carry[:, None, :] * group_starts[:, :, None] + local
-        starts[1:] = states.reshape(n_modes, groups * q)[:, :count].T
+        rhs = np.empty((n_modes, count), dtype=complex)  # mode after mode
+        rhs[...] = increments.T
+        rhs[:, 0] += self._lam_chunk * z0
+        solved, info = ztbtrs(
+            self._band(count), rhs.reshape(-1, 1), uplo="L", diag="U", overwrite_b=1
+        )
+        if info:  # a unit-diagonal band cannot be singular; an argument LAPACK refused
+            message = f"plant: chunk-state scan failed (LAPACK ztbtrs info {info})"
+            raise DeviceError(message)
+        starts[1:] = solved.reshape(n_modes, count).T
         return starts
 
     def reset(self) -> None:
