@@ -82,14 +82,20 @@ class _Float64Sequence(PlainCdrV2SequenceOfPrimitiveMachine):
     """
 
     def serialize(self, buffer: Any, value: Any, *args: Any, **kwargs: Any) -> None:
-        array = np.ascontiguousarray(value, dtype=buffer._endian + "f8")
+        array = np.asarray(value, dtype=float).reshape(-1)
         buffer.align(4)
         buffer.write("I", 4, array.size)
         if array.size:
             buffer.align(8)
-            size = array.nbytes
+            size = 8 * array.size
             buffer.ensure_size(size)  # grow once, then copy the values straight in
-            buffer._bytes[buffer._pos : buffer._pos + size] = memoryview(array).cast("B")  # type: ignore[arg-type]
+            # numpy writes into the buffer's memory: a bytearray slice assignment would copy
+            # the values into a temporary bytearray first
+            target = np.frombuffer(
+                buffer._bytes, dtype=buffer._endian + "f8", count=array.size, offset=buffer._pos
+            )
+            target[...] = array
+            del target  # the buffer may be replaced (grown) only without live views
             buffer._pos += size
 
     def deserialize(self, buffer: Any, *args: Any, **kwargs: Any) -> Any:
