@@ -11,6 +11,12 @@ the five nodes under rclpy (``ros2 run``, one process each), and the ``set_gains
 trip is timed from an rclpy client to the amplifier on either runtime (target: under 10 ms
 to the DDS runtime), with the rclpy-to-rclpy round trip as its baseline.
 
+It also measures the transport floor: the graph's four hops of blocks (two of five
+channels, two of one) through the DDS runtime between two processes that do nothing else,
+in CPU seconds per simulated second, and with the devices alone the rate no graph of separate
+processes on this machine's cores can pass; and how the five-process sweep's cost grows with
+the number of sections (5, 10, 20), of modes (30, 60, 120) and the sample rate (1, 2, 5 MHz).
+
     python bench/bench_graph.py          # the above
     python bench/bench_graph.py --flow   # sweep rate by block size and blocks in flight
 """
@@ -18,6 +24,7 @@ to the DDS runtime), with the rclpy-to-rclpy round trip as its baseline.
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import os
 import signal
@@ -28,6 +35,8 @@ import tempfile
 import time
 import warnings
 from pathlib import Path
+
+import yaml
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as tube-modal run does for its nodes
 
@@ -117,6 +126,138 @@ def flow_scan(domain: int, blocks=(5000, 10000, 20000, 50000), depths=(2, 4, 8, 
         print(f"  {block:>6d}  " + "".join(f"{rates[block, d]:8.2f}" for d in depths))
     best = max(rates, key=rates.__getitem__)
     print(f"  fastest: {best[0]} samples, {best[1]} in flight ({rates[best]:.2f} x real time)")
+
+
+def _hop_process(role: str, channels: int, domain: int, blocks: int) -> None:
+    """One side of a hop (``--hop writer|reader``): prints its CPU seconds per block."""
+    import numpy as np
+
+    from tube_modal_ros.runtime import api
+    from tube_modal_ros.runtime.dds_qos import HistoryPolicy, QoSProfile
+    from tube_modal_ros.runtime.interfaces import msg
+
+    keep_freed_blocks()
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL)  # lossless: every block is counted
+    context = api.Context()
+    context.init([], domain_id=domain)
+    node = api.Node(f"hop_{role}", context=context)
+    if role == "writer":
+        publisher = node.create_publisher(msg.SignalBlock, "hop", qos)
+        while not publisher.get_subscription_count():
+            time.sleep(0.01)
+        time.sleep(0.5)  # the reader's side of discovery settles
+        data = np.random.default_rng(0).standard_normal(channels * BLOCK)
+        block = msg.SignalBlock(channels=channels, sample_rate=1e6, unit="V", data=data)
+        start = time.process_time()
+        for k in range(blocks):
+            block.first_sample = k * BLOCK
+            publisher.publish(block)
+        publisher.wait_for_acknowledgments(30.0)
+        per_block = (time.process_time() - start) / blocks
+    else:
+        arrived: list[int] = []
+        node.create_subscription(
+            msg.SignalBlock, "hop", lambda b: arrived.append(len(b.data)), qos
+        )
+        executor = api.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        while not arrived:
+            executor.spin_once(0.2)
+        start, first = time.process_time(), len(arrived)
+        deadline = time.monotonic() + 60
+        while len(arrived) < blocks and time.monotonic() < deadline:
+            executor.spin_once(0.2)
+        per_block = (time.process_time() - start) / max(1, len(arrived) - first)
+    context.shutdown()
+    print(json.dumps({"cpu_s_per_block": per_block}), flush=True)
+
+
+def hop_cost(channels: int, domain: int, blocks: int = 150) -> float:
+    """CPU seconds per block of ``channels`` x BLOCK samples, writer and reader together."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    sides = [
+        subprocess.Popen(
+            [sys.executable, __file__, "--hop", role, str(channels), str(domain), str(blocks)],
+            env=env,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        for role in ("reader", "writer")
+    ]
+    total = 0.0
+    for side in sides:
+        out, _ = side.communicate(timeout=180)
+        total += json.loads(out.strip().splitlines()[-1])["cpu_s_per_block"]
+    return total
+
+
+def transport_floor(domain: int, devices_rate: float) -> float:
+    """Print the CPU the graph's four hops cost with nothing else, and the rate bound."""
+    per_s = 1e6 / BLOCK  # blocks per simulated second at 1 MHz
+    five, one = hop_cost(5, domain), hop_cost(1, domain + 1)
+    floor = per_s * 2 * (five + one)
+    devices = 1 / devices_rate
+    cores = os.cpu_count() or 1
+    bound = cores / (floor + devices)
+    print(
+        f"transport floor: one hop of 5 x {BLOCK} samples {five * 1e6:.0f} us CPU per block, "
+        f"of 1 x {BLOCK} {one * 1e6:.0f} us (writer and reader process, nothing else)"
+    )
+    print(
+        f"  the graph's four hops {floor:.3f} CPU-s per simulated second + devices alone "
+        f"{devices:.3f} -> at most {bound:.2f} x real time on {cores} cores, before any node logic"
+    )
+    return bound
+
+
+def _variant(base: dict, sections: float = 5, modes: float = 30, rate_hz: float = 1e6) -> dict:
+    """The suite's parameters with another section count, mode count or sample rate."""
+    params = copy.deepcopy(base)
+    scanner = params["/**"]["ros__parameters"]["scanner"]
+    scanner["sections"]["count"] = int(sections)
+    if sections != 5:
+        scanner["sections"]["gap_mm"] = 0.1  # as bench_devices' scaling
+    mismatch = params["/**/amplifier"]["ros__parameters"]["phase_mismatch_deg"]
+    params["/**/amplifier"]["ros__parameters"]["phase_mismatch_deg"] = [
+        mismatch[k % len(mismatch)] for k in range(int(sections))
+    ]
+    params["/**/plant_sim"]["ros__parameters"]["model"]["modes"] = int(modes)
+    for name in ("amplifier", "plant_sim", "sensor", "frf_identifier"):
+        params.setdefault(f"/**/{name}", {"ros__parameters": {}})
+        params[f"/**/{name}"]["ros__parameters"]["sample_rate_hz"] = rate_hz
+    return params
+
+
+def graph_scaling(domain: int) -> None:
+    """Five-process sweep rate for more sections, more modes and higher sample rates."""
+    base = yaml.safe_load(default_config("pt130").read_text())
+    variants: list[tuple[str, dict[str, float]]] = [
+        ("5 sections, 30 modes, 1 MHz", {}),
+        ("10 sections", {"sections": 10}),
+        ("20 sections", {"sections": 20}),
+        ("60 modes", {"modes": 60}),
+        ("120 modes", {"modes": 120}),
+        ("2 MHz", {"rate_hz": 2e6}),
+        ("5 MHz", {"rate_hz": 5e6}),
+    ]
+    print(
+        "five processes, 0.5 s sweeps: x real time, and cost per simulated second"
+        " vs 5 sections / 30 modes / 1 MHz"
+    )
+    reference = None
+    with tempfile.TemporaryDirectory() as folder:
+        for k, (label, change) in enumerate(variants):
+            params = Path(folder) / f"variant_{k}.yaml"
+            params.write_text(yaml.safe_dump(_variant(base, **change)))
+            with Suite(params, domain_id=domain + k % 2, processes=True):
+                client = SuiteClient(domain_id=domain + k % 2)
+                try:
+                    client.sweep(per_section=True)
+                    rate = timed_sweeps(client)
+                finally:
+                    client.close()
+            reference = reference or rate
+            print(f"  {label:<30} {rate:6.2f} x real time   cost x{reference / rate:.2f}")
 
 
 NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
@@ -322,6 +463,10 @@ def main() -> None:
     warnings.simplefilter("ignore", ThinShellWarning)
     keep_freed_blocks()  # as `tube-modal` and every node process do (baseline included)
     domain = 150 + os.getpid() % 40
+    if sys.argv[1:2] == ["--hop"]:
+        role, channels, hop_domain, blocks = sys.argv[2:6]
+        _hop_process(role, int(channels), int(hop_domain), int(blocks))
+        return
     if "--flow" in sys.argv[1:]:
         flow_scan(domain)
         return
@@ -340,8 +485,10 @@ def main() -> None:
         f"target: >= 5 x real time in separate processes -> {many:.2f} "
         f"({'met' if many >= 5 else 'NOT met'})"
     )
+    transport_floor(domain + 3, base)
     with tempfile.TemporaryDirectory() as folder:
         print_profile(profiled_graph(domain + 2, Path(folder)))
+    graph_scaling(domain + 6)
     ros2_part(many, base)
 
 
