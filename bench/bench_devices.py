@@ -11,11 +11,14 @@ seconds per wall second. Also: how the plant's cost grows with the number of sec
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 import time
 import warnings
 from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as in every node process
 
 import numpy as np
 
@@ -45,7 +48,7 @@ def _plant_rate(model, block: int, fs: float) -> float:  # type: ignore[no-untyp
     """Simulated seconds per wall second of the plant on ``block``-sample blocks at ``fs``."""
     plant = Plant(model, fs)
     signal = np.random.default_rng(1).standard_normal((block, model.n_inputs))
-    blocks = max(4, 100_000 // block)
+    blocks = max(4, 1_000_000 // block)  # 1 s simulated: long enough to time steadily
     state = {"next": 0}
 
     def run() -> None:
@@ -53,7 +56,7 @@ def _plant_rate(model, block: int, fs: float) -> float:  # type: ignore[no-untyp
             plant.process_samples(state["next"], signal)
             state["next"] += block
 
-    return rate(run, blocks * block / fs, 3)
+    return rate(run, blocks * block / fs)
 
 
 def scaling(model) -> None:  # type: ignore[no-untyped-def]
@@ -151,7 +154,7 @@ def main() -> None:
         plant = Plant(model, FS)
         signal = rng.standard_normal((block, 5))
         state = {"next": 0}
-        blocks = max(1, 200_000 // block)
+        blocks = max(5, 1_000_000 // block)
 
         def run(plant=plant, signal=signal, state=state, blocks=blocks) -> None:
             for _ in range(blocks):
