@@ -10,6 +10,7 @@ node's logger with one message string, as rclpy's ``RcutilsLogger`` takes it.
 from __future__ import annotations
 
 import functools
+import gc
 import logging
 import signal
 import sys
@@ -405,3 +406,7 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
             node.destroy_node()
         if api.ok():
             api.shutdown()
+        # The process ends next: with what exists now frozen, the interpreter's teardown
+        # skips its collection passes over scipy's and the middleware's objects (about
+        # 0.3 s of an exit otherwise).
+        gc.freeze()
