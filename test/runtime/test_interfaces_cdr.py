@@ -16,6 +16,7 @@ import pytest
 from rosbags.typesys.store import Nodetype
 
 from tube_modal_ros.errors import InterfaceError
+from tube_modal_ros.runtime import dds_types
 from tube_modal_ros.runtime.dds_types import SendBuffer
 from tube_modal_ros.runtime.interfaces import dds_interfaces, definitions, msg, srv
 
@@ -165,3 +166,49 @@ def test_received_float64_arrays_are_read_in_place() -> None:
         back.data[0] = 1.0
     from_bytearray = msg.SignalBlock.deserialize(bytearray(raw))
     assert np.array_equal(from_bytearray.data, np.arange(6.0))
+
+
+def _random_block(rng: random.Random) -> Any:
+    letters = "abcxyz_/0123456789µüß€"
+    word = lambda: "".join(rng.choice(letters) for _ in range(rng.randint(0, 9)))  # noqa: E731
+    channels = rng.randint(1, 6)
+    return msg.SignalBlock(
+        header=dds_interfaces.message("std_msgs/msg/Header")(
+            stamp=dds_interfaces.message("builtin_interfaces/msg/Time")(
+                sec=rng.randint(-(2**31), 2**31 - 1), nanosec=rng.randint(0, 2**32 - 1)
+            ),
+            frame_id=word(),
+        ),
+        sweep_id=rng.randint(0, 2**32 - 1),
+        first_sample=rng.randint(0, 2**64 - 1),
+        sample_rate=rng.uniform(1e3, 1e8),
+        channels=channels,
+        channel_names=[word() for _ in range(rng.choice([0, channels]))],
+        unit=word(),
+        data=np.array([rng.gauss(0.0, 1.0) for _ in range(channels * rng.randint(0, 4))]),
+    )
+
+
+def test_signal_blocks_are_written_and_read_whole_as_rosbags_cdr() -> None:
+    """SignalBlock has its own codec (struct over the whole message): every string length,
+    so every alignment, and empty sequences give rosbags' bytes, and read back the fields."""
+    assert msg.SignalBlock in dds_types._CODECS  # the codec is the path under test
+    buffer = SendBuffer()
+    rng = random.Random(11)
+    for _ in range(400):
+        block = _random_block(rng)
+        expected = _rosbags_bytes(block, "tube_modal_ros/msg/SignalBlock")
+        sent = bytes(buffer.message(block, False))
+        assert sent == expected.ljust(-(-len(expected) // 4) * 4, b"\0")
+        back = msg.SignalBlock.deserialize(expected)
+        assert np.array_equal(back.data, block.data)
+        assert not (back.data.size and back.data.flags.writeable)  # views of the received bytes
+        assert dataclasses.replace(back, data=[]) == dataclasses.replace(block, data=[])
+
+
+def test_a_truncated_signal_block_is_refused() -> None:
+    block = msg.SignalBlock(channels=2, channel_names=["a", "b"], unit="V", data=np.ones(4))
+    raw = bytes(block.serialize(use_version_2=False))
+    for cut in (len(raw) - 8, 40, 21):
+        with pytest.raises((InterfaceError, struct.error, ValueError)):
+            msg.SignalBlock.deserialize(raw[:cut])

@@ -13,7 +13,10 @@ publisher serialises into a buffer it keeps and hands that to the writer as it i
 (:class:`SendBuffer`), so a block costs one copy on the Python side of each end. At import a
 check writes a few values with both the numpy machine and cyclonedds' own; if they differ (a
 cyclonedds release changed its internals), the stock machine is kept and a ``RuntimeWarning``
-says so.
+says so. ``SignalBlock``, the message of every stream, is written and read as a whole with
+:mod:`struct` (XCDR1 little endian) instead of member by member; its codec too is checked
+against cyclonedds' machines when the class is built, and left out with a warning if they
+differ.
 
 A service ``pkg/srv/Name`` has user classes ``Request`` and ``Response`` and two wire types,
 ``pkg::srv::dds_::Name_Request_`` and ``..._Response_``, that prefix the body with the 16-byte
@@ -23,6 +26,8 @@ request header of rmw_cyclonedds (``uint64 guid``, ``int64 seq``).
 from __future__ import annotations
 
 import dataclasses
+import struct
+import sys
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -151,7 +156,11 @@ class SendBuffer(Buffer):
         if self._size > self.KEEP_BYTES and 4 * self._last < self._size:
             self._bytes = bytearray(512)
             self._size = 512
-        sample.__idl__.serialize(sample, buffer=self, use_version_2=use_version_2)
+        codec = _CODECS.get(type(sample)) if not use_version_2 else None
+        if codec is not None:
+            codec.encode(sample, self)
+        else:
+            sample.__idl__.serialize(sample, buffer=self, use_version_2=use_version_2)
         padding = -self._pos % 4
         if padding:
             self.ensure_size(padding)
@@ -183,8 +192,164 @@ def _in_place_deserialize(
     if not isinstance(data, Buffer):
         if not isinstance(data, bytes):
             data = bytes(data)  # received arrays are views: of bytes that cannot change
+        codec = _CODECS.get(cls)
+        if codec is not None and has_header and data[:4] == _XCDR1_LE:
+            return codec.decode(data)
         data = _ViewBuffer(data, align_offset=4 if has_header else 0)
     return cls.__idl__.deserialize(data, has_header=has_header, use_version_2=use_version_2)
+
+
+_XCDR1_LE = b"\x00\x01\x00\x00"  # encapsulation of a final struct, XCDR1 little endian
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iII")  # builtin_interfaces/Time, then the length of frame_id
+_BLOCK = struct.Struct("<QdII")  # first_sample, sample_rate, channels, len(channel_names)
+_ZEROS = bytes(8)
+
+
+class _SignalBlockCodec:
+    """``SignalBlock`` in XCDR1 little endian, written and read with :mod:`struct` as a
+    whole rather than member by member (the same bytes as cyclonedds' machines: checked
+    when the codec is made, and by the tests against rosbags' CDR).
+
+    Offsets are aligned relative to the payload, which follows the 4-byte encapsulation.
+    """
+
+    def __init__(self, cls: Any) -> None:
+        self.cls = cls
+        template = cls()
+        self.header_cls = type(template.header)
+        self.time_cls = type(template.header.stamp)
+
+    def encode(self, sample: Any, buffer: SendBuffer) -> None:
+        """Serialise ``sample`` into ``buffer`` from its start (as ``IDL.serialize`` does)."""
+        header = sample.header
+        frame = header.frame_id.encode()
+        out = bytearray(_XCDR1_LE)
+        out += _STAMP.pack(header.stamp.sec, header.stamp.nanosec, len(frame) + 1)
+        out += frame
+        out += _ZEROS[:1]
+        out += _ZEROS[: -(len(out) - 4) % 4]
+        out += _U32.pack(sample.sweep_id)
+        out += _ZEROS[: -(len(out) - 4) % 8]
+        names = sample.channel_names
+        out += _BLOCK.pack(sample.first_sample, sample.sample_rate, sample.channels, len(names))
+        for text in (*names, sample.unit):
+            encoded = text.encode()
+            out += _ZEROS[: -(len(out) - 4) % 4]
+            out += _U32.pack(len(encoded) + 1)
+            out += encoded
+            out += _ZEROS[:1]
+        out += _ZEROS[: -(len(out) - 4) % 4]
+        values = np.asarray(sample.data, dtype=float).reshape(-1)
+        out += _U32.pack(values.size)
+        if values.size:
+            out += _ZEROS[: -(len(out) - 4) % 8]
+        start = len(out)
+        end = start + 8 * values.size
+        buffer.seek(0)
+        buffer.ensure_size(end)
+        buffer._bytes[:start] = out
+        if values.size:
+            target = np.frombuffer(buffer._bytes, dtype="<f8", count=values.size, offset=start)
+            target[...] = values
+            del target  # the buffer may be replaced (grown) only without live views
+        buffer.seek(end)
+
+    @staticmethod
+    def _string(data: bytes, at: int) -> tuple[str, int]:
+        """The string whose length field is at ``at`` (4-aligned), and the offset past it."""
+        (length,) = _U32.unpack_from(data, at)
+        end = at + 4 + length
+        if length < 1 or end > len(data):
+            message = f"string of {length} bytes at offset {at} runs past the message"
+            raise InterfaceError(message)
+        return data[at + 4 : end - 1].decode(), end
+
+    def decode(self, data: bytes) -> Any:
+        """The message of an XCDR1 little-endian payload (``data`` with its encapsulation)."""
+        sec, nanosec = struct.unpack_from("<iI", data, 4)
+        frame, at = self._string(data, 12)
+        at += -(at - 4) % 4
+        (sweep_id,) = _U32.unpack_from(data, at)
+        at += 4
+        at += -(at - 4) % 8
+        first_sample, sample_rate, channels, count = _BLOCK.unpack_from(data, at)
+        at += _BLOCK.size
+        texts = []
+        for _ in range(count + 1):  # the channel names, then the unit
+            at += -(at - 4) % 4
+            text, at = self._string(data, at)
+            texts.append(text)
+        at += -(at - 4) % 4
+        (size,) = _U32.unpack_from(data, at)
+        at += 4
+        if size:
+            at += -(at - 4) % 8
+            values = np.frombuffer(data, dtype="<f8", count=size, offset=at)
+        else:
+            values = np.zeros(0)
+        return self.cls(
+            header=self.header_cls(stamp=self.time_cls(sec=sec, nanosec=nanosec), frame_id=frame),
+            sweep_id=sweep_id,
+            first_sample=first_sample,
+            sample_rate=sample_rate,
+            channels=channels,
+            channel_names=texts[:-1],
+            unit=texts[-1],
+            data=values,
+        )
+
+
+_CODECS: dict[type, _SignalBlockCodec] = {}
+_CODEC_TYPES = ("tube_modal_ros/msg/SignalBlock",)
+
+
+def _codec_problem(cls: Any, codec: _SignalBlockCodec) -> str | None:
+    """Why ``codec`` does not write and read the bytes of cyclonedds' machines, or None."""
+    try:
+        full = cls(
+            header=codec.header_cls(stamp=codec.time_cls(sec=-3, nanosec=999), frame_id="amp"),
+            sweep_id=2**32 - 1,
+            first_sample=2**40 + 3,
+            sample_rate=1e6,
+            channels=3,
+            channel_names=["", "section_2", "\u00fc\u00df"],
+            unit="m",
+            data=np.array([0.5, -1e300, 2.0**-1074, 3.0, 4.0, 5.0]),
+        )
+        for sample in (full, cls()):
+            expected = bytes(sample.__idl__.serialize(sample, use_version_2=False))
+            send = SendBuffer()
+            send.message(full, False)  # stale bytes left behind by a longer message
+            codec.encode(sample, send)
+            if bytes(memoryview(send._bytes)[: send._pos]) != expected:
+                return "bytes differ"
+            back = codec.decode(expected)
+            stock = sample.__idl__.deserialize(expected)
+            if list(back.data) != list(stock.data) or dataclasses.replace(
+                back, data=[]
+            ) != dataclasses.replace(stock, data=[]):
+                return "read back differs"
+    except Exception as exc:  # any change of cyclonedds' internals
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+def _register_codec(typename: str, cls: Any) -> None:
+    """Give ``cls`` its whole-message codec if it has one that matches cyclonedds."""
+    if typename not in _CODEC_TYPES or not FAST_PATH or sys.byteorder != "little":
+        return
+    codec = _SignalBlockCodec(cls)
+    problem = _codec_problem(cls, codec)
+    if problem is not None:
+        warnings.warn(
+            f"tube_modal_ros: the {typename} codec does not match this cyclonedds ({problem}); "
+            "using cyclonedds' machines (slower, same bytes)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return
+    _CODECS[cls] = codec
 
 
 def _one_copy_serialize(
@@ -407,6 +572,7 @@ class DdsInterfaces:
             setattr(cls, const_name, value)
         cls.__ros_typename__ = typename  # type: ignore[attr-defined]
         _numpy_sequences(cls)
+        _register_codec(typename, cls)
         return cls
 
     def to_rosbags(self, value: Any, typename: str) -> Any:
