@@ -79,6 +79,25 @@ _NUMPY: dict[str, Any] = {
 }
 
 
+def _write_float64(buffer: Buffer, offset: int, values: Any, endian: str = "<") -> None:
+    """Copy ``values`` into the buffer's memory at ``offset`` (room already ensured): numpy
+    writes there directly, where a bytearray slice assignment would copy the values into a
+    temporary bytearray first."""
+    target = np.frombuffer(buffer._bytes, dtype=endian + "f8", count=values.size, offset=offset)
+    target[...] = values
+    del target  # the buffer may be replaced (grown) only without live views
+
+
+def _pad(out: bytearray, alignment: int) -> None:
+    """Zero bytes up to ``alignment``, counted from the payload after the encapsulation."""
+    out += bytes(-(len(out) - 4) % alignment)
+
+
+def _aligned(at: int, alignment: int) -> int:
+    """Offset ``at`` moved up to ``alignment``, counted from the payload."""
+    return at + (-(at - 4) % alignment)
+
+
 class _Float64Sequence(PlainCdrV2SequenceOfPrimitiveMachine):
     """``float64[]`` written from and read into numpy arrays in one copy (same CDR bytes).
 
@@ -94,13 +113,7 @@ class _Float64Sequence(PlainCdrV2SequenceOfPrimitiveMachine):
             buffer.align(8)
             size = 8 * array.size
             buffer.ensure_size(size)  # grow once, then copy the values straight in
-            # numpy writes into the buffer's memory: a bytearray slice assignment would copy
-            # the values into a temporary bytearray first
-            target = np.frombuffer(
-                buffer._bytes, dtype=buffer._endian + "f8", count=array.size, offset=buffer._pos
-            )
-            target[...] = array
-            del target  # the buffer may be replaced (grown) only without live views
+            _write_float64(buffer, buffer._pos, array, buffer._endian)
             buffer._pos += size
 
     def deserialize(self, buffer: Any, *args: Any, **kwargs: Any) -> Any:
@@ -203,7 +216,6 @@ _XCDR1_LE = b"\x00\x01\x00\x00"  # encapsulation of a final struct, XCDR1 little
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iII")  # builtin_interfaces/Time, then the length of frame_id
 _BLOCK = struct.Struct("<QdII")  # first_sample, sample_rate, channels, len(channel_names)
-_ZEROS = bytes(8)
 
 
 class _SignalBlockCodec:
@@ -227,32 +239,30 @@ class _SignalBlockCodec:
         out = bytearray(_XCDR1_LE)
         out += _STAMP.pack(header.stamp.sec, header.stamp.nanosec, len(frame) + 1)
         out += frame
-        out += _ZEROS[:1]
-        out += _ZEROS[: -(len(out) - 4) % 4]
+        out += b"\0"
+        _pad(out, 4)
         out += _U32.pack(sample.sweep_id)
-        out += _ZEROS[: -(len(out) - 4) % 8]
+        _pad(out, 8)
         names = sample.channel_names
         out += _BLOCK.pack(sample.first_sample, sample.sample_rate, sample.channels, len(names))
         for text in (*names, sample.unit):
             encoded = text.encode()
-            out += _ZEROS[: -(len(out) - 4) % 4]
+            _pad(out, 4)
             out += _U32.pack(len(encoded) + 1)
             out += encoded
-            out += _ZEROS[:1]
-        out += _ZEROS[: -(len(out) - 4) % 4]
+            out += b"\0"
+        _pad(out, 4)
         values = np.asarray(sample.data, dtype=float).reshape(-1)
         out += _U32.pack(values.size)
         if values.size:
-            out += _ZEROS[: -(len(out) - 4) % 8]
+            _pad(out, 8)
         start = len(out)
         end = start + 8 * values.size
         buffer.seek(0)
         buffer.ensure_size(end)
         buffer._bytes[:start] = out
         if values.size:
-            target = np.frombuffer(buffer._bytes, dtype="<f8", count=values.size, offset=start)
-            target[...] = values
-            del target  # the buffer may be replaced (grown) only without live views
+            _write_float64(buffer, start, values)
         buffer.seek(end)
 
     @staticmethod
@@ -269,22 +279,20 @@ class _SignalBlockCodec:
         """The message of an XCDR1 little-endian payload (``data`` with its encapsulation)."""
         sec, nanosec = struct.unpack_from("<iI", data, 4)
         frame, at = self._string(data, 12)
-        at += -(at - 4) % 4
+        at = _aligned(at, 4)
         (sweep_id,) = _U32.unpack_from(data, at)
-        at += 4
-        at += -(at - 4) % 8
+        at = _aligned(at + 4, 8)
         first_sample, sample_rate, channels, count = _BLOCK.unpack_from(data, at)
         at += _BLOCK.size
         texts = []
         for _ in range(count + 1):  # the channel names, then the unit
-            at += -(at - 4) % 4
-            text, at = self._string(data, at)
+            text, at = self._string(data, _aligned(at, 4))
             texts.append(text)
-        at += -(at - 4) % 4
+        at = _aligned(at, 4)
         (size,) = _U32.unpack_from(data, at)
         at += 4
         if size:
-            at += -(at - 4) % 8
+            at = _aligned(at, 8)
             values = np.frombuffer(data, dtype="<f8", count=size, offset=at)
         else:
             values = np.zeros(0)
