@@ -6,8 +6,11 @@ Order of choice: a ROS 2 already sourced in the calling environment (``ROS_DISTR
 ``rclpy`` under ``AMENT_PREFIX_PATH``) whose distribution is the one asked for; else the
 relocatable tarball ``ros2-<distro>-minimal.tar.xz`` from ``TUBE_MODAL_ROS2_DIR`` (default
 ``../shared/ros2`` beside the checkout; Jazzy in its ``jazzy/`` folder), extracted once into
-``.ros2/`` of the checkout. This package's interfaces are then built with its own
-``CMakeLists.txt`` into ``.ros2/install-<distro>`` (plain CMake, as the tree's README says).
+``.ros2/<distro>-<sha256 of the tarball, 16 digits>/`` of the checkout, so that a rebuilt
+tarball gets an extraction of its own (older extractions of that distribution are removed).
+This package's interfaces are then built with its own ``CMakeLists.txt`` into ``install/``
+beside the extraction (plain CMake, as the tree's README says); a sourced tree builds into
+``.ros2/<distro>-sourced-<hash of its prefix>/``.
 
 :func:`ros2_environment` returns the environment in which ``ros2``, ``ros2 run`` and rclpy
 work: the tree's ``setup.bash`` applied to a clean environment, the install prefix added,
@@ -19,6 +22,7 @@ with the Python that has numpy, scipy and the rest) and this checkout first on
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import shutil
@@ -89,19 +93,51 @@ def _sourced_prefix(distro: str) -> Path | None:
     return None
 
 
-def _extracted_prefix(distro: str) -> Path:
-    prefix = CACHE / f"ros2-{distro}"
-    if (prefix / "setup.bash").is_file():
-        return prefix
+def _digest(path: Path) -> str:
+    sha = hashlib.sha256()
+    with path.open("rb") as stream:
+        for chunk in iter(lambda: stream.read(1 << 20), b""):
+            sha.update(chunk)
+    return sha.hexdigest()[:16]
+
+
+def cache_dir(distro: str, prefix: Path | None = None) -> Path:
+    """Cache folder of ``distro``: keyed by the tarball's checksum, or by a sourced ``prefix``."""
+    if prefix is not None:
+        key = hashlib.sha256(str(prefix).encode()).hexdigest()[:16]
+        return CACHE / f"{distro}-sourced-{key}"
     source = tarball(distro)
     if not source.is_file():
         message = f"no ROS 2 {distro}: none sourced and no tarball at {source}"
         raise Ros2UnavailableError(message)
-    CACHE.mkdir(exist_ok=True)
-    partial = CACHE / f".extract-{distro}-{os.getpid()}"
+    return CACHE / f"{distro}-{_digest(source)}"
+
+
+def _remove_stale(distro: str, keep: Path) -> None:
+    """Extractions and builds of ``distro`` from other tarballs (or the unkeyed layout)."""
+    if not CACHE.is_dir():
+        return
+    stale = [f"ros2-{distro}", f"build-{distro}", f"install-{distro}", f"build-{distro}.log"]
+    for entry in CACHE.iterdir():
+        name = entry.name
+        keyed = name.startswith(f"{distro}-") and "-sourced-" not in name
+        if entry != keep and (name in stale or keyed):
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+
+
+def _extracted_prefix(distro: str, cache: Path) -> Path:
+    prefix = cache / f"ros2-{distro}"
+    if (prefix / "setup.bash").is_file():
+        return prefix
+    _remove_stale(distro, cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    partial = cache / f".extract-{os.getpid()}"
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir()
-    with tarfile.open(source) as archive:
+    with tarfile.open(tarball(distro)) as archive:
         archive.extractall(partial, filter="tar")
     (partial / f"ros2-{distro}").rename(prefix)
     shutil.rmtree(partial, ignore_errors=True)
@@ -133,11 +169,11 @@ def _prepend(env: dict[str, str], key: str, *entries: str) -> None:
     env[key] = os.pathsep.join([*entries, *[e for e in old if e not in entries]])
 
 
-def _build(distro: str, env: dict[str, str]) -> Path:
-    build = CACHE / f"build-{distro}"
-    install = CACHE / f"install-{distro}"
-    log = CACHE / f"build-{distro}.log"
-    CACHE.mkdir(exist_ok=True)
+def _build(distro: str, env: dict[str, str], cache: Path) -> Path:
+    build = cache / "build"
+    install = cache / "install"
+    log = cache / "build.log"
+    cache.mkdir(parents=True, exist_ok=True)
     steps = [
         [
             "cmake",
@@ -172,11 +208,13 @@ def ros2_tree(distro: str = "humble", *, build: bool = True) -> Ros2Tree:
     if shutil.which("cmake") is None:
         message = "cmake is not installed (apt-get install cmake g++ python3-dev)"
         raise Ros2UnavailableError(message)
-    prefix = _sourced_prefix(distro) or _extracted_prefix(distro)
+    sourced = _sourced_prefix(distro)
+    cache = cache_dir(distro, sourced)
+    prefix = sourced or _extracted_prefix(distro, cache)
     env = _sourced_env(prefix)
-    install = CACHE / f"install-{distro}"
+    install = cache / "install"
     if build:
-        install = _build(distro, env)
+        install = _build(distro, env, cache)
     site = str(install / PYTHON_DIR)
     _prepend(env, "AMENT_PREFIX_PATH", str(install))
     _prepend(env, "CMAKE_PREFIX_PATH", str(install))

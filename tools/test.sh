@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 
 debs=(python3-rosidl python3-empy python3-numpy python3-yaml python3-lark python3-catkin-pkg
       python3-netifaces python3-psutil python3-packaging python3-argcomplete libssl3
-      libpython3.11 cmake g++ make python3-dev)
+      libpython3.11 python3-pytest cmake g++ make python3-dev)
 missing=()
 for deb in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$deb" 2>/dev/null | grep -q "install ok installed" || missing+=("$deb")
