@@ -3,6 +3,13 @@
 Parameters: ``bag.path`` (a bag folder for a session, or the folder that receives one bag
 per sweep named ``sweep_<id>``), ``bag.storage`` (mcap or sqlite3), ``bag.topics``,
 ``bag.per_sweep``. SIGINT and SIGTERM close the bag cleanly (metadata and index written).
+
+Its signal readers keep everything (reliable, keep all) and the suite's signal writers wait
+for them, so a recorder that falls behind slows the sweep instead of losing blocks. A gap in
+the blocks of a sweep all the same (a recorder started mid-sweep) is counted in
+``/diagnostics`` (``missing_samples.<topic>``) and written into the bag's metadata. A write
+that fails (disk full) is reported at once (log, ``/diagnostics`` error); the recorder then
+closes what it wrote as a readable bag and takes nothing more into it.
 """
 
 from __future__ import annotations
@@ -75,7 +82,16 @@ class BagRecorderNode(SuiteNode):
         self.refuse_unknown("bag.")
 
     def _open(self, path: Path) -> BagRecorder:
-        return BagRecorder(path, self.topics, storage=self.storage, latched=self.latched)
+        return BagRecorder(
+            path, self.topics, storage=self.storage, latched=self.latched, on_error=self._failed
+        )
+
+    def _failed(self, error: TubeModalError) -> None:
+        """A write failed: report it now, not at the next health tick."""
+        self.health.count("write_failures")
+        self.health.last_error = str(error)
+        self.get_logger().error(str(error))
+        self.publish_health()
 
     def on_message(self, topic: str, message: Any) -> None:
         """Write one message (opening the next per-sweep bag when a sweep starts)."""
@@ -89,7 +105,7 @@ class BagRecorderNode(SuiteNode):
                 self.recorder.close()
             self.sweep = int(message.sweep_id)
             self.recorder = self._open(self.path / f"sweep_{self.sweep}")
-        if self.recorder is None:
+        if self.recorder is None or self.recorder.failure is not None:
             self.health.count("skipped_messages")
             return
         try:
@@ -98,9 +114,14 @@ class BagRecorderNode(SuiteNode):
             self.health.reject(topic, exc)
 
     def publish_health(self) -> None:
-        """Diagnostics: messages written per topic."""
-        if self.recorder is not None:
-            self.health.values = {k.rsplit("/", 1)[-1]: v for k, v in self.recorder.counts.items()}
+        """Diagnostics: messages written and samples missing per topic, write failures."""
+        recorder = self.recorder
+        if recorder is not None:
+            values: dict[str, Any] = {k.rsplit("/", 1)[-1]: v for k, v in recorder.counts.items()}
+            for topic in recorder.missing:
+                short = topic.rsplit("/", 1)[-1]
+                values[f"missing_samples.{short}"] = recorder.missing_samples(topic)
+            self.health.values = values
         self.health.publish()
 
     def destroy_node(self) -> None:

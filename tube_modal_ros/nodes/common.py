@@ -177,9 +177,17 @@ class Health:
         """Publish the current status."""
         with self._lock:
             values = {**self.counts, **self.values, "last_error": self.last_error}
-        level = (
-            1 if self.counts.get("rejected_blocks") or self.counts.get("callback_errors") else 0
-        )
+        for publisher in list(getattr(self.node, "publishers", [])):
+            # time a keep-all writer waited for a slow reader (DDS runtime)
+            if getattr(publisher, "blocked_writes", 0):
+                short = publisher.topic_name.rsplit("/", 1)[-1]
+                values[f"waited_for_readers_s.{short}"] = round(publisher.blocked_s, 3)
+        if self.counts.get("write_failures"):
+            level = 2
+        elif self.counts.get("rejected_blocks") or self.counts.get("callback_errors"):
+            level = 1
+        else:
+            level = 0
         text = self.last_error or "ok"
         self.publisher.publish(
             diagnostics(
@@ -379,6 +387,9 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
 
     def on_signal(signum: int, _frame: Any) -> None:
         stop.set()
+        interrupt = getattr(api, "default_context", None)
+        if interrupt is not None and hasattr(interrupt(), "interrupt"):
+            interrupt().interrupt()  # a write waiting for a slow reader gives up now
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

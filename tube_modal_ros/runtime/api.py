@@ -6,11 +6,12 @@ exceptions a refused parameter declaration raises) and ``widen_override(node, na
 default)`` (an integer from a parameter file or ``-p`` for a double parameter is taken as a
 double, under rclpy too). This module adds the suite's QoS profiles:
 ``LATCHED`` (reliable, transient local, depth 1) for state that late joiners need, and
-``SIGNAL`` (reliable, volatile, depth 50) for sample streams under flow control; the depth
-lets a reader that was descheduled for a moment (a bag recorder) have lost fragments resent
-while the writer still holds them: 1 s of a 1 MHz stream in the default 20000-sample blocks.
-A writer keeps its last ``depth`` samples whether or not they were acknowledged, so the depth
-also bounds each writer's memory: 50 five-channel blocks of 20000 samples are 40 MB.
+``SIGNAL`` (reliable, volatile, keep all) for sample streams under flow control. A keep-last
+writer overwrites what a slow reader has not acknowledged yet (Cyclone never blocks it), so a
+recorder that was descheduled for a second lost blocks without a word. A keep-all writer
+instead waits once its unacknowledged data passes Cyclone's high-water mark
+(``Internal/Watermarks/WhcHigh``, set in the loopback configuration): every reliable reader
+gets every block, a slow one slows the sweep down, and the mark bounds each writer's memory.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ RUNTIME = runtime_name()
 if RUNTIME == "rclpy":
     try:
         from .rclpy_api import *  # noqa: F403
-        from .rclpy_api import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from .rclpy_api import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         from .rclpy_api import __all__ as _names
     except ImportError as exc:
         message = (
@@ -35,7 +36,7 @@ if RUNTIME == "rclpy":
         raise ConfigError(message) from exc
 else:
     from .dds_api import *  # noqa: F403
-    from .dds_api import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from .dds_api import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from .dds_api import __all__ as _names
 
 LATCHED: Any = QoSProfile(
@@ -44,6 +45,7 @@ LATCHED: Any = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 SIGNAL: Any = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
     depth=50,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,

@@ -12,10 +12,11 @@ that the offline estimate is computed from exactly the samples the live one used
 
 from __future__ import annotations
 
+import json
 import queue
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -62,6 +63,11 @@ DEFAULT_TOPICS: Mapping[str, str] = {
     "sweep_status": f"{PACKAGE}/msg/SweepStatus",
 }
 COMMIT_INTERVAL_S = 0.5
+COMMIT_BYTES = 2 << 20
+QUEUE_MESSAGES = 512  # messages serialised but not yet written; a fuller queue makes write wait
+MISSING_KEY = "tube_modal_ros.missing_samples"  # custom_data of metadata.yaml
+RESERVE_NAME = ".close_reserve"
+RESERVE_BYTES = 4 << 20
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 
 
@@ -93,7 +99,16 @@ class BagRecorder:
     """Writes messages of named topics into one rosbag2, from any thread.
 
     The storage is used by one writer thread only (sqlite3 demands it); callers serialise
-    the message and queue it. :meth:`close` drains the queue, then writes the metadata.
+    the message and queue it (a full queue makes :meth:`write` wait, so memory stays
+    bounded). :meth:`close` drains the queue, then writes the metadata.
+
+    Every ``SignalBlock`` topic is checked for gaps: per sweep, each block must start where
+    the one before ended, and the first one at sample 0. What is missing is counted in
+    :attr:`missing` and written into the bag's metadata (``custom_data``, key
+    ``tube_modal_ros.missing_samples``), so that an analysis of the bag can refuse it.
+
+    A write that fails (disk full, storage removed) is reported through ``on_error`` at once;
+    the recorder then takes nothing more and closes what it wrote as a readable bag.
 
     Parameters
     ----------
@@ -105,6 +120,8 @@ class BagRecorder:
         ``mcap`` or ``sqlite3``.
     latched
         Topics recorded with transient-local QoS.
+    on_error
+        Called (from the writer thread) with the error of a failed write.
     """
 
     def __init__(
@@ -114,6 +131,7 @@ class BagRecorder:
         *,
         storage: str = "mcap",
         latched: frozenset[str] = frozenset(),
+        on_error: Callable[[BagError], None] | None = None,
     ) -> None:
         if storage not in STORAGES:
             message = f"storage must be mcap or sqlite3, got {storage!r}"
@@ -122,9 +140,14 @@ class BagRecorder:
         self.topics = dict(topics)
         self.counts = dict.fromkeys(topics, 0)
         self.closed = False
-        self._queue: queue.Queue[tuple[str, int, bytes] | None] = queue.Queue()
+        self.on_error = on_error
+        # (topic, sweep id) -> next expected first_sample; topic -> [sweep, start, end) gaps
+        self._next: dict[tuple[str, int], int] = {}
+        self.missing: dict[str, list[tuple[int, int, int]]] = {}
+        self._queue: queue.Queue[tuple[str, int, bytes] | None] = queue.Queue(QUEUE_MESSAGES)
         self._ready = threading.Event()
         self._error: Exception | None = None
+        self.failure: BagError | None = None
         self._thread = threading.Thread(
             target=self._run, args=(storage, latched), name=f"bag {self.path.name}", daemon=True
         )
@@ -147,28 +170,85 @@ class BagRecorder:
                     typestore=definitions.typestore,
                     offered_qos_profiles=[_qos(topic in latched, depth)],
                 )
+            # Room kept on the disk for closing: a full disk still ends in a readable bag.
+            reserve = self.path / RESERVE_NAME
+            reserve.write_bytes(bytes(RESERVE_BYTES))
         except Exception as exc:  # reported to the constructor
             self._error = exc
             self._ready.set()
             return
         self._ready.set()
         # sqlite3 keeps everything in one transaction until close; committing twice a second
-        # bounds what a killed recorder loses (``tube-modal reindex`` recovers the rest).
+        # and every few MB bounds what a killed recorder or a full disk loses
+        # (``tube-modal reindex`` recovers the rest).
         commit = getattr(getattr(writer, "storage", None), "conn", None)
+        if commit is not None:
+            commit.commit()  # the topics and definitions, before any data can fill the disk
         last = time.monotonic()
+        pending = 0
         while True:
             item = self._queue.get()
             if item is None:
                 break
+            if self.failure is not None:
+                continue  # taken off the queue so that no producer waits on it
             topic, stamp, data = item
-            writer.write(connections[topic], stamp, data)
-            if commit is not None and time.monotonic() - last > COMMIT_INTERVAL_S:
-                commit.commit()
-                last = time.monotonic()
-        writer.close()
+            try:
+                writer.write(connections[topic], stamp, data)
+                pending += len(data)
+                if commit is not None and (
+                    pending > COMMIT_BYTES or time.monotonic() - last > COMMIT_INTERVAL_S
+                ):
+                    commit.commit()
+                    last = time.monotonic()
+                    pending = 0
+            except Exception as exc:
+                self._fail(f"writing {topic} failed", exc)
+                self._finish(writer, reserve)  # what was written is a readable bag now
+        if self.failure is None:
+            self._finish(writer, reserve)
+
+    def _finish(self, writer: Writer, reserve: Path) -> None:
+        if self.missing:
+            writer.set_custom_data(MISSING_KEY, json.dumps(self.missing, sort_keys=True))
+        reserve.unlink(missing_ok=True)  # the room that the index and metadata need
+        try:
+            writer.close()
+        except Exception as exc:
+            self._fail("closing the bag failed (tube-modal reindex recovers it)", exc)
+
+    def _fail(self, what: str, exc: Exception) -> None:
+        if self.failure is None:
+            text = f"bag {self.path}: {what}: {type(exc).__name__}: {exc}; nothing more recorded"
+            self.failure = BagError(text)
+            if self.on_error is not None:
+                self.on_error(self.failure)
+
+    def _check_contiguous(self, topic: str, message: Any) -> None:
+        """Note a gap in the blocks of one sweep (a restarted sweep may begin at 0 again)."""
+        first = int(message.first_sample)
+        key = (topic, int(message.sweep_id))
+        expected = self._next.get(key, 0)
+        end = first + len(message.data) // max(int(message.channels), 1)
+        if first > expected:
+            self.missing.setdefault(topic, []).append((key[1], expected, first))
+        if first >= expected or first == 0:
+            self._next[key] = end
+
+    def missing_samples(self, topic: str) -> int:
+        """Samples per channel missing from the blocks of ``topic`` so far."""
+        return sum(end - start for _, start, end in self.missing.get(topic, []))
 
     def write(self, topic: str, message: Any, timestamp_ns: int | None = None) -> None:
-        """Queue one message of ``topic`` for writing."""
+        """Queue one message of ``topic`` for writing.
+
+        Raises
+        ------
+        BagError
+            The bag is closed, ``topic`` is not recorded, or an earlier write failed.
+        """
+        if self.failure is not None:
+            raise self.failure
         if self.closed:
             text = f"bag {self.path} is closed"
             raise BagError(text)
@@ -177,6 +257,8 @@ class BagRecorder:
                 f"topic {topic!r} is not recorded in {self.path}; recorded: {sorted(self.counts)}"
             )
             raise BagError(text)
+        if self.topics[topic] == SIGNAL:
+            self._check_contiguous(topic, message)
         stamp = time.time_ns() if timestamp_ns is None else timestamp_ns
         self._queue.put((topic, stamp, serialize(message)))
         self.counts[topic] += 1
@@ -353,7 +435,7 @@ def _sweep_from_bag(bag: Path, sweep_id: int | None) -> RecordedSweep:
         total = int(layout.total_samples)
         drive = np.zeros((int(layout.channels), total))
         measured = np.zeros(total)
-        seen = 0
+        covered: dict[str, list[tuple[int, int]]] = {drive_topic: [], measured_topic: []}
         names: tuple[str, ...] = ()
         rate = 0.0
         for block in _messages(reader, drive_topic):
@@ -361,6 +443,7 @@ def _sweep_from_bag(bag: Path, sweep_id: int | None) -> RecordedSweep:
                 continue
             data = np.asarray(block.data, dtype=float).reshape(-1, block.channels)
             drive[:, block.first_sample : block.first_sample + data.shape[0]] = data.T
+            covered[drive_topic].append((block.first_sample, block.first_sample + data.shape[0]))
             names = tuple(block.channel_names)
             rate = float(block.sample_rate)
         for block in _messages(reader, measured_topic):
@@ -368,10 +451,10 @@ def _sweep_from_bag(bag: Path, sweep_id: int | None) -> RecordedSweep:
                 continue
             values = np.asarray(block.data, dtype=float)
             measured[block.first_sample : block.first_sample + values.size] = values
-            seen = max(seen, block.first_sample + values.size)
-        if seen < total:
-            message = f"bag {bag}: sweep {chosen} has {seen} of {total} measured samples"
-            raise BagError(message)
+            covered[measured_topic].append((block.first_sample, block.first_sample + values.size))
+        gaps = {topic: _missing_ranges(spans, total) for topic, spans in covered.items()}
+        if any(gaps.values()):
+            raise BagError(_missing_message(bag, chosen, total, gaps, _recorded_missing(reader)))
         live = None
         response_topic = _find(reader.topics, "frequency_response")
         if response_topic is not None:
@@ -384,6 +467,51 @@ def _sweep_from_bag(bag: Path, sweep_id: int | None) -> RecordedSweep:
         reader.close()
     excitation = _excitation(layout, drive, rate)
     return RecordedSweep(chosen, excitation, measured, names, live)
+
+
+def _missing_ranges(spans: list[tuple[int, int]], total: int) -> list[tuple[int, int]]:
+    """The ranges of [0, total) that no span covers."""
+    missing = []
+    reached = 0
+    for start, end in sorted(spans):
+        if start > reached:
+            missing.append((reached, min(start, total)))
+        reached = max(reached, end)
+        if reached >= total:
+            break
+    if reached < total:
+        missing.append((reached, total))
+    return [(a, b) for a, b in missing if b > a]
+
+
+def _recorded_missing(reader: AnyReader) -> str:
+    """What the recorder noted as missing while it recorded (metadata custom_data)."""
+    notes = []
+    for one in getattr(reader, "readers", []):
+        custom = getattr(getattr(one, "metadata", None), "custom", None) or {}
+        if MISSING_KEY in custom:
+            notes.append(str(custom[MISSING_KEY]))
+    return "; ".join(notes)
+
+
+def _missing_message(
+    bag: Path,
+    sweep: int,
+    total: int,
+    gaps: Mapping[str, list[tuple[int, int]]],
+    recorded: str,
+) -> str:
+    parts = []
+    for topic, ranges in gaps.items():
+        if ranges:
+            count = sum(b - a for a, b in ranges)
+            shown = ", ".join(f"[{a}, {b})" for a, b in ranges[:8])
+            more = f" and {len(ranges) - 8} more" if len(ranges) > 8 else ""
+            parts.append(f"{topic} lacks {count} of {total} samples: {shown}{more}")
+    text = f"bag {bag}: sweep {sweep} is incomplete, nothing is filled in: " + "; ".join(parts)
+    if recorded:
+        text += f" (the recorder noted gaps: {recorded})"
+    return text
 
 
 def _excitation(layout: Any, drive: Array, sample_rate_hz: float) -> Excitation:

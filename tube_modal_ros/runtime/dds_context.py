@@ -210,6 +210,8 @@ class Context:
         self.ros_arguments = RosArguments()
         self.remaining_arguments: list[str] = []
         self.generation = 0
+        # Set by a signal handler: a write blocked on a slow reader gives up at once.
+        self.interrupted = threading.Event()
 
     def init(self, args: list[str] | None = None, *, domain_id: int | None = None) -> None:
         """Start the context; ``args`` may hold a ``--ros-args`` section."""
@@ -237,6 +239,11 @@ class Context:
     def ok(self) -> bool:
         """True between :meth:`init` and :meth:`shutdown`."""
         return self._ok
+
+    def interrupt(self) -> None:
+        """Let every write that waits for a slow reader give up (SIGINT, SIGTERM)."""
+        self.interrupted.set()
+        self.wake()
 
     @property
     def participant(self) -> DomainParticipant:

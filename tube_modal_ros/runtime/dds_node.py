@@ -52,6 +52,7 @@ from .dds_qos import (
     DurabilityPolicy,
     HistoryPolicy,
     QoSProfile,
+    ReliabilityPolicy,
     as_profile,
     qos_profile_services_default,
     to_cyclone,
@@ -84,6 +85,7 @@ __all__ = [
 
 _ANY_NEW = SampleState.NotRead | ViewState.Any | InstanceState.Any
 _TAKE_BATCH = 64
+_TIMEOUT = -10  # DDS_RETCODE_TIMEOUT: a reliable writer's max_blocking_time ran out
 _REPLY_READER_WAIT_S = 0.5
 _ROSOUT_QOS = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -210,6 +212,13 @@ class Publisher:
         direct = FAST_PATH and _ddspy_write is not None and hasattr(self._writer, "_ref")
         self._buffer = SendBuffer() if direct else None
         self._buffer_lock = threading.Lock()
+        self._context = node.context
+        self._waits = (
+            qos.history == HistoryPolicy.KEEP_ALL
+            and qos.reliability != ReliabilityPolicy.BEST_EFFORT
+        )
+        self.blocked_s = 0.0
+        self.blocked_writes = 0
 
     @property
     def topic(self) -> str:
@@ -217,28 +226,56 @@ class Publisher:
         return self.topic_name
 
     def publish(self, msg: Any) -> None:
-        """Write ``msg``; it must be an instance of the publisher's message type."""
+        """Write ``msg``; it must be an instance of the publisher's message type.
+
+        A reliable ``KEEP_ALL`` writer waits, as under rmw_cyclonedds_cpp, until every
+        matched reliable reader has room for the message (Cyclone throttles the writer once
+        its unacknowledged data passes the high-water mark): a slow reader slows the stream
+        down instead of losing messages. The wait ends when the context shuts down or is
+        interrupted; it is counted in :attr:`blocked_s` and :attr:`blocked_writes`.
+        """
         if not isinstance(msg, self.msg_type):
             message = (
                 f"publisher on {self.topic_name} takes {self.msg_type.__name__}, "
                 f"got {type(msg).__name__}"
             )
             raise InterfaceError(message)
+        start = 0.0
+        while True:
+            code = self._write(msg)
+            if code != _TIMEOUT or not self._waits:
+                break
+            if not start:
+                start = time.monotonic()
+                self.blocked_writes += 1
+            if self._context.interrupted.is_set() or not self._context.ok():
+                self.blocked_s += time.monotonic() - start
+                message = (
+                    f"publishing on {self.topic_name} interrupted after "
+                    f"{time.monotonic() - start:.1f} s waiting for a reader to acknowledge"
+                )
+                raise InterfaceError(message)
+        if start:
+            self.blocked_s += time.monotonic() - start
+        if code < 0:
+            text = f"Occurred while writing sample in {self._writer!r}"
+            message = f"publishing on {self.topic_name} failed: {DDSException(code, text)}"
+            raise InterfaceError(message)
+
+    def _write(self, msg: Any) -> int:
+        """One write attempt: 0, or Cyclone's negative return code."""
         try:
             if self._buffer is None:
                 self._writer.write(msg)
-                return
+                return 0
             with self._buffer_lock:  # one kept buffer, written into by one thread at a time
                 view = self._buffer.message(msg, self._writer._use_version_2)
                 try:
-                    code = _ddspy_write(self._writer._ref, view)  # copied before it returns
+                    return int(_ddspy_write(self._writer._ref, view))  # copied before it returns
                 finally:
                     view.release()
-            if code < 0:
-                raise DDSException(code, f"Occurred while writing sample in {self._writer!r}")
         except DDSException as exc:
-            message = f"publishing on {self.topic_name} failed: {exc}"
-            raise InterfaceError(message) from exc
+            return int(exc.code) if exc.code < 0 else -1
 
     def guids(self) -> tuple[list[Any], list[Any]]:
         """GUIDs of the endpoint's (readers, writers), for ``ros_discovery_info``."""
