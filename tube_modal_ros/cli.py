@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from .errors import TubeModalError
+from .errors import ConfigError, TubeModalError
 
 __all__ = ["main"]
 
@@ -263,7 +263,21 @@ def _demo(args: argparse.Namespace) -> int:
 
     scanner, path, _ = _load_scanner(args.params_file)
     params = args.params_file or str(default_config("pt130"))
-    domain = _domain(args) if args.domain_id is not None else 150 + os.getpid() % 80
+    from .runtime.domains import domain_holder, lease_domain
+
+    if args.domain_id is not None:
+        domain = _domain(args)
+        holder = domain_holder(domain)
+        if holder is not None:
+            message = (
+                f"DDS domain {domain} is held by another tube_modal_ros suite (process {holder});"
+                " choose another --domain-id or leave it out for a free one"
+            )
+            raise ConfigError(message)
+        lease = lease_domain(domain, domain, probe=False)
+    else:
+        lease = lease_domain()
+        domain = lease.domain_id
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     say = (lambda *_: None) if args.json else print
@@ -283,6 +297,7 @@ def _demo(args: argparse.Namespace) -> int:
         finally:
             client.close()
         del suite
+    lease.release()
     model = modal_model(scanner, n_modes=30, channels=True)
     # The bench the nodes simulated (the truth), as their parameters describe it: the
     # identification is checked against its exact response, the retune on its true peaks.

@@ -26,7 +26,7 @@ from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.bags import bag_topics, sweep_from_bag
 from tube_modal_ros.runtime.convert import frequency_response_from_msg, signal_block
 from tube_modal_ros.runtime.interfaces import msg, srv
-from tube_modal_ros.runtime.testing import TestGraph
+from tube_modal_ros.runtime.testing import TestGraph, fresh_domain_id
 from tube_modal_ros.tuning.retune import gains_from_measurement
 
 warnings.simplefilter("ignore", ThinShellWarning)
@@ -144,7 +144,7 @@ def test_missing_topic_lists_the_topics_present(tmp_path: Path) -> None:
 
 def test_recorder_killed_with_sigterm_keeps_every_reliable_message(tmp_path: Path) -> None:
     bag = tmp_path / "killed"
-    domain = 230 - os.getpid() % 20
+    domain = fresh_domain_id()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "PYTHONPATH": str(ROOT)}
     child = subprocess.Popen(
         [

@@ -18,6 +18,7 @@ import pytest
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.runtime.bags import read_messages
+from tube_modal_ros.runtime.domains import lease_domain
 from tube_modal_ros.runtime.interfaces import diagnostic_msgs, msg, srv
 from tube_modal_ros.runtime.testing import run_cli
 from tube_modal_ros.suite import SuiteClient, run_command
@@ -31,9 +32,10 @@ NS = "tube"
 class Graph:
     """The suite's nodes as ``tube-modal run`` processes on one private domain."""
 
-    def __init__(self, domain: int) -> None:
-        self.domain = domain
-        self.env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "OPENBLAS_NUM_THREADS": "1"}
+    def __init__(self) -> None:
+        self.lease = lease_domain()
+        self.domain = self.lease.domain_id
+        self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain), "OPENBLAS_NUM_THREADS": "1"}
         self.children: dict[str, subprocess.Popen[bytes]] = {}
 
     def start(self, name: str, *extra: str) -> subprocess.Popen[bytes]:
@@ -78,6 +80,7 @@ class Graph:
                 child.communicate(timeout=15)
             except subprocess.TimeoutExpired:
                 child.kill()
+        self.lease.release()
 
 
 def _running(sweep: int, statuses: list, progress: float) -> bool:
@@ -121,7 +124,7 @@ def _sweep_under_way(client: SuiteClient, statuses: list, progress: float = 0.05
 
 @pytest.mark.parametrize("target", NODES)
 def test_sigterm_during_a_sweep_ends_each_node_within_2_s(target) -> None:
-    graph = Graph(20 + (os.getpid() + NODES.index(target)) % 40)
+    graph = Graph()
     client, statuses = graph.start_suite()
     times = []
     try:
@@ -188,7 +191,7 @@ class RecorderReports:
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: Path) -> None:
-    graph = Graph(60 + os.getpid() % 30 + (storage == "sqlite3"))
+    graph = Graph()
     client, statuses = graph.start_suite(block=FINE)
     reports = RecorderReports(client)
     times = []
@@ -222,7 +225,7 @@ def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> None:
-    graph = Graph(100 + os.getpid() % 20 + (storage == "sqlite3"))
+    graph = Graph()
     client, statuses = graph.start_suite(block=FINE)
     bag = tmp_path / "killed"
     try:
@@ -251,3 +254,38 @@ def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> 
     assert len(blocks) >= 10
     assert {b - a for a, b in itertools.pairwise(blocks)} <= {FINE}
     assert (tmp_path / "killed.unindexed").is_dir()
+
+
+def test_a_stalled_recorder_gets_every_block_of_the_sweep(tmp_path: Path) -> None:
+    """SIGSTOP of the recorder for 1 s mid-sweep: the writers wait for it (keep-all signal
+    streams), so the sweep ends DONE and the bag holds every one of its blocks."""
+    graph = Graph()
+    patient = ("-p", "sweep.timeout_s:=30.0", "-p", f"sweep.block_samples:={FINE}")
+    for name in NODES:
+        graph.start(name, *(patient if name == "frf_identifier" else ()))
+    client = SuiteClient(domain_id=graph.domain)
+    statuses: list = []
+    client.on_progress = statuses.append
+    bag = tmp_path / "stalled"
+    try:
+        recorder = RecorderReports(client).start(graph, "-p", f"bag.path:={bag}")
+        sweep = _sweep_under_way(client, statuses, progress=0.1)
+        recorder.send_signal(signal.SIGSTOP)
+        time.sleep(1.0)
+        recorder.send_signal(signal.SIGCONT)
+        _wait_ended(sweep, statuses, timeout=120)
+        final = [s for s in statuses if s.sweep_id == sweep][-1]
+        assert final.state == msg.SweepStatus.DONE, final.message
+        time.sleep(0.5)  # the recorder takes the sweep's last blocks
+        graph.term("bag_recorder")
+    finally:
+        client.close()
+        graph.close()
+    blocks = [
+        m.first_sample
+        for topic, _, _, m in read_messages(bag)
+        if topic.endswith("/measured_displacement") and m.sweep_id == sweep
+    ]
+    total = int(final.total_samples)
+    # a sweep restarted at its start sends its first blocks twice: count distinct ones
+    assert sorted(set(blocks)) == list(range(0, total, FINE)), "blocks missing from the bag"

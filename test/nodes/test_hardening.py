@@ -33,7 +33,7 @@ from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.bags import BagRecorder, read_messages, sweep_from_bag
 from tube_modal_ros.runtime.convert import float64_array, signal_block
 from tube_modal_ros.runtime.interfaces import msg, srv
-from tube_modal_ros.runtime.testing import TestGraph, private_domain_id, run_cli
+from tube_modal_ros.runtime.testing import TestGraph, fresh_domain_id, private_domain_id, run_cli
 from tube_modal_ros.suite import Suite, SuiteClient
 
 warnings.simplefilter("ignore", ThinShellWarning)
@@ -434,7 +434,7 @@ def _children(suite: Suite) -> dict:
 
 @pytest.mark.parametrize("node", ["gain_optimizer", "frf_identifier"])
 def test_sigterm_during_a_retune_ends_the_node_within_2_s(node) -> None:
-    domain = 60 + os.getpid() % 30
+    domain = fresh_domain_id()
     with Suite(default_config("pt130"), domain_id=domain, processes=True) as suite:
         client = SuiteClient(domain_id=domain)
         statuses: list = []
@@ -523,7 +523,7 @@ def test_corrupt_bag_records_give_a_clear_error(tmp_path) -> None:
 
 # 18 ------------------------------------------------------------------------------------------
 def test_participant_limit_is_explained_in_one_line() -> None:
-    domain = 90 + os.getpid() % 20
+    domain = fresh_domain_id()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "TUBE_MODAL_MAX_PARTICIPANTS": "0"}
     first = subprocess.Popen(
         [sys.executable, "-m", "tube_modal_ros.cli", "run", "sensor"],

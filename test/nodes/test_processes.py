@@ -10,12 +10,12 @@ from tube_modal_ros.config import default_config
 from tube_modal_ros.devices.bench import BenchTruth
 from tube_modal_ros.physics.scanner import Scanner
 from tube_modal_ros.runtime.interfaces import srv
-from tube_modal_ros.runtime.testing import run_cli
+from tube_modal_ros.runtime.testing import fresh_domain_id, run_cli
 from tube_modal_ros.suite import Suite, SuiteClient
 
 
 def test_sweep_and_retune_across_processes() -> None:
-    domain = 200 + os.getpid() % 30
+    domain = fresh_domain_id()
     with Suite(default_config("pt130"), domain_id=domain, processes=True) as suite:
         assert len(suite.children) == 5
         client = SuiteClient(domain_id=domain)
@@ -35,7 +35,7 @@ def test_sweep_and_retune_across_processes() -> None:
 def test_sweep_and_retune_commands_against_running_nodes(tmp_path) -> None:
     import json
 
-    domain = 170 + os.getpid() % 30
+    domain = fresh_domain_id()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
     with Suite(default_config("pt130"), domain_id=domain, processes=True):
         sweep = run_cli("sweep", "--json", env=env, timeout=180)

@@ -13,7 +13,6 @@ discovery setting the README names, and no ``CYCLONEDDS_URI``.
 
 from __future__ import annotations
 
-import itertools
 import os
 import re
 import signal
@@ -32,18 +31,12 @@ from ros2_tree import Ros2Tree, Ros2UnavailableError, ros2_tree  # noqa: E402
 
 DISTROS = [d.strip() for d in os.environ.get("TUBE_MODAL_ROS2_DISTROS", "humble,jazzy").split(",")]
 DISCOVERY = {"humble": {"ROS_LOCALHOST_ONLY": "1"}}
-_domains = itertools.count(0)
 _trees: dict[str, Ros2Tree | str] = {}
 
 
 def discovery_env(distro: str) -> dict[str, str]:
     """The one discovery setting both sides need, as the README gives it."""
     return DISCOVERY.get(distro, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
-
-
-def next_domain() -> int:
-    """A domain id for the next test, away from those of the other test modules."""
-    return 120 + (os.getpid() * 7 + next(_domains)) % 80
 
 
 def tree(distro: str) -> Ros2Tree:

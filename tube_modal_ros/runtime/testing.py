@@ -14,6 +14,7 @@ unlikely to use.
 
 from __future__ import annotations
 
+import functools
 import gc
 import os
 import subprocess
@@ -47,14 +48,32 @@ def run_cli(
 
 
 def private_domain_id() -> int:
-    """A DDS domain id in [100, 199] from the process id.
-
-    ``TUBE_MODAL_TEST_DOMAIN_ID`` overrides it.
+    """The DDS domain this process leased for its test graphs (:mod:`.domains`): held by no
+    other suite on the machine. ``TUBE_MODAL_TEST_DOMAIN_ID`` overrides it.
     """
     text = os.environ.get("TUBE_MODAL_TEST_DOMAIN_ID")
     if text:
         return int(text)
-    return 100 + os.getpid() % 100
+    return _process_lease().domain_id
+
+
+@functools.cache
+def _process_lease() -> Any:
+    from .domains import lease_domain
+
+    return lease_domain()
+
+
+def fresh_domain_id() -> int:
+    """Another leased domain of this process's own (held until the process ends)."""
+    from .domains import lease_domain
+
+    lease = lease_domain()
+    _held.append(lease)
+    return lease.domain_id
+
+
+_held: list[Any] = []
 
 
 class TestGraph:

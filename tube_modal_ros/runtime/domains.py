@@ -1,0 +1,134 @@
+"""Private DDS domains for suites on one machine: a demo, a test graph, a benchmark.
+
+Two suites on one domain (and namespace) see each other's blocks and services, which ends
+in interleaved sweeps and refused retunes. :func:`lease_domain` gives a suite a domain that
+no other suite on this machine holds and on which no DDS participant answers: it takes an
+exclusive lock on ``<tmp>/tube_modal_ros-domains/<id>.lock`` (held until the lease is
+released or the process ends, whatever ends it) and then probes the domain for participants
+(someone else's ROS 2 nodes). The lock makes two suites started at the same moment pick two
+domains; the probe keeps a suite off a domain that something outside the suite uses.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import IO, Any
+
+from ..errors import ConfigError
+from .dds_context import MAX_DOMAIN_ID, _domain
+
+__all__ = ["DomainLease", "domain_holder", "lease_domain", "participants_on"]
+
+LOW, HIGH = 100, MAX_DOMAIN_ID
+PROBE_S = 0.3
+
+
+def _lock_dir() -> Path:
+    path = Path(os.environ.get("TUBE_MODAL_DOMAIN_LOCKS") or tempfile.gettempdir())
+    path = path / "tube_modal_ros-domains"
+    path.mkdir(mode=0o777, parents=True, exist_ok=True)
+    return path
+
+
+class DomainLease:
+    """A domain held by this process until :meth:`release` (or the process's end)."""
+
+    def __init__(self, domain_id: int, lock: IO[str]) -> None:
+        self.domain_id = domain_id
+        self._lock: IO[str] | None = lock
+
+    def release(self) -> None:
+        """Let another suite have the domain."""
+        lock, self._lock = self._lock, None
+        if lock is not None:
+            lock.close()
+
+    def __enter__(self) -> DomainLease:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.release()
+
+    def __repr__(self) -> str:
+        return f"DomainLease({self.domain_id})"
+
+
+def _try_lock(domain_id: int) -> IO[str] | None:
+    path = _lock_dir() / f"{domain_id}.lock"
+    handle = path.open("a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    return handle
+
+
+def domain_holder(domain_id: int) -> int | None:
+    """Process id of the suite that holds ``domain_id`` on this machine, None if free."""
+    lock = _try_lock(domain_id)
+    if lock is not None:
+        lock.close()
+        return None
+    with contextlib.suppress(OSError, ValueError):
+        return int((_lock_dir() / f"{domain_id}.lock").read_text().split()[0])
+    return -1
+
+
+def participants_on(domain_id: int, probe_s: float = PROBE_S) -> int:
+    """How many DDS participants other than the probe answer on ``domain_id`` within
+    ``probe_s`` (with the runtime's discovery settings: loopback unless configured)."""
+    from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsParticipant
+    from cyclonedds.domain import DomainParticipant
+
+    _domain(domain_id)  # the runtime's configuration for this domain
+    probe = DomainParticipant(domain_id)
+    reader: Any = BuiltinDataReader(probe, BuiltinTopicDcpsParticipant)
+    try:
+        seen: set[Any] = set()
+        deadline = time.monotonic() + probe_s
+        while time.monotonic() < deadline:
+            seen.update(s.key for s in reader.take(N=64) if hasattr(s, "key"))
+            time.sleep(0.02)
+        seen.discard(probe.guid)
+        return len(seen)
+    finally:
+        reader.__del__()
+        probe.__del__()
+
+
+def lease_domain(
+    low: int = LOW, high: int = HIGH, *, probe_s: float = PROBE_S, probe: bool = True
+) -> DomainLease:
+    """A domain in [low, high] held by no other suite here and with no participant on it.
+
+    Raises
+    ------
+    ConfigError
+        Every domain of the range is taken.
+    """
+    if not 0 <= low <= high <= MAX_DOMAIN_ID:
+        message = f"domain range [{low}, {high}] is outside [0, {MAX_DOMAIN_ID}]"
+        raise ConfigError(message)
+    count = high - low + 1
+    start = os.getpid() % count
+    for step in range(count):
+        domain_id = low + (start + step) % count
+        lock = _try_lock(domain_id)
+        if lock is None:
+            continue
+        if probe and participants_on(domain_id, probe_s):
+            lock.close()
+            continue
+        return DomainLease(domain_id, lock)
+    message = f"every DDS domain in [{low}, {high}] is held by another suite or in use"
+    raise ConfigError(message)
