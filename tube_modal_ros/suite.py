@@ -201,6 +201,7 @@ class SuiteClient:
         self._lock = threading.Condition()
         self.responses: dict[int, Any] = {}
         self.statuses: dict[int, Any] = {}
+        self.gains: list[Any] = []  # every section_gains message, the latest last
         self.on_progress: Callable[[Any], None] | None = None
         group = api.ReentrantCallbackGroup()
         self.node.create_subscription(
@@ -212,6 +213,9 @@ class SuiteClient:
         )
         self.node.create_subscription(
             msg.SweepStatus, "sweep_status", self._status, 50, callback_group=group
+        )
+        self.node.create_subscription(
+            msg.SectionGains, "section_gains", self.gains.append, api.LATCHED, callback_group=group
         )
         self.clients = {
             "run_sweep": self.node.create_client(srv.RunSweep, "run_sweep", callback_group=group),

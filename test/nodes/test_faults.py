@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from tube_modal_ros.config import default_config
+from tube_modal_ros.errors import ServiceTimeoutError
 from tube_modal_ros.runtime.bags import read_messages
 from tube_modal_ros.runtime.domains import lease_domain
 from tube_modal_ros.runtime.interfaces import diagnostic_msgs, msg, srv
@@ -289,3 +290,99 @@ def test_a_stalled_recorder_gets_every_block_of_the_sweep(tmp_path: Path) -> Non
     total = int(final.total_samples)
     # a sweep restarted at its start sends its first blocks twice: count distinct ones
     assert sorted(set(blocks)) == list(range(0, total, FINE)), "blocks missing from the bag"
+
+
+KILL_POINTS = ("drive sweep", "per-section sweep", "gains on trial", "verifying sweep")
+
+
+def _until(condition, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize("point", KILL_POINTS)
+def test_sigkill_of_the_optimizer_during_a_retune_leaves_confirmed_gains(point: str) -> None:
+    """Killed at each step of a retune, the optimizer never leaves unverified gains in force:
+    the amplifier's trial of them runs out and it returns to the confirmed ones."""
+    graph = Graph()
+    trial = ("-p", "retune.trial_s:=2.0")
+    for name in NODES:
+        graph.start(name, *(trial if name == "gain_optimizer" else ()))
+    client = SuiteClient(domain_id=graph.domain)
+    try:
+        _until(lambda: bool(client.gains), 60, "no section_gains")
+        confirmed = list(client.gains[-1].gains)
+        assert client.clients["retune"].wait_for_service(timeout_sec=60)
+        client.clients["retune"].call_async(srv.Retune.Request(suppress_modes=[2], positive=True))
+        sweeps = {"drive sweep": 1, "per-section sweep": 2, "verifying sweep": 3}
+        if point in sweeps:
+            _until(lambda: len(client.statuses) >= sweeps[point], 120, f"no {point}")
+        else:
+            _until(
+                lambda: any(g.source.endswith("(on trial)") for g in client.gains),
+                120,
+                "the retune never put gains on trial",
+            )
+        graph.children.pop("gain_optimizer").kill()
+        _until(
+            lambda: not client.gains[-1].source.endswith("(on trial)"),
+            30,
+            f"gains still on trial: {client.gains[-1].source}",
+        )
+        latest = client.gains[-1]
+        assert list(latest.gains) == confirmed, (latest.source, list(latest.gains))
+        tried = any(g.source.endswith("(on trial)") for g in client.gains)
+        assert tried == (point in ("gains on trial", "verifying sweep")), point
+        if tried:
+            assert latest.source.startswith("restored"), latest.source
+            reports: list = []
+            client.node.create_subscription(
+                diagnostic_msgs.DiagnosticArray,
+                "/diagnostics",
+                lambda a: reports.extend(s for s in a.status if "gain_optimizer" in s.hardware_id),
+                10,
+            )
+            graph.start("gain_optimizer", *trial)  # a new optimizer retunes from there
+            _until(lambda: bool(reports), 60, "the new optimizer never reported")
+            reply = None
+            for _ in range(3):  # a request sent before its server matched is not delivered
+                try:
+                    reply = client.call(
+                        "retune", srv.Retune.Request(suppress_modes=[2], positive=True), 120
+                    )
+                    break
+                except ServiceTimeoutError:
+                    continue
+            assert reply is not None and reply.success, reply
+            _until(lambda: client.gains[-1].source == "retune", 10, client.gains[-1].source)
+    finally:
+        client.close()
+        graph.close()
+
+
+def test_set_gains_refuses_an_outsized_source_and_a_bad_trial() -> None:
+    graph = Graph()
+    graph.start("amplifier")
+    client = SuiteClient(domain_id=graph.domain)
+    try:
+        ones = [1.0] * 5
+        reply = client.call("set_gains", srv.SetGains.Request(gains=ones, source="x" * 100000), 30)
+        assert not reply.success
+        assert "at most 200 characters, got 100000" in reply.message
+        for bad in (float("nan"), -1.0, 1e9):
+            reply = client.call("set_gains", srv.SetGains.Request(gains=ones, trial_s=bad), 30)
+            assert not reply.success and "trial_s must be within [0, 3600] s" in reply.message
+        half = [0.5] * 5
+        reply = client.call("set_gains", srv.SetGains.Request(gains=half, trial_s=0.5), 30)
+        assert reply.success, reply.message
+        _until(lambda: client.gains[-1].source.startswith("restored"), 20, "trial never ended")
+        assert list(client.gains[-1].gains) == ones
+        reply = client.call("set_gains", srv.SetGains.Request(gains=half, trial_s=0.5), 30)
+        reply = client.call("set_gains", srv.SetGains.Request(gains=half, source="me"), 30)
+        time.sleep(1.0)
+        assert client.gains[-1].source == "me" and list(client.gains[-1].gains) == half
+    finally:
+        client.close()
+        graph.close()

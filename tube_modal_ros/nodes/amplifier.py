@@ -7,12 +7,19 @@ kept in that file (written atomically after every change) and a restarted amplif
 from them rather than from the ``gains`` parameter. The hard limits and the slew rate are read-only
 parameters: no service or parameter can change them once the node runs. A block with
 ``first_sample`` 0 starts a new stream (the device state is reset).
+
+Gains set with ``trial_s > 0`` are on trial (``section_gains`` source ``... (on trial)``,
+``gains_on_trial`` in ``/diagnostics``): unless a ``set_gains`` with ``trial_s`` 0 confirms
+them, or a trial call renews the trial, the amplifier returns to the last confirmed gains when
+the trial ends. A retune that dies between applying and verifying its gains therefore never
+leaves them in force; only confirmed gains are written to ``gains_file``.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +33,9 @@ from ..runtime.interfaces import msg, srv
 from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters
 
 __all__ = ["AmplifierNode", "main"]
+
+MAX_SOURCE = 200  # characters of a set_gains source (it is republished, latched)
+MAX_TRIAL_S = 3600.0
 
 
 class AmplifierNode(SuiteNode):
@@ -166,8 +176,13 @@ class AmplifierNode(SuiteNode):
         self.create_service(
             srv.SetGains, "set_gains", self.on_set_gains, callback_group=self.group
         )
+        # The last confirmed gains, and the end of the trial of the gains in force, if any.
+        self.confirmed = (self.device.gains.copy(), "default" if origin == "parameter" else origin)
+        self.trial_ends: float | None = None
+        self.trial_source = ""
         self.create_timer(1.0, self.publish_health)
-        self._publish_gains("default" if origin == "parameter" else origin, 0.0)
+        self.create_timer(0.2, self.check_trial, callback_group=self.group)
+        self._publish_gains(self.confirmed[1], 0.0)
 
     def _new_gains(self, value: Any) -> Any:
         gains = self.device.check_gains(np.asarray(value, dtype=float), self.command_range_v)
@@ -189,7 +204,7 @@ class AmplifierNode(SuiteNode):
         return put
 
     def _publish_gains(self, source: str, residual: float) -> None:
-        if self.gains_file is not None:
+        if self.gains_file is not None and self.trial_ends is None:  # only confirmed gains
             save_gains_file(self.gains_file, self.device.gains, source)
         self.gains_publisher.publish(
             msg.SectionGains(
@@ -250,23 +265,63 @@ class AmplifierNode(SuiteNode):
         self._run(block, self.device.config.channels, section_mode=True)
 
     def on_set_gains(self, request: Any, response: Any) -> Any:
-        """Set the gains, or refuse with a reason and change nothing."""
+        """Set the gains (confirmed, or on trial), or refuse with a reason and change nothing."""
+        source = request.source or "set_gains"
+        trial_s = float(getattr(request, "trial_s", 0.0))
         try:
-            self.device.set_gains(
-                np.asarray(request.gains, dtype=float), command_range_v=self.command_range_v
-            )
+            if len(source) > MAX_SOURCE or not source.isprintable():
+                message = (
+                    f"source must be printable and at most {MAX_SOURCE} characters, got "
+                    f"{len(source)} characters"
+                )
+                raise ParameterError(message)
+            if not 0.0 <= trial_s <= MAX_TRIAL_S:  # also refuses NaN
+                message = f"trial_s must be within [0, {MAX_TRIAL_S:g}] s, got {trial_s!r}"
+                raise ParameterError(message)
+            gains = np.asarray(request.gains, dtype=float)
+            changed = not np.array_equal(gains, self.device.gains)
+            self.device.set_gains(gains, command_range_v=self.command_range_v)
         except TubeModalError as exc:
             response.success = False
             response.message = str(exc)
             response.gains = self.device.gains.tolist()
             self.health.count("refused_set_gains")
             return response
-        self._publish_gains(request.source or "set_gains", 0.0)
+        if trial_s > 0:
+            renewed = self.trial_ends is not None and not changed
+            self.trial_ends = time.monotonic() + trial_s
+            self.trial_source = source
+            response.message = f"gains on trial for {trial_s:g} s"
+            if renewed:
+                response.success = True
+                response.gains = self.device.gains.tolist()
+                return response
+            self._publish_gains(f"{source} (on trial)", 0.0)
+        else:
+            self.trial_ends = None
+            self.confirmed = (self.device.gains.copy(), source)
+            response.message = "gains set"
+            self._publish_gains(source, 0.0)
         self.set_parameters([api.Parameter("gains", value=self.device.gains.tolist())])
         response.success = True
-        response.message = "gains set"
         response.gains = self.device.gains.tolist()
         return response
+
+    def check_trial(self) -> None:
+        """Return to the confirmed gains once a trial ran out unconfirmed."""
+        if self.trial_ends is None or time.monotonic() < self.trial_ends:
+            return
+        gains, source = self.confirmed
+        self.trial_ends = None
+        try:
+            self.device.set_gains(gains, command_range_v=self.command_range_v)
+        except TubeModalError:  # command_range_v changed since: the limits alone decide
+            self.device.set_gains(gains, command_range_v=0.0)
+        self.health.count("trials_expired")
+        reason = f"returned to the {source} gains: the {self.trial_source} trial was not confirmed"
+        self.get_logger().warning(reason)
+        self._publish_gains(f"restored {source}: {self.trial_source} trial not confirmed", 0.0)
+        self.set_parameters([api.Parameter("gains", value=self.device.gains.tolist())])
 
     def publish_health(self) -> None:
         """Diagnostics: clipping, slew limiting, rejected blocks."""
@@ -274,6 +329,8 @@ class AmplifierNode(SuiteNode):
             "clipped_samples_stream": int(self.device.clipped_samples.sum()),
             "slew_limited_samples_stream": int(self.device.slew_limited_samples.sum()),
             "gains": ",".join(f"{g:.4f}" for g in self.device.gains),
+            "gains_on_trial": self.trial_ends is not None,
+            "confirmed_gains": ",".join(f"{g:.4f}" for g in self.confirmed[0]),
         }
         self.health.publish()
 

@@ -5,6 +5,12 @@ latest per-section measurement or from the model, optionally applied with the am
 ``set_gains``) and ``retune``: a sweep of the current drive, a per-section sweep, the
 optimisation, ``set_gains``, and a verifying sweep. Long calls run in a reentrant callback
 group while the subscriptions and client replies keep being served.
+
+A retune applies its gains on trial (``set_gains`` with ``trial_s`` = ``retune.trial_s``),
+renews the trial while it verifies them, and confirms them only once verified; a failure
+restores (and confirms) the gains that were in force. A retune that dies on the way (SIGKILL)
+leaves the amplifier to return to its last confirmed gains when the trial runs out, and a retune
+asked for while the amplifier's gains are on trial is refused until then.
 """
 
 from __future__ import annotations
@@ -73,6 +79,15 @@ class GainOptimizerNode(SuiteNode):
             high=1.0,
             apply=setter(self, "min_static_ratio"),
         )
+        self.trial_s = declare(
+            self,
+            "retune.trial_s",
+            10.0,
+            "trial of a retune's unverified gains, renewed every quarter of it while verifying",
+            low=1.0,
+            high=3600.0,
+            apply=setter(self, "trial_s"),
+        )
         self.calls = api.ReentrantCallbackGroup()
         self.events = api.ReentrantCallbackGroup()
         self.lock = threading.Condition()
@@ -83,6 +98,7 @@ class GainOptimizerNode(SuiteNode):
         # One operation that changes the amplifier at a time; others are refused as busy.
         self.busy = threading.Lock()
         self.gains_in_force: np.ndarray | None = None
+        self.gains_source = ""
         self.latest_per_section: FrequencyResponse | None = None
         self.model: Any = None
         self.create_subscription(
@@ -139,6 +155,7 @@ class GainOptimizerNode(SuiteNode):
     def on_gains(self, message: Any) -> None:
         """The gains the amplifier has in force (to restore them if a retune fails)."""
         self.gains_in_force = np.asarray(message.gains, dtype=float)
+        self.gains_source = str(message.source)
 
     def _forget_old(self, keep: int = 64) -> None:
         for table in (self.responses, self.states):
@@ -198,12 +215,13 @@ class GainOptimizerNode(SuiteNode):
                 raise InterfaceError(message)
             return sweep, result
 
-    def _apply(self, gains: np.ndarray, source: str) -> None:
+    def _apply(self, gains: np.ndarray, source: str, trial_s: float = 0.0) -> None:
         if not self.set_gains.wait_for_service(timeout_sec=self.service_timeout):
             message = "set_gains is not available"
             raise InterfaceError(message)
+        request = srv.SetGains.Request(gains=gains.tolist(), source=source, trial_s=trial_s)
         reply = wait_for(
-            self.set_gains.call_async(srv.SetGains.Request(gains=gains.tolist(), source=source)),
+            self.set_gains.call_async(request),
             self.service_timeout,
             "set_gains",
             self.stopping,
@@ -300,29 +318,55 @@ class GainOptimizerNode(SuiteNode):
             self.busy.release()
 
     def _retune(self, request: Any, response: Any) -> Any:
+        if self.gains_source.endswith("(on trial)"):
+            response.success = False
+            response.message = (
+                f"the amplifier's gains are on trial ({self.gains_source}); it returns to its "
+                "confirmed gains when the trial ends: call again then"
+            )
+            return response
         applied = False
         previous = None if self.gains_in_force is None else self.gains_in_force.copy()
+        trial = _Trial(self)
 
         def apply(gains: np.ndarray) -> None:
             nonlocal applied
-            self._apply(gains, "retune")
+            trial.start(gains)
             applied = True
 
         try:
-            outcome = run_retune(
-                lambda per_section: self._sweep(per_section, request.duration_s),
-                apply,
-                self._suppressed(request.suppress_modes),
-                positive=bool(request.positive),
-                max_mode1_shift=self.max_mode1_shift,
-                min_static_ratio=self.min_static_ratio,
-            )
+            try:
+                outcome = run_retune(
+                    lambda per_section: self._sweep(per_section, request.duration_s),
+                    apply,
+                    self._suppressed(request.suppress_modes),
+                    positive=bool(request.positive),
+                    max_mode1_shift=self.max_mode1_shift,
+                    min_static_ratio=self.min_static_ratio,
+                )
+            finally:
+                trial.stop()
         except TubeModalError as exc:
             response.success = False
             response.message = str(exc)
             if applied and previous is not None:
                 response.message += self._restore(previous)
             return response
+        if outcome.check.ok and trial.ended:
+            self.health.count("retunes_undone")
+            response.success = False
+            response.message = (
+                "verification failed: the amplifier ended the trial of the new gains before "
+                f"they were verified ({trial.ended})"
+            )
+            return response
+        if outcome.check.ok:
+            try:
+                self._apply(outcome.gains, "retune")  # confirmed: verified
+            except TubeModalError as exc:
+                response.success = False
+                response.message = f"confirming the verified gains failed: {exc}"
+                return response
         before, after, check = outcome.before, outcome.after, outcome.check
         response.gains = outcome.gains.tolist()
         response.natural_frequency = before.natural_frequency_hz.tolist()
@@ -351,6 +395,40 @@ class GainOptimizerNode(SuiteNode):
         except TubeModalError as exc:
             return f"; restoring the previous gains failed too: {exc}"
         return "; the previous gains are restored"
+
+
+class _Trial:
+    """A retune's gains on trial at the amplifier, renewed from a thread until stopped."""
+
+    def __init__(self, node: GainOptimizerNode) -> None:
+        self.node = node
+        self.done = threading.Event()
+        self.thread: threading.Thread | None = None
+        self.ended = ""  # why the amplifier ended the trial, if it did
+
+    def start(self, gains: np.ndarray) -> None:
+        self.node._apply(gains, "retune", trial_s=self.node.trial_s)
+        self.thread = threading.Thread(
+            target=self._renew, args=(gains,), name="retune trial", daemon=True
+        )
+        self.thread.start()
+
+    def _renew(self, gains: np.ndarray) -> None:
+        while not self.done.wait(self.node.trial_s / 4):
+            if self.node.gains_source.startswith("restored"):
+                self.ended = self.node.gains_source
+                return
+            try:
+                self.node._apply(gains, "retune", trial_s=self.node.trial_s)
+            except TubeModalError as exc:
+                self.node.get_logger().warning(f"renewing the retune's trial failed: {exc}")
+
+    def stop(self) -> None:
+        self.done.set()
+        if self.thread is not None:
+            self.thread.join()
+        if self.node.gains_source.startswith("restored"):
+            self.ended = self.ended or self.node.gains_source
 
 
 def main(args: list[str] | None = None) -> int:
