@@ -386,3 +386,61 @@ def test_set_gains_refuses_an_outsized_source_and_a_bad_trial() -> None:
     finally:
         client.close()
         graph.close()
+
+
+def _reports(client: SuiteClient, node: str) -> list:
+    """Every /diagnostics status of ``node`` that ``client`` receives from now on."""
+    seen: list = []
+    client.node.create_subscription(
+        diagnostic_msgs.DiagnosticArray,
+        "/diagnostics",
+        lambda a: seen.extend(s for s in a.status if s.hardware_id.endswith(f"/{node}")),
+        10,
+    )
+    return seen
+
+
+def test_a_second_measured_displacement_writer_fails_the_retune_naming_it() -> None:
+    graph = Graph()
+    client, _ = graph.start_suite()
+    try:
+        watch = client.node.create_subscription(
+            msg.SignalBlock, "measured_displacement", lambda _m: None, 10
+        )
+        _until(lambda: watch.get_publisher_count() >= 1, 60, "no sensor")
+        graph.children["forger"] = subprocess.Popen(
+            run_command("sensor", default_config("pt130"), NS, "-r", "__node:=forger"),
+            env=graph.env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        _until(lambda: watch.get_publisher_count() >= 2, 60, "the forger never appeared")
+        reply = client.call("retune", srv.Retune.Request(suppress_modes=[2], positive=True), 300)
+        assert not reply.success, reply.message
+        assert "/tube/measured_displacement has 2 writers" in reply.message, reply.message
+        assert "/tube/forger" in reply.message and "/tube/sensor" in reply.message, reply.message
+    finally:
+        client.close()
+        graph.close()
+
+
+def test_two_nodes_of_one_name_are_reported() -> None:
+    graph = Graph()
+    client = SuiteClient(domain_id=graph.domain)
+    reports = _reports(client, "amplifier")
+    try:
+        first = graph.start("amplifier")
+        graph.start("amplifier")  # the twin takes the name's entry in graph.children
+        graph.children["first amplifier"] = first
+
+        def duplicated() -> bool:
+            return any(
+                v.key == "duplicate_name" and v.value == "True" and s.level == 1
+                for s in list(reports)
+                for v in s.values
+            )
+
+        _until(duplicated, 60, "no node reported the duplicate name")
+    finally:
+        client.close()
+        graph.close()

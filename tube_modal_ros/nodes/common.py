@@ -37,6 +37,7 @@ __all__ = [
     "SuiteNode",
     "declare",
     "declare_block_limit",
+    "extra_writers",
     "main_for",
     "scanner_parameters",
     "setter",
@@ -151,6 +152,7 @@ class Health:
         self.counts: dict[str, int] = {}
         self.values: dict[str, Any] = {}
         self.last_error = ""
+        self.duplicate_warned = False
         self._lock = threading.Lock()
         self.publisher = node.create_publisher(diagnostic_msgs.DiagnosticArray, "/diagnostics", 10)
 
@@ -173,10 +175,27 @@ class Health:
         logger.error(f"{what} failed: {type(error).__name__}: {error}")
         logger.debug(traceback.format_exc())
 
+    def _duplicated(self) -> bool:
+        """Whether another node on the domain has this node's name (warned once)."""
+        me = (self.node.get_name(), self.node.get_namespace())
+        try:
+            twins = self.node.get_node_names_and_namespaces().count(me) - 1
+        except Exception:  # the graph could not be read this time; next time it may
+            return self.duplicate_warned
+        if twins > 0 and not self.duplicate_warned:
+            self.node.get_logger().warning(
+                f"{twins} other node(s) named {self.node.get_fully_qualified_name()} on this "
+                "domain: their topics and services mix with this node's; give each a name or "
+                "namespace of its own"
+            )
+        self.duplicate_warned = twins > 0
+        return twins > 0
+
     def publish(self) -> None:
         """Publish the current status."""
         with self._lock:
             values = {**self.counts, **self.values, "last_error": self.last_error}
+        values["duplicate_name"] = self._duplicated()
         for publisher in list(getattr(self.node, "publishers", [])):
             # time a keep-all writer waited for a slow reader (DDS runtime)
             if getattr(publisher, "blocked_writes", 0):
@@ -184,7 +203,11 @@ class Health:
                 values[f"waited_for_readers_s.{short}"] = round(publisher.blocked_s, 3)
         if self.counts.get("write_failures"):
             level = 2
-        elif self.counts.get("rejected_blocks") or self.counts.get("callback_errors"):
+        elif (
+            self.counts.get("rejected_blocks")
+            or self.counts.get("callback_errors")
+            or values["duplicate_name"]
+        ):
             level = 1
         else:
             level = 0
@@ -367,6 +390,20 @@ def wait_for(
             message = f"{what} did not complete within {timeout_sec} s"
             raise ServiceTimeoutError(message)
     return future.result()
+
+
+def extra_writers(node: Any, topic: str) -> str:
+    """ "" when ``topic`` has at most one writer (as the suite's graph has), else a reason
+    that names the writers: a second sensor or a forged stream is never merged silently."""
+    if node.count_publishers(topic) <= 1:
+        return ""
+    names = []
+    for info in node.get_publishers_info_by_topic(topic):
+        ns = info.node_namespace.rstrip("/")
+        names.append(f"{ns}/{info.node_name}" if info.node_name else "an unnamed writer")
+    resolved = node.resolve_topic_name(topic)
+    listed = ", ".join(sorted(names)) or "unknown"
+    return f"{resolved} has {max(len(names), 2)} writers ({listed}); the suite's graph has one"
 
 
 def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads: int = 4) -> int:

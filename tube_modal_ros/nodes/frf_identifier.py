@@ -21,7 +21,15 @@ from ..identification.session import SweepSession
 from ..runtime import api
 from ..runtime.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime.interfaces import msg, srv
-from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters, setter
+from .common import (
+    SuiteNode,
+    declare,
+    declare_block_limit,
+    extra_writers,
+    main_for,
+    scanner_parameters,
+    setter,
+)
 
 __all__ = ["FrfIdentifierNode", "main"]
 
@@ -134,6 +142,7 @@ class FrfIdentifierNode(SuiteNode):
         self.create_service(
             srv.AbortSweep, "abort_sweep", self.on_abort_sweep, callback_group=self.group
         )
+        self.last_writer_check = 0.0
         self.create_timer(0.05, self.check_timeout, callback_group=self.group)
         self.create_timer(1.0, self.health.publish)
         self.refuse_unknown("sweep.")
@@ -159,6 +168,11 @@ class FrfIdentifierNode(SuiteNode):
             if self.session is not None:
                 response.success = False
                 response.message = f"sweep {self.session.sweep_id} is still running"
+                return response
+            mixed = extra_writers(self, "measured_displacement")
+            if mixed:
+                response.success = False
+                response.message = mixed
                 return response
             try:
                 session = self._session(request)
@@ -302,6 +316,10 @@ class FrfIdentifierNode(SuiteNode):
                     self.reported = session.progress
                     self._status(msg.SweepStatus.RUNNING, session.progress, "")
                 return
+            mixed = extra_writers(self, "measured_displacement")
+            if mixed:  # a sweep measured by two writers is no measurement of one bench
+                self._finish(msg.SweepStatus.FAILED, mixed)
+                return
             try:
                 estimate = session.result()
             except TubeModalError as exc:
@@ -335,6 +353,12 @@ class FrfIdentifierNode(SuiteNode):
             if session is None:
                 return
             now = time.monotonic()
+            if now - self.last_writer_check > 0.5:
+                self.last_writer_check = now
+                mixed = extra_writers(self, "measured_displacement")
+                if mixed:
+                    self._finish(msg.SweepStatus.FAILED, mixed)
+                    return
             idle = now - self.last_progress
             if (
                 session.measured == 0

@@ -29,7 +29,15 @@ from ..runtime.convert import frequency_response_from_msg
 from ..runtime.interfaces import msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains
 from ..tuning.retune import gains_from_measurement, run_retune
-from .common import SuiteNode, declare, main_for, scanner_parameters, setter, wait_for
+from .common import (
+    SuiteNode,
+    declare,
+    extra_writers,
+    main_for,
+    scanner_parameters,
+    setter,
+    wait_for,
+)
 
 __all__ = ["GainOptimizerNode", "main"]
 
@@ -208,6 +216,10 @@ class GainOptimizerNode(SuiteNode):
             result = fresh(self.responses)
             if result is None:
                 message = f"sweep {sweep} ended without a result: {fresh(self.states).message}"
+                raise InterfaceError(message)
+            mixed = extra_writers(self, "frequency_response")
+            if mixed:
+                message = f"sweep {sweep} is not usable: {mixed}"
                 raise InterfaceError(message)
             state = fresh(self.states)
             if state is not None and "drive distorted" in state.message:

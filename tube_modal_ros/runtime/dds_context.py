@@ -289,6 +289,13 @@ class Context:
             prefix = self.participant.guid.bytes[:12]
             return prefix + self._csid.to_bytes(4, "big")
 
+    def graph_nodes(self) -> list[tuple[str, str, list[bytes], list[bytes]]]:
+        """Every node on the domain as ``ros_discovery_info`` announces them
+        (:meth:`.dds_graph.GraphInfo.nodes`)."""
+        self.participant  # noqa: B018 - creates the participant and the graph on first use
+        graph = self._graph
+        return [] if graph is None else graph.nodes()
+
     def publish_graph(self) -> None:
         """Write ``ros_discovery_info`` with every live node of this context."""
         with self._lock:

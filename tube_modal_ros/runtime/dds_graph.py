@@ -25,10 +25,12 @@ from typing import Any
 
 from cyclonedds.idl import make_idl_struct
 from cyclonedds.idl import types as _idl_types
+from cyclonedds.internal import InvalidSample
 from cyclonedds.pub import DataWriter
 from cyclonedds.qos import Policy
+from cyclonedds.sub import DataReader
 
-from .dds_qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, to_cyclone
+from .dds_qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, to_cyclone
 from .distro import gid_size
 
 __all__ = ["ENCLAVE_USER_DATA", "GraphInfo", "csid_to_string", "gid_bytes", "user_data_value"]
@@ -111,8 +113,19 @@ _DISCOVERY_QOS = QoSProfile(
 )
 
 
+_CACHE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
 class GraphInfo:
-    """The ``ros_discovery_info`` writer of one participant.
+    """The ``ros_discovery_info`` writer of one participant, and a reader of everyone's.
+
+    The reader keeps, per writing participant, the nodes it last announced (the topic has
+    no key, so each writer's latest sample is kept here rather than in the reader's history)
+    and forgets a participant once its writer is gone, as rmw_dds_common's graph cache does.
 
     Parameters
     ----------
@@ -142,7 +155,32 @@ class GraphInfo:
             topic(DISCOVERY_TOPIC, self.info_type),
             to_cyclone(_DISCOVERY_QOS, user_data=tag.encode() if tag else None),
         )
+        self._reader = DataReader(
+            participant, topic(DISCOVERY_TOPIC, self.info_type), to_cyclone(_CACHE_QOS)
+        )
         self._lock = threading.Lock()
+        self._known: dict[int, Any] = {}  # publication handle -> ParticipantEntitiesInfo
+
+    def nodes(self) -> list[tuple[str, str, list[bytes], list[bytes]]]:
+        """Every node on the domain: ``(namespace, name, reader gids, writer gids)``."""
+        with self._lock:
+            for sample in self._reader.take(N=4096):
+                if not isinstance(sample, InvalidSample):
+                    self._known[sample.sample_info.publication_handle] = sample
+            alive = set(self._reader.get_matched_publications())
+            for handle in [h for h in self._known if h not in alive]:
+                del self._known[handle]
+            infos = list(self._known.values())
+        return [
+            (
+                entry.node_namespace,
+                entry.node_name,
+                [bytes(g.data) for g in entry.reader_gid_seq],
+                [bytes(g.data) for g in entry.writer_gid_seq],
+            )
+            for info in infos
+            for entry in info.node_entities_info_seq
+        ]
 
     def writer_guid(self) -> uuid.UUID:
         """GUID of the discovery writer itself."""
@@ -167,5 +205,6 @@ class GraphInfo:
             self._writer.write(sample)
 
     def destroy(self) -> None:
-        """Delete the writer."""
+        """Delete the reader and the writer."""
+        self._reader.__del__()
         self._writer.__del__()

@@ -27,6 +27,7 @@ The implemented API: ``create_publisher``, ``create_subscription``, ``create_ser
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import threading
 import time
@@ -195,6 +196,16 @@ class _Waitable:
 
     def handle(self, sample: Any) -> None:
         raise NotImplementedError
+
+
+@dataclasses.dataclass(frozen=True)
+class TopicEndpointInfo:
+    """One writer of a topic (the fields of rclpy's ``TopicEndpointInfo`` the suite reads)."""
+
+    node_name: str
+    node_namespace: str
+    topic_name: str
+    endpoint_gid: str
 
 
 class Publisher:
@@ -945,6 +956,34 @@ class Node:
         """Matched publishers of this node's subscriptions on ``topic``."""
         name = self.resolve_name(topic)
         return sum(s.get_publisher_count() for s in self.subscriptions if s.topic_name == name)
+
+    def get_node_names_and_namespaces(self) -> list[tuple[str, str]]:
+        """``(name, namespace)`` of every node on the domain, this one included (a name
+        listed twice is two nodes of that name, as ``ros2 node list`` warns)."""
+        return [(name, namespace) for namespace, name, _, _ in self.context.graph_nodes()]
+
+    def get_publishers_info_by_topic(self, topic: str) -> list[TopicEndpointInfo]:
+        """The writers on ``topic``, by node, as far as a subscription of this node on it
+        sees them (rclpy's call reads the whole graph; the suite asks only about its own
+        inputs). A writer that no node announces is listed with an empty node name."""
+        name = self.resolve_topic_name(topic)
+        gids = {  # a Gid is the GUID (16 bytes), zero padded to 24 on Humble
+            gid[:16]: (namespace, node)
+            for namespace, node, _, writers in self.context.graph_nodes()
+            for gid in writers
+        }
+        found = []
+        for subscription in self.subscriptions:
+            if subscription.topic_name != name:
+                continue
+            for handle in subscription.reader.get_matched_publications():
+                data = subscription.reader.get_matched_publication_data(handle)
+                if data is None:
+                    continue
+                namespace, node = gids.get(data.key.bytes, ("", ""))
+                found.append(TopicEndpointInfo(node, namespace, name, str(data.key)))
+            break
+        return found
 
     def waitables(self) -> list[_Waitable]:
         """Subscriptions, services and clients, for executors."""
