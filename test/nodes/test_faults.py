@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.errors import ServiceTimeoutError
@@ -255,6 +256,11 @@ def test_sigkill_leaves_a_bag_that_reindex_recovers(storage, tmp_path: Path) -> 
     assert len(blocks) >= 10
     assert {b - a for a, b in itertools.pairwise(blocks)} <= {FINE}
     assert (tmp_path / "killed.unindexed").is_dir()
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    files = info["relative_file_paths"]
+    assert files == [f"killed.{'mcap' if storage == 'mcap' else 'db3'}"], files
+    assert all((bag / name).is_file() for name in files)
+    assert not list(tmp_path.glob("*reindexing*"))
 
 
 def test_a_stalled_recorder_gets_every_block_of_the_sweep(tmp_path: Path) -> None:

@@ -189,8 +189,12 @@ def reindex(path: str | Path, definitions: InterfaceDefinitions) -> ReindexRepor
     if original.exists():
         message = f"{original} exists already; move it away first"
         raise BagError(message)
-    fresh = bag.with_name(bag.name + ".reindexing")
-    shutil.rmtree(fresh, ignore_errors=True)
+    # The new bag is written under the original's name (rosbags names the storage file after
+    # its folder, and metadata.yaml names that file), in a folder of its own beside it.
+    work = bag.with_name(f".{bag.name}.reindexing")
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir()
+    fresh = work / bag.name
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     counts: dict[str, int] = {}
     with Writer(fresh, version=8, storage_plugin=plugin) as writer:
@@ -205,4 +209,5 @@ def reindex(path: str | Path, definitions: InterfaceDefinitions) -> ReindexRepor
                 counts[topic] = counts.get(topic, 0) + 1
     bag.rename(original)
     fresh.rename(bag)
+    work.rmdir()
     return ReindexReport(bag, storage, sum(counts.values()), counts, dropped, original)
