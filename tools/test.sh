@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Install everything the tests need on a fresh Debian 12 machine and run them.
 #   bash tools/test.sh [pytest arguments]
+#   TUBE_MODAL_HOGS=2 bash tools/test.sh    # the same with two CPU-bound processes beside it,
+#                                           # as on a busy lab PC
 # Debian packages: python3-rosidl and python3-empy (the ROS 2 IDL tool chain the interface
 # tests run), and what the real ROS 2 tree of ../shared/ros2 needs to run and to build this
 # package's interfaces against it (tools/ros2_tree.py extracts and builds it on first use).
@@ -25,4 +27,11 @@ fi
 python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[test]'
-exec .venv/bin/python -m pytest "$@"
+hogs=()
+for _ in $(seq 1 "${TUBE_MODAL_HOGS:-0}"); do
+  python3 -c 'while True: pass' &
+  hogs+=("$!")
+done
+trap '[ "${#hogs[@]}" -gt 0 ] && kill "${hogs[@]}" 2>/dev/null' EXIT
+[ "${#hogs[@]}" -gt 0 ] && echo "running the tests beside ${#hogs[@]} CPU-bound processes"
+.venv/bin/python -m pytest "$@"
