@@ -88,7 +88,7 @@ def test_discovery_configuration_as_rmw_cyclonedds(
 ) -> None:
     got = discovery_config(env, distro)
     if expect == "loopback":
-        assert got.startswith(LOOPBACK_CONFIG.format(max_participants=32))
+        assert got.startswith(LOOPBACK_CONFIG.format(max_participants=32, whc_high="8MB"))
         assert "<AllowMulticast>false</AllowMulticast>" in got
     else:
         assert got == expect

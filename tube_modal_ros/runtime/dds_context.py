@@ -63,6 +63,7 @@ LOOPBACK_CONFIG = """<?xml version="1.0" encoding="UTF-8" ?>
     </Discovery>
     <Internal>
       <SocketReceiveBufferSize min="default" max="4MiB"/>
+      <Watermarks><WhcHigh>{whc_high}</WhcHigh></Watermarks>
     </Internal>
   </Domain>
 </CycloneDDS>
@@ -96,7 +97,8 @@ def discovery_config(environ: dict[str, str] | None = None, distro: str | None =
     range_text = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip()
     peers_text = env.get("ROS_STATIC_PEERS", "").strip()
     loopback = LOOPBACK_CONFIG.format(
-        max_participants=int(env.get("TUBE_MODAL_MAX_PARTICIPANTS", "32"))
+        max_participants=int(env.get("TUBE_MODAL_MAX_PARTICIPANTS", "32")),
+        whc_high=env.get("TUBE_MODAL_WHC_HIGH", "8MB"),
     )
     if distro == "humble":
         if localhost_only == "1":
