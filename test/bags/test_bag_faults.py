@@ -146,3 +146,20 @@ def test_analyze_refuses_a_bag_with_a_deleted_block_naming_the_samples(tmp_path:
     assert f"[{first}, {first + BLOCK})" in done.stderr, done.stderr
     assert "gains" not in done.stdout
     shutil.rmtree(holed)
+
+
+def test_reindex_recovers_what_a_cut_sqlite3_bag_still_holds(tmp_path: Path) -> None:
+    bag = tmp_path / "cut"
+    recorder = BagRecorder(bag, {TOPIC: SIGNAL}, storage="sqlite3")
+    for index in range(60):
+        recorder.write(TOPIC, _block(index))
+    recorder.close()
+    db = next(bag.glob("*.db3"))
+    db.write_bytes(db.read_bytes()[: db.stat().st_size // 2])
+    (bag / "metadata.yaml").unlink()
+    done = run_cli("reindex", str(bag), timeout=120)
+    assert done.returncode == 0, done.stderr
+    recovered = {m.first_sample: m for t, _, _, m in read_messages(bag) if t == TOPIC}
+    assert len(recovered) >= 20, sorted(recovered)
+    for first, block in recovered.items():  # what comes back is what was written
+        assert np.array_equal(np.asarray(block.data), np.asarray(_block(first // BLOCK).data))

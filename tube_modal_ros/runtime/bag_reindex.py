@@ -4,7 +4,8 @@ A recorder that cannot close its bag (SIGKILL, power loss) leaves no ``metadata.
 mcap file also lacks its summary and footer, and the record being written is cut short.
 Like ``ros2 bag reindex``, this reads what the storage file holds: the complete records of
 an mcap file (schemas, channels and messages, in chunks or not; a truncated last record is
-dropped and reported), or the committed rows of a sqlite3 file. It writes them into a new
+dropped and reported), or the committed rows of a sqlite3 file (of a cut one, every row
+whose page is still there). It writes them into a new
 bag with the stored message definitions and index, then puts the new bag in the original's
 place and keeps the original files in ``<BAG>.unindexed``.
 """
@@ -142,18 +143,80 @@ def _sqlite_messages(
     path: Path,
 ) -> tuple[dict[int, tuple[str, str]], list[tuple[int, int, bytes]]]:
     try:
+        return _sqlite_rows(path)
+    except BagError:
+        cut = _whole_pages(path)
+        if cut is None:
+            raise
+        try:
+            return _sqlite_rows(cut)
+        finally:
+            cut.unlink(missing_ok=True)
+
+
+def _whole_pages(path: Path) -> Path | None:
+    """A copy of a cut sqlite3 file that says how many pages it has (None if it is not
+    cut): its header still counts the pages that the cut removed, so nothing reads."""
+    data = bytearray(path.read_bytes())
+    if len(data) < 100 or not data.startswith(b"SQLite format 3\0"):
+        return None
+    (page_size,) = struct.unpack_from(">H", data, 16)
+    page_size = 65536 if page_size == 1 else page_size
+    (counted,) = struct.unpack_from(">I", data, 28)
+    pages = len(data) // page_size
+    if pages == 0 or counted <= pages:
+        return None
+    del data[pages * page_size :]
+    struct.pack_into(">I", data, 28, pages)
+    copy = path.with_name(path.name + ".whole-pages")
+    copy.write_bytes(bytes(data))
+    return copy
+
+
+def _sqlite_rows(
+    path: Path,
+) -> tuple[dict[int, tuple[str, str]], list[tuple[int, int, bytes]]]:
+    try:
         with sqlite3.connect(path) as db:  # a hot journal is rolled back here
             topics = {
                 int(row[0]): (str(row[1]), str(row[2]))
                 for row in db.execute("SELECT id, name, type FROM topics")
             }
-            rows = db.execute(
-                "SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp"
-            ).fetchall()
+            try:
+                rows = db.execute(
+                    "SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp"
+                ).fetchall()
+            except sqlite3.DatabaseError:  # a cut file: take the rows whose pages are there
+                rows = _salvage(db)
     except sqlite3.DatabaseError as exc:
         message = f"{path} is not a readable sqlite3 bag: {exc}"
         raise BagError(message) from exc
     return topics, [(int(t), int(s), bytes(d)) for t, s, d in rows]
+
+
+_SALVAGE_GAP = 4096  # ids probed past the last readable row before the scan stops
+
+
+def _salvage(db: sqlite3.Connection) -> list[tuple[int, int, bytes]]:
+    """Every message row that can still be read, looked up one id at a time (a row on a
+    page that the cut removed fails alone, not the whole scan)."""
+    rows = []
+    misses = 0
+    rowid = 0
+    while misses < _SALVAGE_GAP:
+        rowid += 1
+        try:
+            row = db.execute(
+                "SELECT topic_id, timestamp, data FROM messages WHERE id = ?", (rowid,)
+            ).fetchone()
+        except sqlite3.DatabaseError:
+            row = None
+        if row is None:
+            misses += 1
+            continue
+        misses = 0
+        rows.append((int(row[0]), int(row[1]), bytes(row[2])))
+    return rows
 
 
 def reindex(path: str | Path, definitions: InterfaceDefinitions) -> ReindexReport:
