@@ -34,6 +34,7 @@ _TYPES = {
     "tube_modal_ros/msg/SweepStatus": msg.SweepStatus,
 }
 _LATCHED = {"frequency_response", "section_gains"}
+DRAIN_S = 0.5  # longest time spent taking what the readers hold at shutdown
 
 
 class BagRecorderNode(SuiteNode):
@@ -125,13 +126,19 @@ class BagRecorderNode(SuiteNode):
         self.health.publish()
 
     def destroy_node(self) -> None:
-        """Write what the readers still hold, close the bag, then the node."""
-        for subscription in list(getattr(self, "subscriptions", [])):
-            drain = getattr(subscription, "take", None)  # the DDS runtime's readers
-            while drain is not None:
-                samples = drain()
+        """Write what the readers hold, close the bag, then the node.
+
+        The signal writers wait for this recorder, so a running sweep refills its readers as
+        fast as they are drained: the drain stops after ``DRAIN_S``, at the end of a batch,
+        and what the bag holds is still a contiguous prefix of each stream."""
+        deadline = time.monotonic() + DRAIN_S
+        # the DDS runtime's readers, one batch of each in turn
+        readers = [s for s in getattr(self, "subscriptions", []) if hasattr(s, "take")]
+        while readers and time.monotonic() < deadline:
+            for subscription in list(readers):
+                samples = subscription.take()
                 if not samples:
-                    break
+                    readers.remove(subscription)
                 for sample in samples:
                     subscription.handle(sample)
         if self.recorder is not None:
