@@ -34,7 +34,6 @@ _TYPES = {
     "tube_modal_ros/msg/SweepStatus": msg.SweepStatus,
 }
 _LATCHED = {"frequency_response", "section_gains"}
-DRAIN_S = 0.5  # longest time spent taking what the readers hold at shutdown
 
 
 class BagRecorderNode(SuiteNode):
@@ -126,20 +125,26 @@ class BagRecorderNode(SuiteNode):
         self.health.publish()
 
     def destroy_node(self) -> None:
-        """Write what the readers hold, close the bag, then the node.
+        """Write what was sent before the recorder was stopped, close the bag, then the node.
 
-        The signal writers wait for this recorder, so a running sweep refills its readers as
-        fast as they are drained: the drain stops after ``DRAIN_S``, at the end of a batch,
-        and what the bag holds is still a contiguous prefix of each stream."""
-        deadline = time.monotonic() + DRAIN_S
+        The signal writers wait for this recorder's readers, which acknowledge what they hold
+        before the node takes it: a recorder that fell behind holds a backlog, and a running
+        sweep keeps adding to it. Everything written before now is recorded (however long
+        the backlog takes); a sample written later ends that reader's drain, so each stream
+        in the bag is a contiguous prefix of what was sent."""
+        cutoff = time.time_ns()
         # the DDS runtime's readers, one batch of each in turn
         readers = [s for s in getattr(self, "subscriptions", []) if hasattr(s, "take")]
-        while readers and time.monotonic() < deadline:
+        while readers:
             for subscription in list(readers):
                 samples = subscription.take()
                 if not samples:
                     readers.remove(subscription)
                 for sample in samples:
+                    info = getattr(sample, "sample_info", None)
+                    if info is not None and info.source_timestamp > cutoff:
+                        readers.remove(subscription)
+                        break
                     subscription.handle(sample)
         if self.recorder is not None:
             self.recorder.close()
