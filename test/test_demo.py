@@ -16,15 +16,15 @@ import pytest
 from tube_modal_ros.config import default_config
 from tube_modal_ros.devices.bench import BenchTruth
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
-from tube_modal_ros.runtime.testing import private_domain_id, run_cli
+from tube_modal_ros.runtime.testing import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 warnings.simplefilter("ignore", ThinShellWarning)
 
 
 def _demo(out: Path, *extra: str):
-    domain = ("--domain-id", str(private_domain_id()))
-    return run_cli("demo", "--json", "--out", str(out), *domain, *extra, timeout=600, cwd=ROOT)
+    # no --domain-id: the demo leases a free domain of its own, as for a user
+    return run_cli("demo", "--json", "--out", str(out), *extra, timeout=600, cwd=ROOT)
 
 
 def test_demo_sh_runs_the_demo() -> None:
@@ -77,8 +77,7 @@ def test_demo_prints_what_the_readme_shows(tmp_path) -> None:
     readme = (ROOT / "README.md").read_text()
     start = readme.index("```text\nidentified")
     shown = readme[start + len("```text\n") : readme.index("```", start + 8)].strip().splitlines()
-    domain = ("--domain-id", str(private_domain_id()))
-    done = run_cli("demo", "--out", str(tmp_path), *domain, timeout=600, cwd=ROOT)
+    done = run_cli("demo", "--out", str(tmp_path), timeout=600, cwd=ROOT)
     assert done.returncode == 0, done.stderr[-2000:]
     printed = {NUMBER.sub("#", line): line for line in done.stdout.splitlines()}
     for line in shown:
