@@ -46,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
 from tube_modal_ros.config import default_config
 from tube_modal_ros.devices.bench import Bench
 from tube_modal_ros.identification.excitation import multisine
+from tube_modal_ros.nodes import GRAPH
 from tube_modal_ros.physics.modal import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 from tube_modal_ros.runtime.interfaces import srv
@@ -260,7 +261,7 @@ def graph_scaling(domain: int) -> None:
             print(f"  {label:<30} {rate:6.2f} x real time   cost x{reference / rate:.2f}")
 
 
-NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+NODES = GRAPH
 PROFILER = ROOT / "bench" / "sampling_profile.py"
 
 

@@ -21,24 +21,15 @@ from typing import Any
 
 from .errors import InterfaceError
 from .identification.frf import FrequencyResponse
+from .nodes import GRAPH, REGISTRY
 from .runtime import api
 from .runtime.convert import frequency_response_from_msg
 from .runtime.interfaces import msg, srv
 
 __all__ = ["NODES", "RUNNABLE", "Suite", "SuiteClient", "node_main"]
 
-NODES = {
-    "amplifier": ("tube_modal_ros.nodes.amplifier", "AmplifierNode"),
-    "plant_sim": ("tube_modal_ros.nodes.plant_sim", "PlantSimNode"),
-    "sensor": ("tube_modal_ros.nodes.sensor", "SensorNode"),
-    "frf_identifier": ("tube_modal_ros.nodes.frf_identifier", "FrfIdentifierNode"),
-    "gain_optimizer": ("tube_modal_ros.nodes.gain_optimizer", "GainOptimizerNode"),
-}
-RUNNABLE = {
-    **NODES,
-    "bag_recorder": ("tube_modal_ros.nodes.bag_recorder", "BagRecorderNode"),
-    "bag_player": ("tube_modal_ros.nodes.bag_player", "BagPlayerNode"),
-}
+NODES = {name: (REGISTRY[name].path, REGISTRY[name].cls) for name in GRAPH}
+RUNNABLE = {name: (entry.path, entry.cls) for name, entry in REGISTRY.items()}
 
 
 def node_main(name: str) -> Callable[[list[str] | None], int]:

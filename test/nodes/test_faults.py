@@ -19,6 +19,7 @@ import yaml
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.errors import ServiceTimeoutError
+from tube_modal_ros.nodes import GRAPH
 from tube_modal_ros.runtime.bags import read_messages
 from tube_modal_ros.runtime.domains import lease_domain
 from tube_modal_ros.runtime.interfaces import diagnostic_msgs, msg, srv
@@ -26,7 +27,7 @@ from tube_modal_ros.runtime.testing import run_cli
 from tube_modal_ros.suite import SuiteClient, run_command
 
 REPEATS = int(os.environ.get("TUBE_MODAL_FAULT_REPEATS", "10"))
-NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+NODES = GRAPH
 FINE = 5000  # samples per block where a test counts the blocks of one sweep
 NS = "tube"
 

@@ -17,7 +17,9 @@ from pathlib import Path
 import pytest
 from ros2_session import ROOT, Ros2Session
 
-NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+from tube_modal_ros.nodes import GRAPH
+
+NODES = GRAPH
 CONFIGS = (None, "pt130", "pt130_thick_disk", "pt130_two_groups")
 CHANNELS = {None: 5, "pt130": 5, "pt130_thick_disk": 5, "pt130_two_groups": 2}
 
