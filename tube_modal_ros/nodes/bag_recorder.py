@@ -34,6 +34,9 @@ _TYPES = {
     "tube_modal_ros/msg/SweepStatus": msg.SweepStatus,
 }
 _LATCHED = {"frequency_response", "section_gains"}
+# Blocks a reader holds before its writers wait (DDS runtime; under rclpy unlimited): a
+# recorder that falls behind slows the sweep down instead of growing without bound.
+READER_BLOCKS = 32
 
 
 class BagRecorderNode(SuiteNode):
@@ -67,7 +70,7 @@ class BagRecorderNode(SuiteNode):
                 if name in _LATCHED
                 else api.QoSProfile(
                     history=api.HistoryPolicy.KEEP_ALL,
-                    depth=1000,
+                    depth=READER_BLOCKS,
                     reliability=api.ReliabilityPolicy.RELIABLE,
                 )
             )

@@ -64,7 +64,7 @@ DEFAULT_TOPICS: Mapping[str, str] = {
 }
 COMMIT_INTERVAL_S = 0.5
 COMMIT_BYTES = 2 << 20
-QUEUE_MESSAGES = 512  # messages serialised but not yet written; a fuller queue makes write wait
+QUEUE_MESSAGES = 64  # messages serialised but not yet written; a fuller queue makes write wait
 MISSING_KEY = "tube_modal_ros.missing_samples"  # custom_data of metadata.yaml
 RESERVE_NAME = ".close_reserve"
 RESERVE_BYTES = 4 << 20

@@ -327,7 +327,7 @@ class Subscription(_Waitable):
         dds_topic = node.context.topic("rt" + topic, msg_type)
         tag = _type_tag(node.context, msg_type)
         self.reader = DataReader(
-            node.context.participant, dds_topic, to_cyclone(qos, user_data=tag)
+            node.context.participant, dds_topic, to_cyclone(qos, user_data=tag, reader=True)
         )
         self.condition = ReadCondition(self.reader, _ANY_NEW)
 
