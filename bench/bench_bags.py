@@ -24,8 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from rosbags.highlevel import AnyReader
 
-from tube_modal_ros.runtime.bags import BagRecorder
-from tube_modal_ros.runtime.convert import signal_block
+from tube_modal_ros.messages.bags import BagRecorder
+from tube_modal_ros.messages.convert import signal_block
 
 BLOCK = 5000
 SIGNAL = "tube_modal_ros/msg/SignalBlock"

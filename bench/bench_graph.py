@@ -134,7 +134,7 @@ def _hop_process(role: str, channels: int, domain: int, blocks: int) -> None:
     import numpy as np
 
     from tube_modal_ros.runtime import api
-    from tube_modal_ros.runtime.dds_qos import HistoryPolicy, QoSProfile
+    from tube_modal_ros.runtime.dds.qos import HistoryPolicy, QoSProfile
     from tube_modal_ros.runtime.interfaces import msg
 
     keep_freed_blocks()

@@ -25,11 +25,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from tube_modal_ros.messages.convert import signal_block
 from tube_modal_ros.nodes.amplifier import AmplifierNode
 from tube_modal_ros.nodes.plant_sim import PlantSimNode
 from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
-from tube_modal_ros.runtime.convert import signal_block
 from tube_modal_ros.runtime.testing import TestGraph
 
 FS = 1e6

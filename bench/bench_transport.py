@@ -45,7 +45,7 @@ def _plain_types():
 
 
 def _profile(history: str):
-    from tube_modal_ros.runtime.dds_qos import HistoryPolicy, QoSProfile
+    from tube_modal_ros.runtime.dds.qos import HistoryPolicy, QoSProfile
 
     if history == "keep_all":
         return QoSProfile(history=HistoryPolicy.KEEP_ALL)
@@ -58,8 +58,8 @@ def _plain_endpoints(domain_id: int, writer: bool, history: str):
     from cyclonedds.sub import DataReader
     from cyclonedds.topic import Topic
 
-    from tube_modal_ros.runtime.dds_context import LOOPBACK_CONFIG
-    from tube_modal_ros.runtime.dds_qos import to_cyclone
+    from tube_modal_ros.runtime.dds.context import LOOPBACK_CONFIG
+    from tube_modal_ros.runtime.dds.qos import to_cyclone
 
     domain = Domain(domain_id, LOOPBACK_CONFIG.format(max_participants=32))
     participant = DomainParticipant(domain_id)

@@ -34,12 +34,12 @@ CATEGORIES = (
     # (category, path fragment of the frame's file)
     ("device compute", "tube_modal_ros/devices/"),
     ("estimation", "tube_modal_ros/identification/"),
-    ("message conversion", "tube_modal_ros/runtime/convert.py"),
+    ("message conversion", "tube_modal_ros/messages/convert.py"),
     ("DDS serialisation and transport", "cyclonedds/"),
-    ("DDS serialisation and transport", "tube_modal_ros/runtime/dds_types.py"),
+    ("DDS serialisation and transport", "tube_modal_ros/runtime/dds/type_support.py"),
     ("DDS serialisation and transport", "rclpy/"),
-    ("executor", "tube_modal_ros/runtime/dds_executor.py"),
-    ("executor", "tube_modal_ros/runtime/dds_node.py"),
+    ("executor", "tube_modal_ros/runtime/dds/executors.py"),
+    ("executor", "tube_modal_ros/runtime/dds/node.py"),
     ("node logic", "tube_modal_ros/nodes/"),
     ("node logic", "tube_modal_ros/runtime/"),
 )

@@ -55,7 +55,7 @@ def test_both_runtimes_export_the_same_names() -> None:
                 return sorted(ast.literal_eval(node.value))
         raise AssertionError(f"{name} has no __all__")
 
-    assert exported("rclpy_api.py") == exported("dds_api.py")
+    assert exported("rclpy_api.py") == exported("dds/__init__.py")
 
 
 def test_forcing_rclpy_without_ros_gives_a_clear_error() -> None:
@@ -82,3 +82,37 @@ def test_unknown_runtime_is_refused() -> None:
         check=False,
     )
     assert "TUBE_MODAL_RUNTIME='zenoh' is not one of dds, rclpy" in result.stderr
+
+
+def _package_imports(path: Path) -> set[str]:
+    """The tube_modal_ros subpackages a module imports (relative imports resolved)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    parts = path.relative_to(PACKAGE).with_suffix("").parts[:-1]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level > 0:
+            base = list(parts[: len(parts) - (node.level - 1)]) if node.level > 1 else list(parts)
+            target = [*base, *(node.module.split(".") if node.module else [])]
+            if target:
+                found.add(target[0])
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith(
+            "tube_modal_ros."
+        ):
+            found.add(node.module.split(".")[1])  # type: ignore[union-attr]
+    return found
+
+
+def test_the_runtime_imports_nothing_of_the_core() -> None:
+    allowed = {"runtime", "errors", "config"}
+    for path in sorted((PACKAGE / "runtime").rglob("*.py")):
+        bad = _package_imports(path) - allowed
+        assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+def test_messages_sit_between_the_nodes_and_the_core() -> None:
+    for path in sorted((PACKAGE / "messages").rglob("*.py")):
+        bad = _package_imports(path) & {"nodes", "suite", "cli"}
+        assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+    for layer in (*CORE, "runtime"):
+        for path in sorted((PACKAGE / layer).rglob("*.py")):
+            assert "messages" not in _package_imports(path), path.relative_to(ROOT)

@@ -20,7 +20,7 @@ __all__ = ["main"]
 
 
 def _interfaces(args: argparse.Namespace) -> int:
-    from .runtime.dds_types import dds_typename
+    from .runtime.dds.type_support import dds_typename
     from .runtime.definitions import load_definitions
 
     definitions = load_definitions()
@@ -407,7 +407,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _reindex(args: argparse.Namespace) -> int:
-    from .runtime.bag_reindex import reindex
+    from .messages.bag_reindex import reindex
     from .runtime.interfaces import definitions
 
     report = reindex(args.bag, definitions)
@@ -438,7 +438,7 @@ def _analyze(args: argparse.Namespace) -> int:
 
     from .identification.fit import modal_fit
     from .identification.frf import per_line
-    from .runtime.bags import sweep_from_bag
+    from .messages.bags import sweep_from_bag
     from .tuning.retune import gains_from_measurement
 
     sweep = sweep_from_bag(args.bag, args.sweep_id)

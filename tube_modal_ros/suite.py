@@ -21,9 +21,9 @@ from typing import Any
 
 from .errors import InterfaceError
 from .identification.frf import FrequencyResponse
+from .messages.convert import frequency_response_from_msg
 from .nodes import GRAPH, REGISTRY
 from .runtime import api
-from .runtime.convert import frequency_response_from_msg
 from .runtime.interfaces import msg, srv
 
 __all__ = ["NODES", "RUNNABLE", "Suite", "SuiteClient", "node_main"]

@@ -21,8 +21,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from test_bags import _record_sweep  # type: ignore[import-not-found]
 
 from tube_modal_ros.errors import BagError
-from tube_modal_ros.runtime.bags import MISSING_KEY, BagRecorder, read_messages
-from tube_modal_ros.runtime.convert import signal_block
+from tube_modal_ros.messages.bags import MISSING_KEY, BagRecorder, read_messages
+from tube_modal_ros.messages.convert import signal_block
 from tube_modal_ros.runtime.interfaces import definitions
 from tube_modal_ros.runtime.testing import run_cli
 

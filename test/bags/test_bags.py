@@ -16,6 +16,8 @@ from rosbags.highlevel import AnyReader
 
 from tube_modal_ros.errors import BagError
 from tube_modal_ros.identification.frf import per_line
+from tube_modal_ros.messages.bags import bag_topics, sweep_from_bag
+from tube_modal_ros.messages.convert import frequency_response_from_msg, signal_block
 from tube_modal_ros.nodes.amplifier import AmplifierNode
 from tube_modal_ros.nodes.bag_recorder import BagRecorderNode
 from tube_modal_ros.nodes.frf_identifier import FrfIdentifierNode
@@ -23,8 +25,6 @@ from tube_modal_ros.nodes.plant_sim import PlantSimNode
 from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime import api
-from tube_modal_ros.runtime.bags import bag_topics, sweep_from_bag
-from tube_modal_ros.runtime.convert import frequency_response_from_msg, signal_block
 from tube_modal_ros.runtime.interfaces import msg, srv
 from tube_modal_ros.runtime.testing import TestGraph, fresh_domain_id
 from tube_modal_ros.tuning.retune import gains_from_measurement
@@ -127,7 +127,7 @@ def test_truncated_corrupt_and_incomplete_bags_give_bag_errors(tmp_path: Path) -
 
 
 def test_missing_topic_lists_the_topics_present(tmp_path: Path) -> None:
-    from tube_modal_ros.runtime.bags import BagRecorder
+    from tube_modal_ros.messages.bags import BagRecorder
 
     path = tmp_path / "partial"
     recorder = BagRecorder(path, {"/tube/section_gains": "tube_modal_ros/msg/SectionGains"})

@@ -19,8 +19,8 @@ import yaml
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.errors import ServiceTimeoutError
+from tube_modal_ros.messages.bags import read_messages
 from tube_modal_ros.nodes import GRAPH
-from tube_modal_ros.runtime.bags import read_messages
 from tube_modal_ros.runtime.domains import lease_domain
 from tube_modal_ros.runtime.interfaces import diagnostic_msgs, msg, srv
 from tube_modal_ros.runtime.testing import run_cli

@@ -16,9 +16,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from suite_nodes import five_nodes
 
+from tube_modal_ros.messages.convert import float64_array
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime import api
-from tube_modal_ros.runtime.convert import float64_array
 from tube_modal_ros.runtime.interfaces import msg, srv
 from tube_modal_ros.runtime.testing import TestGraph
 

@@ -11,14 +11,14 @@ from suite_nodes import call_service as _call
 from suite_nodes import five_nodes
 
 from tube_modal_ros.devices.bench import Bench
-from tube_modal_ros.nodes.plant_sim import PlantSimNode
-from tube_modal_ros.physics.scanner import ThinShellWarning
-from tube_modal_ros.runtime import api
-from tube_modal_ros.runtime.convert import (
+from tube_modal_ros.messages.convert import (
     float64_array,
     frequency_response_from_msg,
     signal_block,
 )
+from tube_modal_ros.nodes.plant_sim import PlantSimNode
+from tube_modal_ros.physics.scanner import ThinShellWarning
+from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.interfaces import msg, srv
 from tube_modal_ros.runtime.testing import TestGraph
 

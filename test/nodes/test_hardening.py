@@ -24,14 +24,14 @@ from suite_nodes import call_service, five_nodes
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.errors import BagError, ConfigError, ParameterError
+from tube_modal_ros.messages.bags import BagRecorder, read_messages, sweep_from_bag
+from tube_modal_ros.messages.convert import float64_array, signal_block
 from tube_modal_ros.nodes.amplifier import AmplifierNode
 from tube_modal_ros.nodes.frf_identifier import FrfIdentifierNode
 from tube_modal_ros.nodes.plant_sim import PlantSimNode
 from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime import api
-from tube_modal_ros.runtime.bags import BagRecorder, read_messages, sweep_from_bag
-from tube_modal_ros.runtime.convert import float64_array, signal_block
 from tube_modal_ros.runtime.interfaces import msg, srv
 from tube_modal_ros.runtime.testing import TestGraph, fresh_domain_id, private_domain_id, run_cli
 from tube_modal_ros.suite import Suite, SuiteClient

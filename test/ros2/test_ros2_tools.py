@@ -50,7 +50,7 @@ def _dds_run(node: str, namespace: str, config: str = "pt130") -> str:
 def _bag(path: Path) -> Path:
     """A small bag: two SectionGains messages on /tube/section_gains, 10 minutes apart (the
     player, which ends when the bag ends, plays it for that long)."""
-    from tube_modal_ros.runtime.bags import BagRecorder
+    from tube_modal_ros.messages.bags import BagRecorder
     from tube_modal_ros.runtime.interfaces import msg
 
     recorder = BagRecorder(path, {"/tube/section_gains": "tube_modal_ros/msg/SectionGains"})

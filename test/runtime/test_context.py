@@ -6,7 +6,7 @@ import pytest
 
 from tube_modal_ros.errors import ConfigError, InterfaceError
 from tube_modal_ros.runtime import api
-from tube_modal_ros.runtime.dds_context import LOOPBACK_CONFIG
+from tube_modal_ros.runtime.dds.context import LOOPBACK_CONFIG
 
 
 def test_ros_domain_id_is_honoured(monkeypatch) -> None:

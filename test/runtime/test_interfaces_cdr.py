@@ -16,8 +16,8 @@ import pytest
 from rosbags.typesys.store import Nodetype
 
 from tube_modal_ros.errors import InterfaceError
-from tube_modal_ros.runtime import dds_types
-from tube_modal_ros.runtime.dds_types import SendBuffer
+from tube_modal_ros.runtime.dds import type_support as dds_types
+from tube_modal_ros.runtime.dds.type_support import SendBuffer
 from tube_modal_ros.runtime.interfaces import dds_interfaces, definitions, msg, srv
 
 RANGES = {

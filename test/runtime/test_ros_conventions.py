@@ -13,10 +13,10 @@ import uuid
 import pytest
 
 from tube_modal_ros.runtime import api
-from tube_modal_ros.runtime.dds_context import LOOPBACK_CONFIG, discovery_config
-from tube_modal_ros.runtime.dds_graph import csid_to_string, discovery_types, gid_bytes
-from tube_modal_ros.runtime.dds_logging import RcutilsLogger
-from tube_modal_ros.runtime.dds_parameter_service import (
+from tube_modal_ros.runtime.dds.context import LOOPBACK_CONFIG, discovery_config
+from tube_modal_ros.runtime.dds.graph import csid_to_string, discovery_types, gid_bytes
+from tube_modal_ros.runtime.dds.logging import RcutilsLogger
+from tube_modal_ros.runtime.dds.parameter_service import (
     ParameterType,
     from_parameter_value,
     to_parameter_value,

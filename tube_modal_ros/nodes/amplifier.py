@@ -27,8 +27,8 @@ import numpy as np
 
 from ..devices.amplifier import Amplifier, AmplifierConfig
 from ..errors import ParameterError, TubeModalError
+from ..messages.convert import block_samples, signal_block
 from ..runtime import api
-from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg, srv
 from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters
 

@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import BagError, TubeModalError
+from ..messages.bags import read_messages, sweep_from_bag
+from ..messages.convert import block_samples, signal_block
 from ..runtime import api
-from ..runtime.bags import read_messages, sweep_from_bag
-from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg
 from .common import SuiteNode, declare, declare_block_limit, main_for
 

@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import TubeModalError
+from ..messages.bags import DEFAULT_TOPICS, BagRecorder
 from ..runtime import api
-from ..runtime.bags import DEFAULT_TOPICS, BagRecorder
 from ..runtime.interfaces import msg
 from .common import SuiteNode, declare, main_for
 

@@ -23,9 +23,9 @@ from typing import Any
 
 from ..config import unknown_key_message
 from ..errors import ParameterError, ServiceTimeoutError, TubeModalError
+from ..messages.convert import MAX_BLOCK_SAMPLES, diagnostics
 from ..physics.scanner import SCANNER_PARAMETER_DEFAULTS, Scanner, ThinShellWarning
 from ..runtime import api
-from ..runtime.convert import MAX_BLOCK_SAMPLES, diagnostics
 from ..runtime.interfaces import diagnostic_msgs
 from ..runtime.memory import keep_freed_blocks
 

@@ -18,8 +18,8 @@ from typing import Any
 from ..errors import IdentificationError, TubeModalError
 from ..identification.excitation import chirp, multisine
 from ..identification.session import SweepSession
+from ..messages.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime import api
-from ..runtime.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime.interfaces import msg, srv
 from .common import (
     SuiteNode,

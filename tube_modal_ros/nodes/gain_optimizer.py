@@ -23,9 +23,9 @@ import numpy as np
 
 from ..errors import InterfaceError, TubeModalError, TuningError
 from ..identification.frf import FrequencyResponse
+from ..messages.convert import frequency_response_from_msg
 from ..physics.modal import modal_model
 from ..runtime import api
-from ..runtime.convert import frequency_response_from_msg
 from ..runtime.interfaces import msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains
 from ..tuning.retune import gains_from_measurement, run_retune

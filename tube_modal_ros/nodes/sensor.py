@@ -16,8 +16,8 @@ from typing import Any
 
 from ..devices.sensor import Sensor, SensorConfig
 from ..errors import TubeModalError
+from ..messages.convert import block_samples, signal_block
 from ..runtime import api
-from ..runtime.convert import block_samples, signal_block
 from ..runtime.interfaces import msg
 from .common import SuiteNode, declare, declare_block_limit, main_for
 

@@ -1,6 +1,6 @@
 """Runtime-independent names for node code: ``from tube_modal_ros.runtime import api``.
 
-Everything here comes from :mod:`.rclpy_api` under ROS 2 and from :mod:`.dds_api` otherwise
+Everything here comes from :mod:`.rclpy_api` under ROS 2 and from :mod:`.dds` otherwise
 (:func:`.selection.runtime_name`). Beyond rclpy's names both give ``PARAMETER_ERRORS`` (the
 exceptions a refused parameter declaration raises) and ``widen_override(node, name,
 default)`` (an integer from a parameter file or ``-p`` for a double parameter is taken as a
@@ -35,9 +35,9 @@ if RUNTIME == "rclpy":
         )
         raise ConfigError(message) from exc
 else:
-    from .dds_api import *  # noqa: F403
-    from .dds_api import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from .dds_api import __all__ as _names
+    from .dds import *  # noqa: F403
+    from .dds import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from .dds import __all__ as _names
 
 LATCHED: Any = QoSProfile(
     depth=1,

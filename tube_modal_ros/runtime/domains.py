@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from ..errors import ConfigError
-from .dds_context import MAX_DOMAIN_ID, _domain
+from .dds.context import MAX_DOMAIN_ID, _domain
 
 __all__ = ["DomainLease", "domain_holder", "lease_domain", "participants_on"]
 

@@ -2,7 +2,7 @@
 
 Under ROS 2 (rclpy runtime) these are the rosidl-generated classes. Otherwise they are
 Cyclone DDS classes built at import from the package's ``msg/`` and ``srv/`` files
-(:mod:`tube_modal_ros.runtime.dds_types`), with ``std_msgs``, ``builtin_interfaces`` and
+(:mod:`tube_modal_ros.runtime.dds.type_support`), with ``std_msgs``, ``builtin_interfaces`` and
 ``diagnostic_msgs`` from rosbags' definitions. Both construct from keywords with defaults::
 
     from tube_modal_ros.runtime.interfaces import msg, srv
@@ -62,7 +62,7 @@ if RUNTIME == "rclpy":  # pragma: no cover - needs a ROS 2 installation
         for pkg, names in _STANDARD.items()
     )
 else:
-    from .dds_types import DdsInterfaces
+    from .dds.type_support import DdsInterfaces
 
     dds_interfaces = DdsInterfaces(definitions)
     msg = _namespace({n.rsplit("/", 1)[1]: c for n, c in dds_interfaces.messages.items()})

@@ -1,4 +1,4 @@
-"""The same names as :mod:`tube_modal_ros.runtime.dds_api`, taken from rclpy.
+"""The same names as :mod:`tube_modal_ros.runtime.dds`, taken from rclpy.
 
 It runs on a machine with ROS 2 (Humble or newer) and the package's interfaces built (colcon
 or CMake), so that the rosidl-generated ``tube_modal_ros.msg`` and ``tube_modal_ros.srv``

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from cyclonedds.qos import Policy, Qos
 from cyclonedds.util import duration
 
-from ..errors import InterfaceError
+from ...errors import InterfaceError
 
 __all__ = [
     "DurabilityPolicy",

@@ -22,7 +22,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import DECOMPRESSORS
 
 from ..errors import BagError
-from .definitions import InterfaceDefinitions
+from ..runtime.definitions import InterfaceDefinitions
 
 __all__ = ["ReindexReport", "reindex"]
 

@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
-from ..errors import ParameterError
-from .dds_context import Context, default_context, init, ok, shutdown
-from .dds_executor import (
+from ...errors import ParameterError
+from ..parameters import (
+    FloatingPointRange,
+    IntegerRange,
+    Parameter,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from .context import Context, default_context, init, ok, shutdown
+from .executors import (
     Executor,
     MultiThreadedExecutor,
     SingleThreadedExecutor,
@@ -12,7 +19,7 @@ from .dds_executor import (
     spin_once,
     spin_until_future_complete,
 )
-from .dds_node import (
+from .node import (
     CallbackGroup,
     Client,
     Future,
@@ -24,7 +31,7 @@ from .dds_node import (
     Subscription,
     Timer,
 )
-from .dds_qos import (
+from .qos import (
     DurabilityPolicy,
     HistoryPolicy,
     QoSProfile,
@@ -32,13 +39,6 @@ from .dds_qos import (
     qos_profile_sensor_data,
     qos_profile_services_default,
     qos_profile_system_default,
-)
-from .parameters import (
-    FloatingPointRange,
-    IntegerRange,
-    Parameter,
-    ParameterDescriptor,
-    SetParametersResult,
 )
 
 PARAMETER_ERRORS: tuple[type[Exception], ...] = (ParameterError,)

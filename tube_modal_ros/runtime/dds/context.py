@@ -2,7 +2,7 @@
 
 A :class:`Context` owns one DDS domain participant (as a ROS 2 context does since Humble),
 the parsed ``--ros-args``, a guard condition that wakes executors and the participant's
-``ros_discovery_info`` writer (:mod:`.dds_graph`). ``ROS_DOMAIN_ID`` selects the domain
+``ros_discovery_info`` writer (:mod:`.graph`). ``ROS_DOMAIN_ID`` selects the domain
 (Cyclone itself does not read it).
 
 Discovery is configured as rmw_cyclonedds_cpp configures it (:func:`discovery_config`):
@@ -25,10 +25,10 @@ from cyclonedds.core import DDSException, GuardCondition
 from cyclonedds.domain import Domain, DomainParticipant
 from cyclonedds.qos import Policy, Qos
 
-from ..errors import ConfigError, InterfaceError
-from .dds_graph import ENCLAVE_USER_DATA, GraphInfo
-from .distro import ros_distro
-from .parameters import RosArguments, parse_ros_arguments
+from ...errors import ConfigError, InterfaceError
+from ..distro import ros_distro
+from ..parameters import RosArguments, parse_ros_arguments
+from .graph import ENCLAVE_USER_DATA, GraphInfo
 
 __all__ = [
     "LOOPBACK_CONFIG",
@@ -280,7 +280,7 @@ class Context:
         writes it from Iron on; empty under Humble, whose tools know no type hashes."""
         if self.distro == "humble":
             return ""
-        from .interfaces import type_descriptions
+        from ..interfaces import type_descriptions
 
         return f"typehash={type_descriptions.type_hash(typename)};"
 
@@ -293,7 +293,7 @@ class Context:
 
     def graph_nodes(self) -> list[tuple[str, str, list[bytes], list[bytes]]]:
         """Every node on the domain as ``ros_discovery_info`` announces them
-        (:meth:`.dds_graph.GraphInfo.nodes`)."""
+        (:meth:`.graph.GraphInfo.nodes`)."""
         self.participant  # noqa: B018 - creates the participant and the graph on first use
         graph = self._graph
         return [] if graph is None else graph.nodes()

@@ -23,9 +23,9 @@ from typing import Any
 
 from cyclonedds.core import WaitSet
 
-from ..errors import InterfaceError
-from .dds_context import Context, default_context
-from .dds_node import CallbackGroup, Future, Node, Timer
+from ...errors import InterfaceError
+from .context import Context, default_context
+from .node import CallbackGroup, Future, Node, Timer
 
 __all__ = [
     "Executor",

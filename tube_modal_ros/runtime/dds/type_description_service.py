@@ -13,7 +13,7 @@ import re
 import weakref
 from typing import Any
 
-from .parameters import ParameterDescriptor
+from ..parameters import ParameterDescriptor
 
 __all__ = ["TypeDescriptionService"]
 
@@ -25,7 +25,7 @@ class TypeDescriptionService:
     """The service of one node; ``types`` are the type names its endpoints use."""
 
     def __init__(self, node: Any) -> None:
-        from .interfaces import dds_interfaces, definitions, type_descriptions
+        from ..interfaces import dds_interfaces, definitions, type_descriptions
 
         self._node = weakref.ref(node)
         self.descriptions = type_descriptions

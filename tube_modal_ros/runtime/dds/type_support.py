@@ -39,8 +39,8 @@ from cyclonedds.idl._machinery import PlainCdrV2SequenceOfPrimitiveMachine, Stru
 from cyclonedds.idl._support import Buffer, Endianness
 from rosbags.typesys.store import Nodetype
 
-from ..errors import InterfaceError
-from .definitions import InterfaceDefinitions
+from ...errors import InterfaceError
+from ..definitions import InterfaceDefinitions
 
 __all__ = ["FAST_PATH", "DdsInterfaces", "SendBuffer", "ServiceType", "dds_typename"]
 

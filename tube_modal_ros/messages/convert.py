@@ -19,7 +19,7 @@ from ..devices.streams import all_finite
 from ..errors import InterfaceError
 from ..identification.frf import FrequencyResponse
 from ..physics.modal import ModalModel
-from .interfaces import RUNTIME, builtin_interfaces, diagnostic_msgs, msg
+from ..runtime.interfaces import RUNTIME, builtin_interfaces, diagnostic_msgs, msg
 
 __all__ = [
     "block_samples",

@@ -5,13 +5,13 @@ Names on the wire follow ROS 2: topic ``/ns/name`` is DDS topic ``rt/ns/name``; 
 client's request-writer instance handle and a sequence number ahead of the body (16 bytes,
 as rmw_cyclonedds_cpp); the server copies them into the reply and each client keeps the
 replies that carry its own handle. Client and service endpoints carry rmw_cyclonedds_cpp's
-``clientid``/``serviceid`` user data (:mod:`.dds_graph`), so a server answers as soon as the
+``clientid``/``serviceid`` user data (:mod:`.graph`), so a server answers as soon as the
 reply reader of the requesting client is matched, whichever implementation wrote it.
 
 A node is a ROS node for the ROS 2 tools: it is listed in its context's
 ``ros_discovery_info`` with all its readers and writers, offers the ``rcl_interfaces``
-parameter services (:mod:`.dds_parameter_service`) and logs to ``/rosout``
-(:mod:`.dds_logging`). Topic and service names are remapped as rcl does: each ``from:=to``
+parameter services (:mod:`.parameter_service`) and logs to ``/rosout``
+(:mod:`.logging`). Topic and service names are remapped as rcl does: each ``from:=to``
 rule (optionally ``node:from:=to``) has both sides expanded in the node's namespace, and the
 first rule whose ``from`` equals the expanded name wins.
 
@@ -39,17 +39,23 @@ from cyclonedds.internal import InvalidSample
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 
-from ..errors import InterfaceError, ParameterError, ServiceTimeoutError
-from .dds_context import (
+from ...errors import InterfaceError, ParameterError, ServiceTimeoutError
+from ..parameters import (
+    Parameter,
+    ParameterDescriptor,
+    SetParametersResult,
+    check_value,
+)
+from .context import (
     Context,
     default_context,
     expand_topic_name,
     normalize_namespace,
     validate_node_name,
 )
-from .dds_graph import csid_to_string, user_data_value
-from .dds_logging import RcutilsLogger
-from .dds_qos import (
+from .graph import csid_to_string, user_data_value
+from .logging import RcutilsLogger
+from .qos import (
     DurabilityPolicy,
     HistoryPolicy,
     QoSProfile,
@@ -58,13 +64,7 @@ from .dds_qos import (
     qos_profile_services_default,
     to_cyclone,
 )
-from .dds_types import FAST_PATH, SendBuffer, ServiceType
-from .parameters import (
-    Parameter,
-    ParameterDescriptor,
-    SetParametersResult,
-    check_value,
-)
+from .type_support import FAST_PATH, SendBuffer, ServiceType
 
 try:  # the C call behind DataWriter.write, which takes any buffer; write() copies first
     from cyclonedds._clayer import ddspy_write as _ddspy_write
@@ -739,17 +739,17 @@ class Node:
         self._rosout: Publisher | None = None
         self.context.register_node(self)
         if enable_rosout:
-            from .interfaces import dds_interfaces
+            from ..interfaces import dds_interfaces
 
             self._log_type = dds_interfaces.message("rcl_interfaces/msg/Log")
             self._rosout = self.create_publisher(self._log_type, "/rosout", _ROSOUT_QOS)
             self._logger.set_sink(self._to_rosout)
         if start_parameter_services:
-            from .dds_parameter_service import ParameterService
+            from .parameter_service import ParameterService
 
             self._parameter_service = ParameterService(self)
         if self.context.distro != "humble":
-            from .dds_type_description_service import TypeDescriptionService
+            from .type_description_service import TypeDescriptionService
 
             self._type_service = TypeDescriptionService(self)
             self._type_service.types.update(self._used_types)
@@ -828,7 +828,7 @@ class Node:
 
     def get_clock(self) -> _Clock:
         """Wall clock with ``now().to_msg()`` giving ``builtin_interfaces/Time``."""
-        from .interfaces import builtin_interfaces
+        from ..interfaces import builtin_interfaces
 
         return _Clock(builtin_interfaces.Time)
 

@@ -30,8 +30,8 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.qos import Policy
 from cyclonedds.sub import DataReader
 
-from .dds_qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, to_cyclone
-from .distro import gid_size
+from ..distro import gid_size
+from .qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, to_cyclone
 
 __all__ = ["ENCLAVE_USER_DATA", "GraphInfo", "csid_to_string", "gid_bytes", "user_data_value"]
 

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError
-from .dds_qos import HistoryPolicy, QoSProfile
-from .parameters import Parameter, ParameterDescriptor, SetParametersResult
+from ...errors import ParameterError
+from ..parameters import Parameter, ParameterDescriptor, SetParametersResult
+from .qos import HistoryPolicy, QoSProfile
 
 __all__ = ["ParameterService", "ParameterType", "from_parameter_value", "to_parameter_value"]
 
@@ -128,7 +128,7 @@ class ParameterService:
     """The six parameter services of ``node`` and its ``/parameter_events`` publisher."""
 
     def __init__(self, node: Any) -> None:
-        from .interfaces import dds_interfaces
+        from ..interfaces import dds_interfaces
 
         self._node = weakref.ref(node)
         types = dds_interfaces

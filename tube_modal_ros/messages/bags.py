@@ -37,8 +37,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from ..errors import BagError
 from ..identification.excitation import Excitation
 from ..identification.frf import FrequencyResponse
-from .definitions import PACKAGE
-from .interfaces import definitions
+from ..runtime.definitions import PACKAGE
+from ..runtime.interfaces import definitions
 
 __all__ = [
     "DEFAULT_TOPICS",
@@ -301,7 +301,7 @@ def read_messages(path: str | Path) -> list[tuple[str, str, int, Any]]:
     BagError
         The bag cannot be read or holds a type this package does not know.
     """
-    from .interfaces import msg
+    from ..runtime.interfaces import msg
 
     reader = _open(Path(path))
     out = []
