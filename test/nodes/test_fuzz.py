@@ -106,6 +106,7 @@ def test_every_generated_block_is_answered_or_counted(graph, topic) -> None:
         assert node.health.counts.get("callback_errors", 0) == 0
 
     one()
+    client.destroy_publisher(pub)  # a second writer of a stream would stop the sweeps
 
 
 def _answered(g, client, srv_type, name, requests) -> None:

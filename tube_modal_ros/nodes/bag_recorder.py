@@ -34,9 +34,6 @@ _TYPES = {
     "tube_modal_ros/msg/SweepStatus": msg.SweepStatus,
 }
 _LATCHED = {"frequency_response", "section_gains"}
-# Blocks a reader holds before its writers wait (DDS runtime; under rclpy unlimited): a
-# recorder that falls behind slows the sweep down instead of growing without bound.
-READER_BLOCKS = 32
 
 
 class BagRecorderNode(SuiteNode):
@@ -70,7 +67,7 @@ class BagRecorderNode(SuiteNode):
                 if name in _LATCHED
                 else api.QoSProfile(
                     history=api.HistoryPolicy.KEEP_ALL,
-                    depth=READER_BLOCKS,
+                    depth=1000,
                     reliability=api.ReliabilityPolicy.RELIABLE,
                 )
             )

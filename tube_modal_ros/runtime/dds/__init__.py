@@ -10,6 +10,12 @@ from ..parameters import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from .callback_groups import (
+    CallbackGroup,
+    MutuallyExclusiveCallbackGroup,
+    ReentrantCallbackGroup,
+)
+from .client import Client
 from .context import Context, default_context, init, ok, shutdown
 from .executors import (
     Executor,
@@ -19,18 +25,8 @@ from .executors import (
     spin_once,
     spin_until_future_complete,
 )
-from .node import (
-    CallbackGroup,
-    Client,
-    Future,
-    MutuallyExclusiveCallbackGroup,
-    Node,
-    Publisher,
-    ReentrantCallbackGroup,
-    Service,
-    Subscription,
-    Timer,
-)
+from .node import Node
+from .publisher import Publisher
 from .qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -40,6 +36,10 @@ from .qos import (
     qos_profile_services_default,
     qos_profile_system_default,
 )
+from .service import Service
+from .subscription import Subscription
+from .task import Future
+from .timer import Timer
 
 PARAMETER_ERRORS: tuple[type[Exception], ...] = (ParameterError,)
 

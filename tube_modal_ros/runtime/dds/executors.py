@@ -24,8 +24,11 @@ from typing import Any
 from cyclonedds.core import WaitSet
 
 from ...errors import InterfaceError
+from .callback_groups import CallbackGroup
 from .context import Context, default_context
-from .node import CallbackGroup, Future, Node, Timer
+from .node import Node
+from .task import Future
+from .timer import Timer
 
 __all__ = [
     "Executor",

@@ -160,6 +160,7 @@ class GraphInfo:
         )
         self._lock = threading.Lock()
         self._known: dict[int, Any] = {}  # publication handle -> ParticipantEntitiesInfo
+        self._matched: set[int] = set()
 
     def nodes(self) -> list[tuple[str, str, list[bytes], list[bytes]]]:
         """Every node on the domain: ``(namespace, name, reader gids, writer gids)``."""
@@ -167,9 +168,12 @@ class GraphInfo:
             for sample in self._reader.take(N=4096):
                 if not isinstance(sample, InvalidSample):
                     self._known[sample.sample_info.publication_handle] = sample
+            # A writer is forgotten once it was matched and is no longer: a sample can arrive
+            # before its writer shows as matched, and must not be dropped for that.
             alive = set(self._reader.get_matched_publications())
-            for handle in [h for h in self._known if h not in alive]:
+            for handle in [h for h in self._known if h in self._matched and h not in alive]:
                 del self._known[handle]
+            self._matched = alive
             infos = list(self._known.values())
         return [
             (

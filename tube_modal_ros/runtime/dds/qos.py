@@ -93,22 +93,10 @@ def as_profile(qos: QoSProfile | int) -> QoSProfile:
     raise InterfaceError(message)
 
 
-def to_cyclone(
-    profile: QoSProfile, *, user_data: bytes | None = None, reader: bool = False
-) -> Qos:
-    """Cyclone DDS policies for ``profile``.
-
-    A keep-all reader (``reader``) holds at most ``depth`` samples that were not taken yet
-    (rmw_cyclonedds_cpp leaves it unlimited): a full reader withholds its acknowledgements,
-    so reliable writers wait for it instead of the reader's memory growing without bound.
-    """
-    limits = None
+def to_cyclone(profile: QoSProfile, *, user_data: bytes | None = None) -> Qos:
+    """Cyclone DDS policies for ``profile``."""
     if profile.history == HistoryPolicy.KEEP_ALL:
         history = Policy.History.KeepAll
-        if reader and profile.depth > 0:
-            limits = Policy.ResourceLimits(
-                max_samples=profile.depth, max_instances=-1, max_samples_per_instance=-1
-            )
     else:
         history = Policy.History.KeepLast(profile.depth)
     if profile.reliability == ReliabilityPolicy.BEST_EFFORT:
@@ -133,8 +121,6 @@ def to_cyclone(
         )
     else:
         policies.append(Policy.Durability.Volatile)
-    if limits is not None:
-        policies.append(limits)
     if user_data is not None:
         policies.append(Policy.Userdata(data=user_data))
     return Qos(*policies)
