@@ -13,6 +13,23 @@ ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("TUBE_MODAL_RUNTIME", "dds")
 
 
+# Whole folders or modules that are slow or need more than Python: marked here, once.
+_MARKS = {
+    "ros2": ("ros2", "slow"),
+    "test_faults.py": ("faults", "slow"),
+    "test_processes.py": ("slow",),
+    "test_demo.py": ("slow",),
+}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        parts = Path(str(item.fspath)).relative_to(ROOT / "test").parts
+        for part in parts:
+            for name in _MARKS.get(part, ()):
+                item.add_marker(name)
+
+
 @pytest.fixture
 def graph() -> Iterator[object]:
     """Single-threaded test graph on a private domain."""

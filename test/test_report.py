@@ -11,6 +11,7 @@ from PIL import Image
 from tube_modal_ros.cli import main
 
 
+@pytest.mark.slow
 def test_report_writes_the_figures_and_summary(tmp_path: Path, capsys) -> None:
     assert main(["report", "--out", str(tmp_path), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)

@@ -135,6 +135,7 @@ def _without_one_block(source: Path, target: Path, drop: int) -> int:
     return int(first)
 
 
+@pytest.mark.slow
 def test_analyze_refuses_a_bag_with_a_deleted_block_naming_the_samples(tmp_path: Path) -> None:
     bag, _ = _record_sweep(tmp_path, "mcap")
     assert run_cli("analyze", str(bag), timeout=120).returncode == 0

@@ -76,6 +76,7 @@ def _record_sweep(tmp_path: Path, storage: str) -> tuple[Path, object]:
     return bag, frequency_response_from_msg(live[-1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_recorded_sweep_analysed_offline_equals_live(tmp_path: Path, storage: str) -> None:
     bag, live = _record_sweep(tmp_path, storage)
@@ -142,6 +143,7 @@ def test_missing_topic_lists_the_topics_present(tmp_path: Path) -> None:
         sweep_from_bag(path)
 
 
+@pytest.mark.slow
 def test_recorder_killed_with_sigterm_keeps_every_reliable_message(tmp_path: Path) -> None:
     bag = tmp_path / "killed"
     domain = fresh_domain_id()

@@ -31,6 +31,7 @@ def _measured(bench: Bench):
     return per_line(SECTIONS, run.measured_m)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("noise", [1e-12, 3e-12, 1e-11])
 def test_no_invented_modes_and_modes_1_and_2_found_over_20_seeds(noise) -> None:
     scanner = Scanner.pt130()

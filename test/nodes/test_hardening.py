@@ -159,20 +159,12 @@ def test_concurrent_applying_calls_are_answered_and_only_successes_apply(suite) 
 
 
 # 5 -----------------------------------------------------------------------------------------
-def test_a_restarted_identifier_is_not_confused_with_the_old_one(suite) -> None:
-    graph, nodes, client = suite
-    old = nodes["frf_identifier"]
-    first_id = old.next_id
-    graph.executor.remove_node(old)
-    old.destroy_node()
-    time.sleep(0.2)
-    new = graph.add(FrfIdentifierNode(context=graph.context, namespace=NS))
-    assert new.next_id > first_id
-    # A stale estimate under the id the new node will use must not stand in for its sweep.
+def _stale_estimate(client, sweep_id: int):
+    """A latched estimate under the id the next sweep will use, from a writer of the test."""
     stale = client.create_publisher(msg.FrequencyResponse, "frequency_response", api.LATCHED)
     stale.publish(
         msg.FrequencyResponse(
-            sweep_id=new.next_id,
+            sweep_id=sweep_id,
             frequency=float64_array([1e3]),
             inputs=["command"],
             output="tip",
@@ -181,11 +173,48 @@ def test_a_restarted_identifier_is_not_confused_with_the_old_one(suite) -> None:
             coherence=float64_array([1.0]),
         )
     )
+    return stale
+
+
+def test_a_restarted_identifier_is_not_confused_with_the_old_one(suite) -> None:
+    graph, nodes, client = suite
+    old = nodes["frf_identifier"]
+    first_id = old.next_id
+    graph.executor.remove_node(old)
+    old.destroy_node()
+    time.sleep(0.2)
+    new = graph.add(FrfIdentifierNode(context=graph.context, namespace=NS))
+    nodes["frf_identifier"] = new
+    assert new.next_id > first_id
+    # A stale estimate under the id the new node will use, from a writer that has left since,
+    # must not stand in for its sweep.
+    optimizer = nodes["gain_optimizer"]
+    stale = _stale_estimate(client, new.next_id)
+    assert graph.spin_until(lambda: new.next_id in optimizer.responses, 10)
+    client.destroy_publisher(stale)
+    assert graph.spin_until(lambda: optimizer.count_publishers("frequency_response") == 1, 10)
     reply = _call(
         graph, client, srv.Retune, "retune", srv.Retune.Request(positive=True), timeout=120
     )
     assert reply.success, reply.message
     assert reply.peak_before_db[1] - reply.peak_after_db[1] >= 20
+
+
+def test_a_forged_estimate_writer_fails_the_retune_naming_it(suite) -> None:
+    graph, nodes, client = suite
+    optimizer = nodes["gain_optimizer"]
+    forged = _stale_estimate(client, nodes["frf_identifier"].next_id)
+    try:
+        assert graph.spin_until(lambda: optimizer.count_publishers("frequency_response") == 2, 10)
+        reply = _call(
+            graph, client, srv.Retune, "retune", srv.Retune.Request(positive=True), timeout=120
+        )
+        assert not reply.success
+        assert f"/{NS}/frequency_response has 2 writers" in reply.message, reply.message
+        assert f"/{NS}/{client.get_name()}" in reply.message, reply.message
+        assert f"/{NS}/frf_identifier" in reply.message, reply.message
+    finally:
+        client.destroy_publisher(forged)
 
 
 # 11, 12, 13, 15, 16 -------------------------------------------------------------------------
@@ -432,6 +461,7 @@ def _children(suite: Suite) -> dict:
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("node", ["gain_optimizer", "frf_identifier"])
 def test_sigterm_during_a_retune_ends_the_node_within_2_s(node) -> None:
     domain = fresh_domain_id()
@@ -522,6 +552,7 @@ def test_corrupt_bag_records_give_a_clear_error(tmp_path) -> None:
 
 
 # 18 ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_participant_limit_is_explained_in_one_line() -> None:
     domain = fresh_domain_id()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "TUBE_MODAL_MAX_PARTICIPANTS": "0"}
@@ -543,6 +574,7 @@ def test_participant_limit_is_explained_in_one_line() -> None:
 
 
 # Issue 13: a retune checks itself on the verifying sweep ---------------------------------
+@pytest.mark.slow
 def test_a_retune_that_fails_its_verification_restores_the_gains() -> None:
     # A mode-1 bound of zero cannot be met by any new drive: the verification must fail.
     with TestGraph(threads=6, args=["--ros-args", "-p", "retune.max_mode1_shift:=0.0"]) as graph:

@@ -40,6 +40,7 @@ def test_near_rigid_thick_disk_matches_the_1d_model() -> None:
     assert solid.static_m_per_v.sum() == pytest.approx(shell.static_gain().sum(), rel=0.02)
 
 
+@pytest.mark.slow
 def test_mesh_convergence_of_the_first_ten_frequencies() -> None:
     uniform = replace(
         PT130, sections=(Section(0.0, PT130.tube.length_m),), channel_of_section=(1,)
@@ -115,6 +116,7 @@ def test_cache_is_used_and_can_be_cleared() -> None:
     assert clear_cache() == 0
 
 
+@pytest.mark.slow
 def test_a_flexible_base_adds_resonance_anti_resonance_pairs() -> None:
     from tube_modal_ros.physics.scanner import Base
 

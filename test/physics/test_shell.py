@@ -113,6 +113,7 @@ def test_heavier_disk_against_the_measured_18_khz() -> None:
 
 
 # numerical methods ----------------------------------------------------------------------
+@pytest.mark.slow
 def test_fe_eigenvalues_converge_at_the_hermite_rate() -> None:
     # One section over the whole tube gives a uniform mesh that halves cleanly.
     uniform = replace(with_mass(0.64e-3), sections=(Section(0.0, L),), channel_of_section=(1,))
@@ -217,6 +218,7 @@ def test_first_ten_modes_of_the_30_x_4_75_tube_and_the_coupling_rule() -> None:
     assert modes.natural_frequency_hz[2] < 0.85 * rod[2]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("length_mm", [90.0, 150.0, 300.0])
 def test_coupling_rule_on_longer_tubes(length_mm: float) -> None:
     length = length_mm * 1e-3

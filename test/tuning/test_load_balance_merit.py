@@ -26,6 +26,7 @@ def test_mode_2_approaches_the_anti_resonance_as_the_disk_thickens() -> None:
     assert np.all(np.diff(sweep.mode2_peak_db) < 0)
 
 
+@pytest.mark.slow
 def test_reported_optimum_matches_a_brute_force_scan() -> None:
     # With more damping the pair cancels before mode 2 reaches the anti-resonance, and the
     # peak has an interior minimum.

@@ -10,6 +10,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import pytest
 
 from tube_modal_ros.devices.bench import Bench, BenchTruth
 from tube_modal_ros.identification.excitation import multisine
@@ -49,6 +50,7 @@ def _truth_peaks(bench: Bench, f_modes, gains):
     return [bench.drive_peak(gains, f0) for f0 in f_modes]
 
 
+@pytest.mark.slow
 def test_retune_over_20_seeds_of_the_realistic_demo() -> None:
     scanner = Scanner.pt130()
     successes = 0
