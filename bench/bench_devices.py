@@ -29,7 +29,7 @@ import control
 from tube_modal_ros.devices.plant import Plant
 from tube_modal_ros.identification.excitation import multisine
 from tube_modal_ros.identification.frf import per_line, welch_h1
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 
 FS = 1e6

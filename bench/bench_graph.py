@@ -47,7 +47,7 @@ from tube_modal_ros.config import default_config
 from tube_modal_ros.devices.bench import Bench
 from tube_modal_ros.identification.excitation import multisine
 from tube_modal_ros.nodes import GRAPH
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 from tube_modal_ros.runtime.interfaces import srv
 from tube_modal_ros.runtime.memory import keep_freed_blocks

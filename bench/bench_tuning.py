@@ -19,7 +19,7 @@ import scipy.optimize
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 from tube_modal_ros.tuning.gains import (
     TuningCase,

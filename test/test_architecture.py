@@ -116,3 +116,43 @@ def test_messages_sit_between_the_nodes_and_the_core() -> None:
     for layer in (*CORE, "runtime"):
         for path in sorted((PACKAGE / layer).rglob("*.py")):
             assert "messages" not in _package_imports(path), path.relative_to(ROOT)
+
+
+def _module_imports(path: Path) -> set[str]:
+    """Modules of the package a module imports, at load time or in a function (not under
+    ``if TYPE_CHECKING``), as dotted names."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    package = list(path.relative_to(ROOT).with_suffix("").parts)[:-1]
+    typing_only = {
+        id(inner)
+        for node in tree.body
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+        for inner in ast.walk(node)
+    }
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.ImportFrom) or id(node) in typing_only:
+            continue
+        if node.level:
+            base = package[: len(package) - (node.level - 1)] if node.level > 1 else package
+            target = [*base, *(node.module.split(".") if node.module else [])]
+        elif (node.module or "").startswith("tube_modal_ros"):
+            target = node.module.split(".")  # type: ignore[union-attr]
+        else:
+            continue
+        for alias in node.names:  # `from . import api` names a module
+            candidate = ".".join([*target, alias.name])
+            exists = (ROOT / Path(*target, alias.name)).with_suffix(".py").is_file()
+            found.add(candidate if exists else ".".join(target))
+    return found
+
+
+def test_no_two_modules_import_each_other() -> None:
+    graph: dict[str, set[str]] = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        graph[name.removesuffix(".__init__")] = _module_imports(path)
+    for module, targets in graph.items():
+        for target in targets:
+            back = graph.get(target, set())
+            assert module not in back or module == target, f"{module} <-> {target}"

@@ -62,7 +62,7 @@ def _load_scanner(params_file: str | None):  # type: ignore[no-untyped-def]
 def _model(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .physics.modal import modal_model
+    from .physics.models import modal_model
 
     scanner, path, notes = _load_scanner(args.params_file)
     model = modal_model(scanner, args.method, args.modes, elements=args.elements, terms=args.terms)
@@ -109,7 +109,7 @@ def _model(args: argparse.Namespace) -> int:
 
 
 def _optimize(args: argparse.Namespace) -> int:
-    from .physics.modal import modal_model
+    from .physics.models import modal_model
     from .tuning.gains import PAPER_CASES, optimize_gains
 
     scanner, _path, _ = _load_scanner(args.params_file)
@@ -256,7 +256,7 @@ def _demo(args: argparse.Namespace) -> int:
     from .config import default_config, load_parameter_file, parameters_for_node
     from .devices.bench import truth_from_parameters
     from .identification.fit import modal_fit
-    from .physics.modal import modal_model
+    from .physics.models import modal_model
     from .report import disk_comparison, disk_comparison_lines, write_report
     from .runtime.interfaces import srv
     from .suite import Suite, SuiteClient

@@ -14,7 +14,7 @@ import numpy as np
 
 from . import plots
 from .physics.materials import ELASTIC_MATERIALS
-from .physics.modal import modal_model
+from .physics.models import modal_model
 from .physics.scanner import Load, Scanner
 from .physics.shell import discretize, solve_modes
 from .tuning.gains import PAPER_CASES, optimize_gains

@@ -13,7 +13,7 @@ import scipy.signal
 from tube_modal_ros.devices.plant import Plant
 from tube_modal_ros.devices.sensor import Sensor, SensorConfig
 from tube_modal_ros.errors import DeviceError
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 
 warnings.simplefilter("ignore", ThinShellWarning)

@@ -18,7 +18,7 @@ from tube_modal_ros.errors import IdentificationError
 from tube_modal_ros.identification.excitation import multisine
 from tube_modal_ros.identification.fit import modal_fit
 from tube_modal_ros.identification.frf import per_line
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 
 warnings.simplefilter("ignore", ThinShellWarning)

@@ -21,7 +21,7 @@ from tube_modal_ros.identification.frf import (
     welch_h1,
     welch_h2,
 )
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 
 warnings.simplefilter("ignore", ThinShellWarning)

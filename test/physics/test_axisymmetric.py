@@ -15,7 +15,7 @@ from tube_modal_ros.physics.axisymmetric import (
     solve_axisymmetric,
 )
 from tube_modal_ros.physics.materials import ELASTIC_MATERIALS, ElasticMaterial
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Load, Scanner, Section, ThinShellWarning
 from tube_modal_ros.tuning.gains import optimize_gains
 

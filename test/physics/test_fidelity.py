@@ -15,7 +15,7 @@ import scipy.optimize
 from tube_modal_ros.config import default_config
 from tube_modal_ros.devices.bench import Bench
 from tube_modal_ros.devices.streams import butterworth
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Load, Scanner, ThinShellWarning
 from tube_modal_ros.physics.shell import discretize
 

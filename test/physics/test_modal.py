@@ -10,7 +10,8 @@ import pytest
 import scipy.linalg
 
 from tube_modal_ros.errors import ModelError
-from tube_modal_ros.physics.modal import ModalModel, modal_model
+from tube_modal_ros.physics.modal import ModalModel
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Load, Scanner, ThinShellWarning
 from tube_modal_ros.physics.shell import discretize, solve_modes
 

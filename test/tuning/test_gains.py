@@ -10,7 +10,7 @@ import pytest
 import scipy.optimize
 
 from tube_modal_ros.errors import TuningError
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 from tube_modal_ros.tuning.gains import (
     PAPER_CASES,

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from tube_modal_ros.physics.modal import modal_model
+from tube_modal_ros.physics.models import modal_model
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 from tube_modal_ros.tuning.gains import optimize_gains
 from tube_modal_ros.tuning.load_balance import sweep_disk_thickness, sweep_load_mass

@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..physics.modal import ModalModel, modal_model, section_spread
+from ..physics.modal import ModalModel, section_spread
+from ..physics.models import modal_model
 from ..physics.scanner import Scanner
 from .amplifier import Amplifier, AmplifierConfig
 from .plant import Plant

@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import InterfaceError, TubeModalError, TuningError
 from ..identification.frf import FrequencyResponse
 from ..messages.convert import frequency_response_from_msg
-from ..physics.modal import modal_model
+from ..physics.models import modal_model
 from ..runtime import api
 from ..runtime.interfaces import msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains

@@ -17,7 +17,8 @@ import numpy as np
 from ..devices.plant import Plant
 from ..errors import DeviceError, ParameterError, TubeModalError
 from ..messages.convert import block_samples, modal_summary, signal_block
-from ..physics.modal import modal_model, section_spread
+from ..physics.modal import section_spread
+from ..physics.models import modal_model
 from ..runtime import api
 from ..runtime.interfaces import msg
 from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters, setter

@@ -24,9 +24,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ModelError
 from .scanner import Scanner
-from .shell import DiscreteShell, ShellModes, discretize, solve_modes
+from .shell import DiscreteShell, ShellModes
 
-__all__ = ["ModalModel", "modal_model", "section_spread"]
+__all__ = ["ModalModel", "section_spread"]
 
 Array = NDArray[np.float64]
 
@@ -275,45 +275,6 @@ class ModalModel:
             method=model.method,
             direct_zeros=lambda g: transfer_zeros_hz(model, g),
         )
-
-
-def modal_model(
-    scanner: Scanner,
-    method: str = "fe",
-    n_modes: int = 30,
-    *,
-    elements: int = 80,
-    terms: int = 24,
-    channels: bool = False,
-    section_factors: ArrayLike | None = None,
-) -> ModalModel:
-    """Solve the shell model of ``scanner`` and return its modal model.
-
-    Parameters
-    ----------
-    method
-        ``fe``, ``ritz``, ``rod``, ``radial`` (1D shell model) or ``axisymmetric`` (2D solid
-        with the flexible disk and base).
-    n_modes
-        Modes kept; the static residual keeps the static gain exact.
-    channels
-        Tie sections into the scanner's amplifier channels (``channel_of_section``).
-    section_factors
-        Per section, a factor on its actuation (a spread of the piezo coefficient, see
-        :func:`section_spread`), applied before the sections are tied into channels.
-    """
-    if method == "axisymmetric":
-        from .axisymmetric import solve_axisymmetric
-
-        model = solve_axisymmetric(scanner, n_modes=n_modes).modal_model(scanner)
-    else:
-        modes = solve_modes(discretize(scanner, method, elements=elements, terms=terms), n_modes)
-        model = ModalModel.from_shell(scanner, modes)
-    if section_factors is not None:
-        model = model.scaled_inputs(section_factors)
-    if channels and scanner.n_channels != scanner.n_sections:
-        return model.grouped(scanner.groups, scanner.channel_names)
-    return model
 
 
 def section_spread(sections: int, spread: float, seed: int = 0) -> Array:

@@ -18,7 +18,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import TuningError
 from ..physics.materials import ELASTIC_MATERIALS, ElasticMaterial
-from ..physics.modal import ModalModel, modal_model
+from ..physics.modal import ModalModel
+from ..physics.models import modal_model
 from ..physics.scanner import Load, Scanner
 
 __all__ = ["LoadPoint", "LoadSweep", "mode2_peak_db", "sweep_disk_thickness", "sweep_load_mass"]
