@@ -38,10 +38,11 @@ from ..errors import BagError
 from ..identification.excitation import Excitation
 from ..identification.frf import FrequencyResponse
 from ..runtime.definitions import PACKAGE
-from ..runtime.interfaces import definitions
+from ..runtime.interfaces import definitions, msg
 
 __all__ = [
     "DEFAULT_TOPICS",
+    "RECORDED_TYPES",
     "BagRecorder",
     "RecordedSweep",
     "bag_topics",
@@ -61,6 +62,10 @@ DEFAULT_TOPICS: Mapping[str, str] = {
     "frequency_response": f"{PACKAGE}/msg/FrequencyResponse",
     "section_gains": f"{PACKAGE}/msg/SectionGains",
     "sweep_status": f"{PACKAGE}/msg/SweepStatus",
+}
+# The message class of each type the suite records and plays back, by ROS type name.
+RECORDED_TYPES: Mapping[str, Any] = {
+    name: getattr(msg, name.rsplit("/", 1)[-1]) for name in sorted(set(DEFAULT_TOPICS.values()))
 }
 COMMIT_INTERVAL_S = 0.5
 COMMIT_BYTES = 2 << 20

@@ -23,20 +23,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import BagError, TubeModalError
-from ..messages.bags import read_messages, sweep_from_bag
+from ..messages.bags import RECORDED_TYPES, read_messages, sweep_from_bag
 from ..messages.convert import block_samples, signal_block
 from ..runtime import api
 from ..runtime.interfaces import msg
 from .common import SuiteNode, declare, declare_block_limit, main_for
 
 __all__ = ["BagPlayerNode", "main"]
-
-_TYPES = {
-    "tube_modal_ros/msg/SignalBlock": msg.SignalBlock,
-    "tube_modal_ros/msg/FrequencyResponse": msg.FrequencyResponse,
-    "tube_modal_ros/msg/SectionGains": msg.SectionGains,
-    "tube_modal_ros/msg/SweepStatus": msg.SweepStatus,
-}
 
 
 class BagPlayerNode(SuiteNode):
@@ -89,7 +82,7 @@ class BagPlayerNode(SuiteNode):
                         else api.SIGNAL
                     )
                     self.publishers_by_topic[target] = self.create_publisher(
-                        _TYPES[typename], target, qos
+                        RECORDED_TYPES[typename], target, qos
                     )
             self._thread = threading.Thread(target=self._play, daemon=True)
             self.create_timer(0.2, self._start_once)

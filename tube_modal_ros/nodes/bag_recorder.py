@@ -20,19 +20,12 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import TubeModalError
-from ..messages.bags import DEFAULT_TOPICS, BagRecorder
+from ..messages.bags import DEFAULT_TOPICS, RECORDED_TYPES, BagRecorder
 from ..runtime import api
-from ..runtime.interfaces import msg
 from .common import SuiteNode, declare, main_for
 
 __all__ = ["BagRecorderNode", "main"]
 
-_TYPES = {
-    "tube_modal_ros/msg/SignalBlock": msg.SignalBlock,
-    "tube_modal_ros/msg/FrequencyResponse": msg.FrequencyResponse,
-    "tube_modal_ros/msg/SectionGains": msg.SectionGains,
-    "tube_modal_ros/msg/SweepStatus": msg.SweepStatus,
-}
 _LATCHED = {"frequency_response", "section_gains"}
 
 
@@ -72,7 +65,7 @@ class BagRecorderNode(SuiteNode):
                 )
             )
             self.create_subscription(
-                _TYPES[DEFAULT_TOPICS[name]],
+                RECORDED_TYPES[DEFAULT_TOPICS[name]],
                 name,
                 functools.partial(self.on_message, topic),
                 qos,
