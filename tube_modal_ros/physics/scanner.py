@@ -370,111 +370,29 @@ class Scanner:
         ConfigError
             A value is missing, has the wrong type, or is out of range; names the key.
         """
-        known = set(_DEFAULTS)
-        material_keys = ("material", "load.material", "base.material")
-        material_keys_full = {PREFIX + m for m in material_keys}
-        custom: dict[str, dict[str, Any]] = {key: {} for key in material_keys}
-        for key, value in values.items():
-            for material_key in material_keys:
-                head = f"{PREFIX}{material_key}."
-                if key.startswith(head):
-                    custom[material_key][key[len(head) :]] = value
-        values = {
-            k: v
-            for k, v in values.items()
-            if not any(k.startswith(f"{PREFIX}{m}.") for m in material_keys)
-        }
-        for material_key, fields_given in custom.items():
-            if fields_given:
-                values[PREFIX + material_key] = fields_given
-        unknown = sorted(k for k in values if k.startswith(PREFIX) and k not in known)
-        if unknown:
-            raise ConfigError(unknown_key_message(unknown[0], known, "scanner parameter"))
-        merged = {**_DEFAULTS, **{k: v for k, v in values.items() if k in known}}
-
-        def number(key: str) -> float:
-            value = merged[key]
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                message = f"{key} must be a number, got {value!r}"
-                raise ConfigError(message)
-            if not math.isfinite(value) or abs(value) > _LARGEST:
-                message = f"{key} = {value!r} must be finite and at most {_LARGEST:g} in size"
-                raise ConfigError(message)
-            return float(value)
-
-        def listing(key: str, kind: type | tuple[type, ...] = (int, float)) -> list[Any]:
-            value = merged[key]
-            if value is None:  # rcl gives an empty YAML list as a parameter without a value
-                value = []
-            if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-                message = f"{key} must be a list, got {value!r}"
-                raise ConfigError(message)
-            items = list(value)
-            for item in items:
-                wrong = isinstance(item, bool) or not isinstance(item, kind)
-                if wrong or (isinstance(item, float) and not math.isfinite(item)):
-                    names = "integers" if kind is int else "numbers"
-                    message = f"{key} must be a list of finite {names}, got {item!r} in {items}"
-                    raise ConfigError(message)
-            return items
-
-        for key, default in _DEFAULTS.items():
-            given = merged[key]
-            if (
-                isinstance(default, str)
-                and key not in material_keys_full
-                and not isinstance(given, str)
-            ):
-                message = f"{key} must be a string, got {given!r}"
-                raise ConfigError(message)
-
+        merged = _merged_parameters(values)
+        read = _Values(merged)
         material = piezo_material(merged[PREFIX + "material"], PREFIX + "material")
         tube = Tube(
-            number(PREFIX + "tube.length_mm") * 1e-3,
-            number(PREFIX + "tube.inner_diameter_mm") * 1e-3,
-            number(PREFIX + "tube.outer_diameter_mm") * 1e-3,
+            read.number("tube.length_mm") * 1e-3,
+            read.number("tube.inner_diameter_mm") * 1e-3,
+            read.number("tube.outer_diameter_mm") * 1e-3,
         )
-        ranges = listing(PREFIX + "sections.z_ranges_mm")
-        if ranges:
-            if len(ranges) % 2:
-                message = f"{PREFIX}sections.z_ranges_mm needs pairs [start, end, ...]"
-                raise ConfigError(message)
-            sections = tuple(
-                Section(float(ranges[i]) * 1e-3, float(ranges[i + 1]) * 1e-3)
-                for i in range(0, len(ranges), 2)
-            )
-        else:
-            count = merged[PREFIX + "sections.count"]
-            if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= 100:
-                message = f"{PREFIX}sections.count must be an integer from 1 to 100, got {count!r}"
-                raise ConfigError(message)
-            sections = equal_sections(tube, count, number(PREFIX + "sections.gap_mm") * 1e-3)
-        kind = merged[PREFIX + "load.kind"]
-        if kind == "disk":
-            load = Load.disk(
-                elastic_material(merged[PREFIX + "load.material"], PREFIX + "load.material"),
-                number(PREFIX + "load.disk_radius_mm") * 1e-3,
-                number(PREFIX + "load.disk_thickness_mm") * 1e-3,
-            )
-        elif kind == "mass":
-            load = Load.rigid_mass(number(PREFIX + "load.mass_g") * 1e-3)
-        else:
-            load = Load(kind=str(kind))
         damping = Damping(
-            number(PREFIX + "damping.quality_factor") or material.mechanical_q,
-            tuple(float(r) for r in listing(PREFIX + "damping.modal_damping_ratios")),
+            read.number("damping.quality_factor") or material.mechanical_q,
+            tuple(float(r) for r in read.listing("damping.modal_damping_ratios")),
         )
         base = Base(
-            number(PREFIX + "base.length_mm") * 1e-3,
-            number(PREFIX + "base.radius_mm") * 1e-3,
+            read.number("base.length_mm") * 1e-3,
+            read.number("base.radius_mm") * 1e-3,
             elastic_material(merged[PREFIX + "base.material"], PREFIX + "base.material"),
         )
         return cls(
             material=material,
             tube=tube,
-            sections=sections,
-            channel_of_section=tuple(listing(PREFIX + "sections.channel_of_section", int)),
-            load=load,
+            sections=read.sections(tube),
+            channel_of_section=tuple(read.listing("sections.channel_of_section", int)),
+            load=read.load(),
             damping=damping,
             base=base,
             name=str(merged[PREFIX + "name"]) or name,
@@ -495,6 +413,106 @@ class Scanner:
 
 
 _LARGEST = 1e6  # no length in mm, mass in g or quality factor of a scanner is larger
+
+
+_MATERIAL_KEYS = ("material", "load.material", "base.material")
+
+
+def _merged_parameters(values: Mapping[str, Any]) -> dict[str, Any]:
+    """The defaults with ``values`` over them: custom material fields gathered under their
+    material key, unknown keys and strings of the wrong type refused."""
+    known = set(_DEFAULTS)
+    custom: dict[str, dict[str, Any]] = {key: {} for key in _MATERIAL_KEYS}
+    for key, value in values.items():
+        for material_key in _MATERIAL_KEYS:
+            head = f"{PREFIX}{material_key}."
+            if key.startswith(head):
+                custom[material_key][key[len(head) :]] = value
+    plain = {
+        k: v
+        for k, v in values.items()
+        if not any(k.startswith(f"{PREFIX}{m}.") for m in _MATERIAL_KEYS)
+    }
+    for material_key, fields_given in custom.items():
+        if fields_given:
+            plain[PREFIX + material_key] = fields_given
+    unknown = sorted(k for k in plain if k.startswith(PREFIX) and k not in known)
+    if unknown:
+        raise ConfigError(unknown_key_message(unknown[0], known, "scanner parameter"))
+    merged = {**_DEFAULTS, **{k: v for k, v in plain.items() if k in known}}
+    materials = {PREFIX + m for m in _MATERIAL_KEYS}
+    for key, default in _DEFAULTS.items():
+        given = merged[key]
+        if isinstance(default, str) and key not in materials and not isinstance(given, str):
+            message = f"{key} must be a string, got {given!r}"
+            raise ConfigError(message)
+    return merged
+
+
+class _Values:
+    """Typed reads of merged scanner parameters (keys without the ``scanner.`` prefix)."""
+
+    def __init__(self, merged: Mapping[str, Any]) -> None:
+        self.merged = merged
+
+    def number(self, name: str) -> float:
+        key = PREFIX + name
+        value = self.merged[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            message = f"{key} must be a number, got {value!r}"
+            raise ConfigError(message)
+        if not math.isfinite(value) or abs(value) > _LARGEST:
+            message = f"{key} = {value!r} must be finite and at most {_LARGEST:g} in size"
+            raise ConfigError(message)
+        return float(value)
+
+    def listing(self, name: str, kind: type | tuple[type, ...] = (int, float)) -> list[Any]:
+        key = PREFIX + name
+        value = self.merged[key]
+        if value is None:  # rcl gives an empty YAML list as a parameter without a value
+            value = []
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+            message = f"{key} must be a list, got {value!r}"
+            raise ConfigError(message)
+        items = list(value)
+        for item in items:
+            wrong = isinstance(item, bool) or not isinstance(item, kind)
+            if wrong or (isinstance(item, float) and not math.isfinite(item)):
+                names = "integers" if kind is int else "numbers"
+                message = f"{key} must be a list of finite {names}, got {item!r} in {items}"
+                raise ConfigError(message)
+        return items
+
+    def sections(self, tube: Tube) -> tuple[Section, ...]:
+        ranges = self.listing("sections.z_ranges_mm")
+        if ranges:
+            if len(ranges) % 2:
+                message = f"{PREFIX}sections.z_ranges_mm needs pairs [start, end, ...]"
+                raise ConfigError(message)
+            return tuple(
+                Section(float(ranges[i]) * 1e-3, float(ranges[i + 1]) * 1e-3)
+                for i in range(0, len(ranges), 2)
+            )
+        count = self.merged[PREFIX + "sections.count"]
+        if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= 100:
+            message = f"{PREFIX}sections.count must be an integer from 1 to 100, got {count!r}"
+            raise ConfigError(message)
+        return equal_sections(tube, count, self.number("sections.gap_mm") * 1e-3)
+
+    def load(self) -> Load:
+        """The load at the tube's free end: a disk, a rigid mass or none."""
+        kind = self.merged[PREFIX + "load.kind"]
+        if kind == "disk":
+            return Load.disk(
+                elastic_material(self.merged[PREFIX + "load.material"], PREFIX + "load.material"),
+                self.number("load.disk_radius_mm") * 1e-3,
+                self.number("load.disk_thickness_mm") * 1e-3,
+            )
+        elif kind == "mass":
+            return Load.rigid_mass(self.number("load.mass_g") * 1e-3)
+        else:
+            return Load(kind=str(kind))
+
 
 _DEFAULTS: dict[str, Any] = {
     PREFIX + "name": "",

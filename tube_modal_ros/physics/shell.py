@@ -224,7 +224,8 @@ _GAUSS_X = (_GAUSS_X + 1) / 2
 _GAUSS_W = _GAUSS_W / 2
 
 
-def _discretize_fe(scanner: Scanner, method: str, elements: int) -> DiscreteShell:
+# One assembly for the three unknown sets (u and w, u, w); the convergence tests pin it down.
+def _discretize_fe(scanner: Scanner, method: str, elements: int) -> DiscreteShell:  # noqa: C901
     if elements < 1:
         message = f"elements must be >= 1, got {elements}"
         raise ModelError(message)
