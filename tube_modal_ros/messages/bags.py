@@ -306,8 +306,6 @@ def read_messages(path: str | Path) -> list[tuple[str, str, int, Any]]:
     BagError
         The bag cannot be read or holds a type this package does not know.
     """
-    from ..runtime.interfaces import msg
-
     reader = _open(Path(path))
     out = []
     counts: dict[str, int] = {}
