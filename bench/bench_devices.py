@@ -53,7 +53,7 @@ def _plant_rate(model, block: int, fs: float) -> float:  # type: ignore[no-untyp
 
     def run() -> None:
         for _ in range(blocks):
-            plant.process_samples(state["next"], signal)
+            plant.process(state["next"], signal)
             state["next"] += block
 
     return rate(run, blocks * block / fs)
@@ -158,7 +158,7 @@ def main() -> None:
 
         def run(plant=plant, signal=signal, state=state, blocks=blocks) -> None:
             for _ in range(blocks):
-                plant.process_samples(state["next"], signal)
+                plant.process(state["next"], signal)
                 state["next"] += signal.shape[0]
 
         rows.append((f"plant, {block}-sample blocks", rate(run, blocks * block / FS)))

@@ -69,7 +69,7 @@ def devices_only() -> float:
         bench.reset()
         start = time.perf_counter()
         for first in range(0, ex.total_samples, BLOCK):
-            bench.step(first, ex.samples(first, BLOCK))
+            bench.step(first, ex.sample_major(first, BLOCK))
         rates.append(SIMULATED_S / (time.perf_counter() - start))
     return statistics.median(rates)
 

@@ -24,6 +24,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
+from .arrays import Array
 from .identification.fit import ModalFit
 from .identification.frf import FrequencyResponse
 from .physics.modal import ModalModel
@@ -31,8 +32,6 @@ from .tuning.gains import GainResult
 from .tuning.load_balance import LoadSweep
 
 __all__ = ["frequency_chart", "load_sweep", "measured_bode", "modal_cases", "section_bode"]
-
-Array = NDArray[np.float64]
 
 
 def _bode_axes(title: str) -> tuple[plt.Figure, plt.Axes, plt.Axes]:

@@ -24,7 +24,7 @@ CONFIG = AmplifierConfig(
 
 signals = arrays(
     np.float64,
-    st.tuples(st.just(3), st.integers(1, 400)),
+    st.tuples(st.integers(1, 400), st.just(3)),
     elements=st.one_of(
         st.floats(-1e9, 1e9, allow_nan=False, allow_infinity=False),
         st.sampled_from([0.0, 130.0, -30.0, 1e6, -1e6]),
@@ -35,7 +35,7 @@ signals = arrays(
 def _check_bounds(amp: Amplifier, before: np.ndarray, out: np.ndarray) -> None:
     cfg = amp.config
     assert np.all(out >= cfg.limit_low_v) and np.all(out <= cfg.limit_high_v)
-    steps = np.diff(np.concatenate([before[:, None], out], axis=1), axis=1)
+    steps = np.diff(np.concatenate([before[None, :], out], axis=0), axis=0)
     assert np.all(np.abs(steps) <= cfg.max_step_v * (1 + 1e-12))
 
 
@@ -46,9 +46,9 @@ def test_no_input_leaves_the_limits_or_exceeds_the_slew_rate(blocks) -> None:
     first = 0
     for block in blocks:
         before = amp.output_v.copy()
-        out = amp.drive(first, block)
+        out = amp.process(first, block)
         _check_bounds(amp, before, out)
-        first += block.shape[1]
+        first += block.shape[0]
 
 
 @settings(max_examples=30, deadline=None)
@@ -61,15 +61,15 @@ def test_no_input_leaves_the_limits_or_exceeds_the_slew_rate(blocks) -> None:
 def test_command_mode_keeps_the_bounds_too(command, gains) -> None:
     amp = Amplifier(CONFIG, gains=gains)
     before = amp.output_v.copy()
-    _check_bounds(amp, before, amp.command(0, command))
+    _check_bounds(amp, before, amp.process(0, amp.drives(command)))
 
 
 def test_steps_are_slew_limited_and_counted() -> None:
     amp = Amplifier(AmplifierConfig(channels=1, bandwidth_hz=400e3, slew_rate_v_per_us=5.0))
-    out = amp.drive(0, np.full((1, 200), 100.0))[0]
+    out = amp.process(0, np.full(200, 100.0))[:, 0]
     assert np.diff(out).max() == pytest.approx(5.0)  # 5 V/us at 1 MHz: 5 V per sample
     assert amp.slew_limited_samples[0] >= 19 and out[-1] == pytest.approx(100.0)
-    amp.drive(200, np.full((1, 50), 1e4))
+    amp.process(200, np.full(50, 1e4))
     assert amp.clipped_samples[0] > 0 and amp.output_v[0] == 130.0
 
 
@@ -77,69 +77,73 @@ def test_a_wide_slow_signal_is_not_limited() -> None:
     """Spanning more than one slew step is not a step larger than one: a slow ramp over
     most of the range passes unchanged, and one fast sample in it is limited."""
     config = AmplifierConfig(channels=2, bandwidth_hz=400e3, slew_rate_v_per_us=5.0)
-    ramp = np.vstack([np.linspace(0.0, 120.0, 4000), np.linspace(0.0, -25.0, 4000)])
+    ramp = np.column_stack([np.linspace(0.0, 120.0, 4000), np.linspace(0.0, -25.0, 4000)])
     slow = Amplifier(config)
-    out = slow.drive(0, ramp)
+    out = slow.process(0, ramp)
     unlimited = Amplifier(
         AmplifierConfig(channels=2, bandwidth_hz=400e3, slew_rate_v_per_us=1e6)
-    ).drive(0, ramp)
+    ).process(0, ramp)
     assert np.array_equal(out, unlimited)
     assert slow.slew_limited_samples.tolist() == [0, 0] and slow.clipped_samples.tolist() == [0, 0]
     fast = ramp.copy()
-    fast[1, 2000] += 60.0
+    fast[2000, 1] += 60.0
     limited = Amplifier(config)
-    out_fast = limited.drive(0, fast)
+    out_fast = limited.process(0, fast)
     assert limited.slew_limited_samples[0] == 0 and limited.slew_limited_samples[1] > 0
-    assert np.array_equal(out_fast[0], out[0])
-    assert np.abs(np.diff(out_fast[1])).max() <= 5.0 * (1 + 1e-12)
+    assert np.array_equal(out_fast[:, 0], out[:, 0])
+    assert np.abs(np.diff(out_fast[:, 1])).max() <= 5.0 * (1 + 1e-12)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_input_names_channel_and_sample(bad: float) -> None:
     amp = Amplifier(CONFIG)
-    x = np.zeros((3, 10))
-    x[2, 7] = bad
+    x = np.zeros((10, 3))
+    x[7, 2] = bad
     with pytest.raises(DeviceError, match=r"input channel_3 sample 1007 is"):
-        amp.drive(1000, x)
+        amp.process(1000, x)
     assert amp.next_sample is None  # nothing was taken
     with pytest.raises(DeviceError, match=r"input command sample 4 is (nan|inf|-inf)"):
-        amp.command(0, [0, 0, 0, 0, bad])
+        amp.drives([0, 0, 0, 0, bad])
+    with pytest.raises(DeviceError, match=r"expected samples of shape \(n, 3\), got \(10, 2\)"):
+        amp.process(0, np.zeros((10, 2)))
 
 
 def test_block_split_invariance() -> None:
     rng = np.random.default_rng(3)
-    x = 20 * rng.standard_normal((3, 5000))
-    whole = Amplifier(CONFIG).drive(0, x)
+    x = 20 * rng.standard_normal((5000, 3))
+    whole = Amplifier(CONFIG).process(0, x)
     amp = Amplifier(CONFIG)
     cuts = [0, 1, 17, 1000, 1001, 4999, 5000]
-    parts = np.hstack([amp.drive(a, x[:, a:b]) for a, b in itertools.pairwise(cuts)])
+    parts = np.vstack([amp.process(a, x[a:b]) for a, b in itertools.pairwise(cuts)])
     assert np.abs(parts - whole).max() <= 1e-12 * np.abs(whole).max()
 
 
 def test_non_contiguous_blocks_are_refused() -> None:
     amp = Amplifier(CONFIG)
-    amp.drive(0, np.zeros((3, 100)))
+    amp.process(0, np.zeros((100, 3)))
     with pytest.raises(DeviceError, match="gap.*expected first_sample 100, got 150"):
-        amp.drive(150, np.zeros((3, 10)))
+        amp.process(150, np.zeros((10, 3)))
     with pytest.raises(DeviceError, match="overlap.*expected first_sample 100, got 90"):
-        amp.drive(90, np.zeros((3, 10)))
-    amp.drive(100, np.zeros((3, 10)))
+        amp.process(90, np.zeros((10, 3)))
+    amp.process(100, np.zeros((10, 3)))
 
 
 def test_small_signal_response_and_phase_mismatch() -> None:
     amp = Amplifier(CONFIG)
     f = 50e3
-    h = amp.frequency_response([f])[:, 0]
+    full = amp.frequency_response([f])[:, :, 0]
+    assert np.array_equal(full, np.diag(np.diag(full)))  # a channel drives its own output
+    h = np.diag(full)
     # Channel 3 lags channel 1 by its 5 degree all-pass plus its lower bandwidth.
     base = Amplifier(
         AmplifierConfig(channels=3, bandwidth_hz=(300e3, 250e3, 200e3), filter_order=2)
-    ).frequency_response([f])[:, 0]
+    ).frequency_response([f])[:, :, 0].diagonal()
     lag = np.degrees(np.angle(h / base))
     assert lag == pytest.approx([0.0, -2.0, -5.0], abs=1e-9)
     assert np.abs(h / base) == pytest.approx(1.0, abs=1e-9)
     t = np.arange(4000) / 1e6
-    out = amp.drive(0, np.vstack([np.sin(2 * np.pi * f * t)] * 3))
-    steady = out[:, 2000:]
+    out = amp.process(0, np.column_stack([np.sin(2 * np.pi * f * t)] * 3))
+    steady = out[2000:].T
     probe = np.exp(-2j * np.pi * f * t[2000:])
     measured = steady @ probe * 2 / steady.shape[1]
     expected = h * np.exp(-2j * np.pi * f * 0) / 1j

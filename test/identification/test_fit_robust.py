@@ -27,8 +27,8 @@ SECTIONS = multisine(5, resolution_hz=500.0, rms_v=5.0, periods=240, transient_p
 
 
 def _measured(bench: Bench):
-    run = bench.run(SECTIONS.samples(0, SECTIONS.total_samples))
-    return per_line(SECTIONS, run.measured_m)
+    run = bench.run(SECTIONS.sample_major(0, SECTIONS.total_samples))
+    return per_line(SECTIONS, run.measured_m[:, 0])
 
 
 @pytest.mark.slow

@@ -34,8 +34,8 @@ def identified() -> tuple[Bench, FrequencyResponse]:
     bench = Bench(MODEL)  # sensor noise on (1e-12 m/sqrt(Hz)), 1 MHz
     ex = multisine(5, detection_lines=False, **SWEEP)
     assert ex.duration_s <= 0.5
-    run = bench.run(ex.samples(0, ex.total_samples))
-    return bench, per_line(ex, run.measured_m, inputs=MODEL.input_names)
+    run = bench.run(ex.sample_major(0, ex.total_samples))
+    return bench, per_line(ex, run.measured_m[:, 0], inputs=MODEL.input_names)
 
 
 def test_bench_identification_within_1_percent_and_1_degree(identified) -> None:
@@ -71,8 +71,8 @@ def test_chirp_h1_and_multisine_agree_where_both_are_coherent(identified) -> Non
     _, fr = identified
     bench = Bench(MODEL)
     ex = chirp(5, resolution_hz=500.0, amplitude_v=5.0, periods=60, transient_periods=10)
-    run = bench.run(ex.samples(0, ex.total_samples))
-    ch = chirp_response(ex, run.measured_m)
+    run = bench.run(ex.sample_major(0, ex.total_samples))
+    ch = chirp_response(ex, run.measured_m[:, 0])
     compared = 0
     for j in range(5):
         f_ms, h_ms, c_ms = fr.for_input(j)
@@ -119,8 +119,8 @@ def test_stepped_sine_hits_the_exact_response() -> None:
     bench = Bench(MODEL)
     freqs = [5e3, 19e3, 30e3]
     ex = stepped_sine(0, 5, freqs, amplitude_v=5.0, cycles=200, settle_s=10e-3)
-    run = bench.run(ex.samples(0, ex.total_samples))
-    est = stepped_sine_response(ex, run.measured_m)
+    run = bench.run(ex.sample_major(0, ex.total_samples))
+    est = stepped_sine_response(ex, run.measured_m[:, 0])
     exact = bench.frequency_response(est.frequency_hz)[0, 0]
     assert np.abs(est.h[0, 0] / exact - 1).max() < 0.01
 
@@ -133,8 +133,8 @@ def test_detection_lines_reveal_slew_distortion() -> None:
     )
     levels = []
     for bench in (quiet, loud):
-        run = bench.run(ex.samples(0, ex.total_samples))
-        levels.append(per_line(ex, run.measured_m).distortion_to_noise_db)
+        run = bench.run(ex.sample_major(0, ex.total_samples))
+        levels.append(per_line(ex, run.measured_m[:, 0]).distortion_to_noise_db)
     assert levels[0] < 6.0
     assert levels[1] > 20.0
 

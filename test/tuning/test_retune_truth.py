@@ -35,11 +35,11 @@ class _Rig:
         self.bench.reset()
         self.sweeps += 1
         if per_section:
-            run = self.bench.run(SECTIONS.samples(0, SECTIONS.total_samples))
-            return self.sweeps, per_line(SECTIONS, run.measured_m)
-        drive = self.gains[:, None] * DRIVE.samples(0, DRIVE.total_samples)
+            run = self.bench.run(SECTIONS.sample_major(0, SECTIONS.total_samples))
+            return self.sweeps, per_line(SECTIONS, run.measured_m[:, 0])
+        drive = DRIVE.sample_major(0, DRIVE.total_samples) * self.gains[None, :]
         run = self.bench.run(drive)
-        return self.sweeps, per_line(DRIVE, run.measured_m, inputs=["command"])
+        return self.sweeps, per_line(DRIVE, run.measured_m[:, 0], inputs=["command"])
 
     def apply(self, gains) -> None:
         self.gains = np.asarray(gains, dtype=float).copy()

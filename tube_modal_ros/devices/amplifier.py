@@ -12,8 +12,8 @@ sample to the slew rate and ``clip`` holds the hard output limits. Because the p
 output lies inside the limits, clipping after the slew limiter never creates a step larger
 than the slew rate: both bounds hold for every input.
 
-The input is either one command multiplied by the section gains (:meth:`Amplifier.command`)
-or one drive signal per channel (:meth:`Amplifier.drive`, for identification).
+The amplifier is a :class:`~.device.Device` with one input per channel; the inputs for one
+command multiplied by the section gains are :meth:`Amplifier.drives` of it.
 """
 
 from __future__ import annotations
@@ -25,19 +25,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..arrays import Array
 from ..errors import DeviceError
-from .streams import (
-    DiscreteFilter,
-    SampleCounter,
-    allpass_lag,
-    as_block,
-    butterworth,
-    check_finite,
-)
+from .device import Device
+from .streams import DiscreteFilter, allpass_lag, butterworth, check_finite
 
 __all__ = ["Amplifier", "AmplifierConfig"]
-
-Array = NDArray[np.float64]
 
 
 def _per_channel(name: str, value: float | Sequence[float], channels: int) -> tuple[float, ...]:
@@ -151,14 +144,15 @@ def _cascade(stages: list[DiscreteFilter]) -> DiscreteFilter:
     return DiscreteFilter(b, a, stages[0].sample_rate_hz, discrete=True)
 
 
-class Amplifier:
-    """Streaming amplifier with carried filter states, limits and counters."""
+class Amplifier(Device):
+    """Streaming amplifier with carried filter states, limits and counters: one input and
+    one output per channel."""
 
     def __init__(self, config: AmplifierConfig, gains: ArrayLike | None = None) -> None:
+        super().__init__("amplifier", config.sample_rate_hz, config.names, config.names)
         self.config = config
         # Each channel's stages run as one filter (their product): one pass per channel.
         self.filters = [[_cascade(config.channel_filters(k))] for k in range(config.channels)]
-        self._counter = SampleCounter("amplifier")
         self.gains = np.ones(config.channels)
         if gains is not None:
             self.set_gains(gains)
@@ -201,30 +195,22 @@ class Amplifier:
         self.gains = self.check_gains(gains, command_range_v)
 
     # streaming --------------------------------------------------------------------------
-    def command(self, first_sample: int, command_v: ArrayLike) -> Array:
-        """Drive every channel with ``gain_k * command``; returns (channels, n) in V."""
-        u = np.asarray(command_v, dtype=float).reshape(1, -1)
-        check_finite(u, first_sample, "amplifier", ("command",))
-        return self.drive(first_sample, self.gains[:, None] * u)
+    def drives(self, command_v: ArrayLike, first_sample: int = 0) -> Array:
+        """The channels' inputs for one command ``(n,)``: ``gain_k * command``, (n, channels)."""
+        u = np.asarray(command_v, dtype=float).reshape(-1)
+        check_finite(u[None, :], first_sample, "amplifier", ("command",))
+        return u[:, None] * self.gains[None, :]
 
-    def drive(self, first_sample: int, drive_v: ArrayLike) -> Array:
-        """Drive each channel with its own signal (channels, n); returns the outputs in V."""
-        names = self.config.names
-        # Channel rows contiguous (a sample-major block arrives transposed): the filters and
-        # the limit checks then run on contiguous memory.
-        x = np.ascontiguousarray(as_block(drive_v, self.config.channels, "amplifier"))
-        check_finite(x, first_sample, "amplifier", names)
-        count = x.shape[1]
-        self._counter.check(first_sample, count)
-        linear = np.empty(x.shape)
+    def _process(self, x: Array) -> Array:
+        # Channel rows contiguous: the filters and the limit checks run on contiguous memory.
+        rows = np.ascontiguousarray(x.T)
+        linear = np.empty(rows.shape)
         for k, chain in enumerate(self.filters):
-            row = x[k]
+            row = rows[k]
             for stage in chain:
                 row = stage.process(row)
             linear[k] = row
-        out = self._limit(linear)
-        self._counter.advance(first_sample, count)
-        return out
+        return self._limit(linear).T
 
     def _limit(self, linear: Array) -> Array:
         cfg = self.config
@@ -269,28 +255,24 @@ class Amplifier:
         self.output_v = out[:, -1].copy() if out.shape[1] else previous
         return out
 
-    def reset(self) -> None:
-        """Zero the filters, the output and the counters; accept any index next."""
+    def _reset(self) -> None:
+        """Zero the filters, the output and the counters."""
         for chain in self.filters:
             for stage in chain:
                 stage.reset()
-        self._counter.reset()
         self.output_v = np.clip(
             np.zeros(self.config.channels), self.config.limit_low_v, self.config.limit_high_v
         )
         self.clipped_samples[:] = 0
         self.slew_limited_samples[:] = 0
 
-    @property
-    def next_sample(self) -> int | None:
-        """Index the next block must start at (``None`` after a reset)."""
-        return self._counter.next_sample
-
     def frequency_response(self, frequency_hz: ArrayLike) -> NDArray[np.complex128]:
-        """Small-signal response of each channel (limits inactive), (channels, n_freq)."""
+        """Small-signal response (limits inactive), ``h[channel, channel, n_freq]``: each
+        channel drives its own output only."""
         f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))
-        out = np.ones((self.config.channels, f.size), dtype=complex)
+        out = np.zeros((self.config.channels, self.config.channels, f.size), dtype=complex)
         for k, chain in enumerate(self.filters):
+            out[k, k] = 1.0
             for stage in chain:
-                out[k] *= stage.frequency_response(f)
+                out[k, k] *= stage.frequency_response(f)
         return out

@@ -15,23 +15,23 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from ..arrays import Array
 from ..physics.modal import ModalModel, section_spread
 from ..physics.models import modal_model
 from ..physics.scanner import Scanner
 from .amplifier import Amplifier, AmplifierConfig
+from .device import Chain
 from .plant import Plant
 from .sensor import Sensor, SensorConfig
 
 __all__ = ["Bench", "BenchRun", "BenchTruth", "truth_from_parameters"]
 
-Array = NDArray[np.float64]
-
 
 @dataclass(frozen=True)
 class BenchRun:
-    """Signals of one run of the bench."""
+    """Signals of one run of the bench, sample-major ``(n, columns)``."""
 
     drive_v: Array
     voltages_v: Array
@@ -107,8 +107,9 @@ def truth_from_parameters(
     )
 
 
-class Bench:
-    """Amplifier, plant and sensor sharing one sample rate.
+class Bench(Chain):
+    """Amplifier, plant and sensor in series at one sample rate: a device with one input
+    per amplifier channel and the measured displacement as its output.
 
     Parameters
     ----------
@@ -132,7 +133,7 @@ class Bench:
         self.amplifier = Amplifier(amp)
         self.plant = Plant(model, amp.sample_rate_hz)
         self.sensor = Sensor(sens)
-        self.next_sample = 0
+        super().__init__("bench", (self.amplifier, self.plant, self.sensor))
 
     @classmethod
     def for_scanner(
@@ -148,36 +149,24 @@ class Bench:
         model = modal_model(scanner, method, n_modes, channels=True)
         return cls(model, amplifier, sensor)
 
-    @property
-    def sample_rate_hz(self) -> float:
-        """Common sample rate."""
-        return self.amplifier.config.sample_rate_hz
-
     def step(self, first_sample: int, drive_v: ArrayLike) -> tuple[Array, Array, Array]:
-        """One block through the chain: (voltages, displacement, measured)."""
-        voltages = self.amplifier.drive(first_sample, drive_v)
-        displacement = self.plant.process(first_sample, voltages)
-        measured = self.sensor.measure(first_sample, displacement).displacement_m
-        self.next_sample = first_sample + voltages.shape[1]
+        """One block ``(n, channels)`` through the chain: (voltages, displacement, measured)."""
+        self.process(first_sample, drive_v)
+        voltages, displacement, measured = self.last
         return voltages, displacement, measured
 
     def run(self, drive_v: ArrayLike, block: int = 10_000) -> BenchRun:
-        """Play a whole drive signal (channels, n) from the current sample on."""
-        drive = np.asarray(drive_v, dtype=float)
-        pieces = []
-        for start in range(0, drive.shape[1], block):
-            pieces.append(self.step(self.next_sample, drive[:, start : start + block]))
+        """Play a whole drive signal ``(n, channels)`` from the current sample on."""
+        drive = self.samples(drive_v)
+        start_at = self.next_sample or 0
+        pieces = [
+            self.step(start_at + start, drive[start : start + block])
+            for start in range(0, drive.shape[0], block)
+        ]
         voltages, displacement, measured = (
-            np.concatenate(p, axis=-1) for p in zip(*pieces, strict=True)
+            np.concatenate(p, axis=0) for p in zip(*pieces, strict=True)
         )
         return BenchRun(drive, voltages, displacement, measured)
-
-    def reset(self) -> None:
-        """Reset every device and restart at sample 0."""
-        self.amplifier.reset()
-        self.plant.reset()
-        self.sensor.reset()
-        self.next_sample = 0
 
     def drive_peak(
         self, gains: ArrayLike, f0_hz: float, *, width: float = 0.05, points: int = 8001
@@ -190,11 +179,3 @@ class Bench:
         magnitude = np.abs(g @ self.frequency_response(f)[0])
         top = int(np.argmax(magnitude))
         return float(20 * np.log10(magnitude[top] / static)), float(f[top])
-
-    def frequency_response(self, frequency_hz: ArrayLike) -> NDArray[np.complex128]:
-        """Exact small-signal response drive -> measurement, ``h[1, channels, n_freq]``."""
-        f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))
-        amp = self.amplifier.frequency_response(f)
-        plant = self.plant.frequency_response(f)[0]
-        sensor = self.sensor.frequency_response(f)
-        return (amp * plant * sensor[None, :])[None, :, :]

@@ -25,22 +25,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.linalg.lapack import ztbtrs
 
+from ..arrays import Array, Complex
 from ..errors import DeviceError
 from ..physics.modal import ModalModel
-from .streams import SampleCounter, as_block, check_finite
+from .device import Device
 
 __all__ = ["Plant"]
-
-Array = NDArray[np.float64]
-Complex = NDArray[np.complex128]
 
 _BANDS_KEPT = 4  # chunk counts whose scan matrix is kept (block sizes seen last)
 
 
-class Plant:
+class Plant(Device):
     """The scanner as a streaming discrete-time system, voltages in, tip displacement out.
 
     Parameters
@@ -65,8 +63,8 @@ class Plant:
         if np.any(zeta >= 1) or np.any(zeta < 0):
             message = "damping ratios must lie in [0, 1) for the streaming plant"
             raise DeviceError(message)
+        super().__init__("plant", sample_rate_hz, model.input_names, ("tip_displacement",))
         self.model = model
-        self.sample_rate_hz = float(sample_rate_hz)
         self.chunk = int(chunk)
         dt = 1.0 / sample_rate_hz
         wn = model.omega_rad_s
@@ -79,8 +77,6 @@ class Plant:
         self.b: Array = np.asarray(model.modal_gain, dtype=float)  # (n_modes, n_inputs)
         direct = 2 * np.real(self.residues * beta1) @ self.b
         self.d: Array = np.asarray(model.residual_m_per_v, dtype=float) + direct
-        self.n_inputs = model.n_inputs
-        self._counter = SampleCounter("plant")
         self.state: Complex = np.zeros(model.n_modes, dtype=complex)
         self._prepare(self.chunk)
 
@@ -134,23 +130,8 @@ class Plant:
         return band
 
     # streaming --------------------------------------------------------------------------
-    def process(self, first_sample: int, voltages_v: ArrayLike) -> Array:
-        """Tip displacement (m) for a block of section voltages (n_inputs, n)."""
-        v = as_block(voltages_v, self.n_inputs, "plant")
-        return self.process_samples(first_sample, np.ascontiguousarray(v.T))
-
-    def process_samples(self, first_sample: int, samples_v: ArrayLike) -> Array:
-        """Tip displacement (m) for sample-major voltages (n, n_inputs), as in a SignalBlock."""
-        v = np.asarray(samples_v, dtype=float)
-        if v.ndim != 2 or v.shape[1] != self.n_inputs:
-            message = f"plant: expected samples of shape (n, {self.n_inputs}), got {v.shape}"
-            raise DeviceError(message)
-        check_finite(v.T, first_sample, "plant", self.model.input_names)
-        n = v.shape[0]
-        self._counter.check(first_sample, n)
-        y = self._run(np.ascontiguousarray(v))
-        self._counter.advance(first_sample, n)
-        return y
+    def _process(self, x: Array) -> Array:
+        return self._run(np.ascontiguousarray(x))[:, None]
 
     def _run(self, v: Array) -> Array:
         """Core on sample-major voltages (n, n_inputs)."""
@@ -201,15 +182,8 @@ class Plant:
         starts[1:] = solved.reshape(n_modes, count).T
         return starts
 
-    def reset(self) -> None:
-        """Zero the state and accept any index next."""
+    def _reset(self) -> None:
         self.state = np.zeros_like(self.state)
-        self._counter.reset()
-
-    @property
-    def next_sample(self) -> int | None:
-        """Index the next block must start at."""
-        return self._counter.next_sample
 
     # analysis ---------------------------------------------------------------------------
     def frequency_response(self, frequency_hz: ArrayLike) -> Complex:

@@ -17,12 +17,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..arrays import Array
 from ..errors import DeviceError
-from .streams import DiscreteFilter, SampleCounter, as_block, butterworth, check_finite
+from .device import Device
+from .streams import DiscreteFilter, butterworth
 
-__all__ = ["Sensor", "SensorConfig", "SensorReading"]
-
-Array = NDArray[np.float64]
+__all__ = ["Sensor", "SensorConfig"]
 
 
 @dataclass(frozen=True)
@@ -78,23 +78,13 @@ class SensorConfig:
         return self.noise_density_m_rthz * math.sqrt(self.sample_rate_hz / 2)
 
 
-@dataclass(frozen=True)
-class SensorReading:
-    """One block of measurements."""
-
-    displacement_m: Array
-    saturated_samples: int
-
-    @property
-    def saturated(self) -> bool:
-        """True if any sample of the block was outside the range."""
-        return self.saturated_samples > 0
-
-
-class Sensor:
+class Sensor(Device):
     """Streaming sensor with carried filter state and a reproducible noise stream."""
 
     def __init__(self, config: SensorConfig) -> None:
+        super().__init__(
+            "sensor", config.sample_rate_hz, ("displacement",), ("measured_displacement",)
+        )
         self.config = config
         # The displacement is a continuous signal: linear between samples (first-order hold).
         self.filter = DiscreteFilter(
@@ -102,42 +92,33 @@ class Sensor:
             config.sample_rate_hz,
             hold="foh",
         )
-        self._counter = SampleCounter("sensor")
         self._rng = np.random.default_rng(config.seed)
-        self.saturated_samples = 0
+        self.saturated_samples = 0  # in this stream
+        self.last_saturated_samples = 0  # in the last block
 
-    def measure(self, first_sample: int, displacement_m: ArrayLike) -> SensorReading:
-        """Measure a block of true displacement (1-D, in m)."""
-        x = as_block(displacement_m, 1, "sensor")[0]
-        check_finite(x[None, :], first_sample, "sensor", ("displacement",))
-        self._counter.check(first_sample, x.size)
+    def _process(self, x: Array) -> Array:
         cfg = self.config
+        true = x[:, 0]
         if cfg.noise_density_m_rthz > 0:
-            x = x + cfg.noise_std_m * self._rng.standard_normal(x.size)
-        y = self.filter.process(x)
+            true = true + cfg.noise_std_m * self._rng.standard_normal(true.size)
+        y = self.filter.process(true)
         outside = np.abs(y) > cfg.range_m
         y = np.clip(y, -cfg.range_m, cfg.range_m)
         if cfg.resolution_m > 0:
             y = np.clip(
                 np.round(y / cfg.resolution_m) * cfg.resolution_m, -cfg.range_m, cfg.range_m
             )
-        count = int(outside.sum())
-        self.saturated_samples += count
-        self._counter.advance(first_sample, x.size)
-        return SensorReading(y, count)
+        self.last_saturated_samples = int(outside.sum())
+        self.saturated_samples += self.last_saturated_samples
+        return y[:, None]
 
-    def reset(self) -> None:
-        """Zero the filter, restart the noise stream, accept any index next."""
+    def _reset(self) -> None:
+        """Zero the filter, restart the noise stream."""
         self.filter.reset()
         self._rng = np.random.default_rng(self.config.seed)
-        self._counter.reset()
         self.saturated_samples = 0
-
-    @property
-    def next_sample(self) -> int | None:
-        """Index the next block must start at."""
-        return self._counter.next_sample
+        self.last_saturated_samples = 0
 
     def frequency_response(self, frequency_hz: ArrayLike) -> NDArray[np.complex128]:
-        """Response of the sensor's discrete filter."""
-        return self.filter.frequency_response(frequency_hz)
+        """Response of the sensor's discrete filter, ``h[1, 1, n_freq]``."""
+        return self.filter.frequency_response(frequency_hz)[None, None, :]

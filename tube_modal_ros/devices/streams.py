@@ -1,12 +1,15 @@
 """Building blocks of the streaming devices: sample bookkeeping and exact discrete filters.
 
-Every device takes blocks ``(first_sample, samples[channel, k])`` and keeps its state across
-blocks, so that any split of a signal into blocks gives the same output as one call. A block
-whose ``first_sample`` is not the next expected index is refused and the state is kept.
+A device (:mod:`.device`) takes blocks ``(first_sample, samples)`` and keeps its state
+across blocks, so that any split of a signal into blocks gives the same output as one call.
+:class:`SampleCounter` refuses a block whose ``first_sample`` is not the next expected index
+(the state is kept); :func:`check_finite` names the first non-finite input and sample.
 
-Continuous-time linear parts are discretised exactly for a zero-order-hold input at the
-sample rate (the DAC of a real bench holds each sample), so a device's frequency response is
-the response of the discrete system it runs, evaluated on the unit circle.
+:class:`DiscreteFilter` discretises a continuous-time filter exactly for the hold its input
+has: a zero-order hold for a signal held between samples (the amplifier's input, as a DAC
+holds it), a first-order hold for one linear between samples (the sensor's input, a
+continuous displacement), so a device's frequency response is the response of the discrete
+system it runs, evaluated on the unit circle.
 """
 
 from __future__ import annotations
@@ -20,29 +23,16 @@ import scipy.optimize
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
+from ..arrays import Array
 from ..errors import DeviceError
 
 __all__ = [
     "DiscreteFilter",
     "SampleCounter",
     "allpass_lag",
-    "as_block",
     "butterworth",
     "check_finite",
 ]
-
-Array = NDArray[np.float64]
-
-
-def as_block(samples: ArrayLike, channels: int, device: str) -> Array:
-    """``samples`` as a float array (channels, n); a 1-D array is one channel."""
-    block = np.asarray(samples, dtype=float)
-    if block.ndim == 1 and channels == 1:
-        block = block[None, :]
-    if block.ndim != 2 or block.shape[0] != channels:
-        message = f"{device}: expected samples of shape ({channels}, n), got {block.shape}"
-        raise DeviceError(message)
-    return block
 
 
 def all_finite(values: Array) -> bool:

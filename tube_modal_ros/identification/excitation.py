@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..arrays import Array
 from ..errors import IdentificationError
 
 __all__ = [
@@ -31,7 +32,6 @@ __all__ = [
     "stepped_sine",
 ]
 
-Array = NDArray[np.float64]
 KINDS = ("multisine", "chirp", "stepped_sine")
 
 

@@ -41,15 +41,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from ..arrays import Array, Complex
 from ..errors import IdentificationError
 from .frf import FrequencyResponse
 
 __all__ = ["FittedMode", "ModalFit", "modal_fit"]
-
-Array = NDArray[np.float64]
-Complex = NDArray[np.complex128]
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ import numpy as np
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
+from ..arrays import Array, Complex
 from ..errors import IdentificationError
 from .excitation import Excitation
 
@@ -36,9 +37,6 @@ __all__ = [
     "welch_h1",
     "welch_h2",
 ]
-
-Array = NDArray[np.float64]
-Complex = NDArray[np.complex128]
 
 
 @dataclass(frozen=True)

@@ -11,15 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ..arrays import Array
 from ..errors import IdentificationError
 from .excitation import Excitation
 from .frf import FrequencyResponse, chirp_response, per_line, stepped_sine_response
 
 __all__ = ["SweepSession"]
-
-Array = NDArray[np.float64]
 
 
 @dataclass

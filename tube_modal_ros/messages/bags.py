@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import (
     Qos,
@@ -34,6 +33,7 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from ..arrays import Array
 from ..errors import BagError
 from ..identification.excitation import Excitation
 from ..identification.frf import FrequencyResponse
@@ -50,8 +50,6 @@ __all__ = [
     "read_messages",
     "sweep_from_bag",
 ]
-
-Array = NDArray[np.float64]
 
 SIGNAL = f"{PACKAGE}/msg/SignalBlock"
 DEFAULT_TOPICS: Mapping[str, str] = {

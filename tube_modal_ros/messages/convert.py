@@ -13,8 +13,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ..arrays import Array
 from ..devices.streams import all_finite
 from ..errors import InterfaceError
 from ..identification.frf import FrequencyResponse
@@ -31,8 +31,6 @@ __all__ = [
     "signal_block",
     "stamp",
 ]
-
-Array = NDArray[np.float64]
 
 
 def float64_array(values: Any) -> Any:

@@ -27,10 +27,9 @@ import numpy as np
 
 from ..devices.amplifier import Amplifier, AmplifierConfig
 from ..errors import ParameterError, TubeModalError
-from ..messages.convert import block_samples, signal_block
 from ..runtime import api
 from ..runtime.interfaces import msg, srv
-from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters
+from .common import DeviceNode, declare, main_for, scanner_parameters
 
 __all__ = ["AmplifierNode", "main"]
 
@@ -38,7 +37,7 @@ MAX_SOURCE = 200  # characters of a set_gains source (it is republished, latched
 MAX_TRIAL_S = 3600.0
 
 
-class AmplifierNode(SuiteNode):
+class AmplifierNode(DeviceNode):
     """The amplifier as a ROS 2 node."""
 
     spin_threads = 1  # no callback waits for another: one thread, no hand-offs
@@ -47,10 +46,6 @@ class AmplifierNode(SuiteNode):
         super().__init__("amplifier", "amplifier", namespace=namespace, context=context)
         scanner = scanner_parameters(self)
         channels = scanner.n_channels
-        self.sample_rate_hz = declare(
-            self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
-        )
-        declare_block_limit(self)
         config = AmplifierConfig(
             channels=channels,
             sample_rate_hz=self.sample_rate_hz,
@@ -134,7 +129,7 @@ class AmplifierNode(SuiteNode):
             read_only=True,
         )
         self.gains_file = Path(gains_file) if gains_file else None
-        self.device = Amplifier(config, gains=np.ones(channels))
+        self.device: Amplifier = Amplifier(config, gains=np.ones(channels))
         origin = "parameter"
         if self.gains_file is not None and self.gains_file.exists():
             gains = load_gains_file(self.gains_file)
@@ -212,19 +207,15 @@ class AmplifierNode(SuiteNode):
             )
         )
 
-    def _run(self, block: Any, channels: int, section_mode: bool) -> None:
-        try:
-            data = block_samples(block, channels, self.sample_rate_hz, self.max_block_samples)
-            if block.first_sample == 0:
-                self._keep_counts()
-                self.device.reset()
-                self._distorted = (0, 0)
-            if section_mode:
-                out = self.device.drive(block.first_sample, data.T)
-            else:
-                out = self.device.command(block.first_sample, data[:, 0])
-        except TubeModalError as exc:
-            self.health.reject("section_command" if section_mode else "command", exc)
+    def start_stream(self) -> None:
+        """Count the last stream's distortion; device at rest."""
+        self._keep_counts()
+        self.device.reset()
+        self._distorted = (0, 0)
+
+    def _run(self, block: Any, topic: str, columns: int, inputs: Any = None) -> None:
+        out = self.stream(block, topic, columns, inputs)
+        if out is None:
             return
         distorted = (
             int(self.device.clipped_samples.sum()),
@@ -235,22 +226,12 @@ class AmplifierNode(SuiteNode):
             self.drive_status.publish(
                 msg.DriveStatus(
                     sweep_id=int(block.sweep_id),
-                    samples=int(block.first_sample) + out.shape[1],
+                    samples=int(block.first_sample) + out.shape[0],
                     clipped_samples=distorted[0],
                     slew_limited_samples=distorted[1],
                 )
             )
-        self.voltages.publish(
-            signal_block(
-                block.first_sample,
-                out.T,
-                self.sample_rate_hz,
-                names=self.device.config.names,
-                unit="V",
-                sweep_id=block.sweep_id,
-                frame_id=self.get_name(),
-            )
-        )
+        self.voltages.publish(self.signal_block(block, out, "V"))
 
     def _keep_counts(self) -> None:
         self.health.count("clipped_samples", int(self.device.clipped_samples.sum()))
@@ -258,11 +239,11 @@ class AmplifierNode(SuiteNode):
 
     def on_command(self, block: Any) -> None:
         """One command block: every channel gets gain x command."""
-        self._run(block, 1, section_mode=False)
+        self._run(block, "command", 1, lambda data, first: self.device.drives(data[:, 0], first))
 
     def on_section_command(self, block: Any) -> None:
         """One block with a drive per channel."""
-        self._run(block, self.device.config.channels, section_mode=True)
+        self._run(block, "section_command", self.device.n_inputs)
 
     def on_set_gains(self, request: Any, response: Any) -> Any:
         """Set the gains (confirmed, or on trial), or refuse with a reason and change nothing."""

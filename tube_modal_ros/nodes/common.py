@@ -22,8 +22,9 @@ from collections.abc import Callable
 from typing import Any
 
 from ..config import unknown_key_message
+from ..devices.device import Device
 from ..errors import ParameterError, ServiceTimeoutError, TubeModalError
-from ..messages.convert import MAX_BLOCK_SAMPLES, diagnostics
+from ..messages.convert import MAX_BLOCK_SAMPLES, block_samples, diagnostics, signal_block
 from ..physics.scanner import SCANNER_PARAMETER_DEFAULTS, Scanner, ThinShellWarning
 from ..runtime import api
 from ..runtime.interfaces import diagnostic_msgs
@@ -33,6 +34,7 @@ from ..runtime.memory import keep_freed_blocks
 START_ERRORS: tuple[type[Exception], ...] = (TubeModalError, *api.PARAMETER_ERRORS)
 
 __all__ = [
+    "DeviceNode",
     "Health",
     "SuiteNode",
     "declare",
@@ -390,6 +392,64 @@ def wait_for(
             message = f"{what} did not complete within {timeout_sec} s"
             raise ServiceTimeoutError(message)
     return future.result()
+
+
+class DeviceNode(SuiteNode):
+    """Base of the signal nodes: one :class:`~..devices.device.Device` between SignalBlock
+    topics. It declares the stream's ``sample_rate_hz`` and ``max_block_samples``; a block
+    with ``first_sample`` 0 starts a new stream (:meth:`start_stream`); a refused block is
+    counted and reported under its topic, and changes nothing."""
+
+    device: Device
+
+    def __init__(
+        self, name: str, component: str, *, context: Any = None, namespace: str | None = None
+    ) -> None:
+        super().__init__(name, component, namespace=namespace, context=context)
+        self.sample_rate_hz = float(
+            declare(self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8)
+        )
+        declare_block_limit(self)
+
+    def start_stream(self) -> None:
+        """A block with ``first_sample`` 0 arrived: put the device at rest."""
+        self.device.reset()
+
+    def check_block(self, samples: Any) -> None:
+        """Refuse (raise a :class:`TubeModalError`) a block the device must not take."""
+
+    def stream(
+        self,
+        block: Any,
+        topic: str,
+        columns: int,
+        inputs: Callable[[Any, int], Any] | None = None,
+    ) -> Any:
+        """The device's output for one block of ``columns`` columns (``inputs`` maps them
+        to the device's inputs), or ``None`` if the block was refused."""
+        try:
+            data = block_samples(block, columns, self.sample_rate_hz, self.max_block_samples)
+            self.check_block(data)
+            if block.first_sample == 0:
+                self.start_stream()
+            if inputs is not None:
+                data = inputs(data, block.first_sample)
+            return self.device.process(block.first_sample, data)
+        except TubeModalError as exc:
+            self.health.reject(topic, exc)
+            return None
+
+    def signal_block(self, block: Any, samples: Any, unit: str) -> Any:
+        """The output block that answers ``block``: same first sample and sweep."""
+        return signal_block(
+            block.first_sample,
+            samples,
+            self.sample_rate_hz,
+            names=self.device.output_names,
+            unit=unit,
+            sweep_id=block.sweep_id,
+            frame_id=self.get_name(),
+        )
 
 
 def extra_writers(node: Any, topic: str) -> str:

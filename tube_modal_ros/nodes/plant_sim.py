@@ -15,20 +15,20 @@ from typing import Any
 import numpy as np
 
 from ..devices.plant import Plant
-from ..errors import DeviceError, ParameterError, TubeModalError
-from ..messages.convert import block_samples, modal_summary, signal_block
+from ..errors import DeviceError, ParameterError
+from ..messages.convert import modal_summary
 from ..physics.modal import section_spread
 from ..physics.models import modal_model
 from ..runtime import api
 from ..runtime.interfaces import msg
-from .common import SuiteNode, declare, declare_block_limit, main_for, scanner_parameters, setter
+from .common import DeviceNode, declare, main_for, scanner_parameters, setter
 
 __all__ = ["METHODS", "PlantSimNode", "main"]
 
 METHODS = ("fe", "ritz", "rod", "radial", "axisymmetric")
 
 
-class PlantSimNode(SuiteNode):
+class PlantSimNode(DeviceNode):
     """The simulated tube as a ROS 2 node."""
 
     spin_threads = 1  # no callback waits for another: one thread, no hand-offs
@@ -36,10 +36,6 @@ class PlantSimNode(SuiteNode):
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
         super().__init__("plant_sim", "plant", namespace=namespace, context=context)
         scanner = scanner_parameters(self)
-        self.sample_rate_hz = declare(
-            self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
-        )
-        declare_block_limit(self)
         method = declare(
             self,
             "model.method",
@@ -80,7 +76,7 @@ class PlantSimNode(SuiteNode):
             raise ParameterError(message)
         factors = section_spread(scanner.n_sections, spread, seed) if spread > 0 else None
         self.model = modal_model(scanner, method, modes, channels=True, section_factors=factors)
-        self.plant = Plant(self.model, self.sample_rate_hz)
+        self.device = Plant(self.model, self.sample_rate_hz)
         self.health.values = {
             "model": f"{method}, {modes} modes",
             "scanner": scanner.name,
@@ -93,37 +89,23 @@ class PlantSimNode(SuiteNode):
         self.modes.publish(modal_summary(self.model, self.get_name()))
         self.refuse_unknown("model.")
 
+    def check_block(self, samples: Any) -> None:
+        """Refuse section voltages beyond ``model.voltage_limit_v``."""
+        peak = float(np.abs(samples).max()) if samples.size else 0.0
+        if peak > self.voltage_limit:
+            message = (
+                f"section voltage {peak:g} V is beyond model.voltage_limit_v = "
+                f"{self.voltage_limit:g} V"
+            )
+            raise DeviceError(message)
+
     def on_voltages(self, block: Any) -> None:
         """One block of section voltages in, one block of tip displacement out."""
-        try:
-            data = block_samples(
-                block, self.model.n_inputs, self.sample_rate_hz, self.max_block_samples
-            )
-            peak = float(np.abs(data).max())
-            if peak > self.voltage_limit:
-                message = (
-                    f"section voltage {peak:g} V is beyond model.voltage_limit_v = "
-                    f"{self.voltage_limit:g} V"
-                )
-                raise DeviceError(message)
-            if block.first_sample == 0:
-                self.plant.reset()
-            y = self.plant.process_samples(block.first_sample, data)
-        except TubeModalError as exc:
-            self.health.reject("section_voltages", exc)
+        y = self.stream(block, "section_voltages", self.model.n_inputs)
+        if y is None:
             return
         self.health.count("blocks")
-        self.displacement.publish(
-            signal_block(
-                block.first_sample,
-                y,
-                self.sample_rate_hz,
-                names=("tip_displacement",),
-                unit="m",
-                sweep_id=block.sweep_id,
-                frame_id=self.get_name(),
-            )
-        )
+        self.displacement.publish(self.signal_block(block, y, "m"))
 
 
 def main(args: list[str] | None = None) -> int:

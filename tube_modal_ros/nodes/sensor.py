@@ -15,26 +15,20 @@ import functools
 from typing import Any
 
 from ..devices.sensor import Sensor, SensorConfig
-from ..errors import TubeModalError
-from ..messages.convert import block_samples, signal_block
 from ..runtime import api
 from ..runtime.interfaces import msg
-from .common import SuiteNode, declare, declare_block_limit, main_for
+from .common import DeviceNode, declare, main_for
 
 __all__ = ["SensorNode", "main"]
 
 
-class SensorNode(SuiteNode):
+class SensorNode(DeviceNode):
     """The capacitive sensor as a ROS 2 node."""
 
     spin_threads = 1  # no callback waits for another: one thread, no hand-offs
 
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
         super().__init__("sensor", "sensor", namespace=namespace, context=context)
-        self.sample_rate_hz = declare(
-            self, "sample_rate_hz", 1e6, "sample rate in Hz", low=1e3, high=1e8
-        )
-        declare_block_limit(self)
         spec = {
             "bandwidth_hz": (100e3, "-3 dB bandwidth in Hz", 1.0, self.sample_rate_hz / 2),
             "filter_order": (2, "Butterworth order", 1, 2),
@@ -57,7 +51,7 @@ class SensorNode(SuiteNode):
         }
         config = SensorConfig(sample_rate_hz=self.sample_rate_hz, **settings)
         self.pending: SensorConfig | None = None
-        self.device = Sensor(config)
+        self.device: Sensor = Sensor(config)
         self.measured = self.create_publisher(msg.SignalBlock, "measured_displacement", api.SIGNAL)
         self.create_subscription(msg.SignalBlock, "displacement", self.on_displacement, api.SIGNAL)
         self.create_timer(1.0, self.publish_health)
@@ -72,30 +66,18 @@ class SensorNode(SuiteNode):
 
         return put
 
+    def start_stream(self) -> None:
+        """Count the last stream's saturation; take pending settings; filter at rest."""
+        self.health.count("saturated_samples", self.device.saturated_samples)
+        if self.pending is not None:
+            self.device, self.pending = Sensor(self.pending), None
+        self.device.reset()
+
     def on_displacement(self, block: Any) -> None:
         """Measure one block."""
-        try:
-            data = block_samples(block, 1, self.sample_rate_hz, self.max_block_samples)
-            if block.first_sample == 0:
-                self.health.count("saturated_samples", self.device.saturated_samples)
-                if self.pending is not None:
-                    self.device, self.pending = Sensor(self.pending), None
-                self.device.reset()
-            reading = self.device.measure(block.first_sample, data[:, 0])
-        except TubeModalError as exc:
-            self.health.reject("displacement", exc)
-            return
-        self.measured.publish(
-            signal_block(
-                block.first_sample,
-                reading.displacement_m,
-                self.sample_rate_hz,
-                names=("measured_displacement",),
-                unit="m",
-                sweep_id=block.sweep_id,
-                frame_id=self.get_name(),
-            )
-        )
+        measured = self.stream(block, "displacement", 1)
+        if measured is not None:
+            self.measured.publish(self.signal_block(block, measured, "m"))
 
     def publish_health(self) -> None:
         """Diagnostics: saturation and rejected blocks."""

@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
-from numpy.typing import NDArray
 
+from ..arrays import Array
 from ..errors import ModelError
 from .materials import ELASTIC_MATERIALS, ElasticMaterial, PiezoMaterial
 from .modal import ModalModel
@@ -46,7 +46,6 @@ __all__ = [
     "solve_axisymmetric",
 ]
 
-Array = NDArray[np.float64]
 VERSION = 2
 
 

@@ -22,13 +22,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..arrays import Array
 from ..errors import ModelError
 from .scanner import Scanner
 from .shell import DiscreteShell, ShellModes
 
 __all__ = ["ModalModel", "section_spread"]
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

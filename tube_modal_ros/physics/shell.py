@@ -44,8 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.optimize
-from numpy.typing import NDArray
 
+from ..arrays import Array
 from ..errors import ModelError
 from .scanner import Scanner
 
@@ -63,8 +63,6 @@ __all__ = [
 METHODS = ("fe", "ritz", "rod", "radial")
 AXIAL_LIMIT = 0.9
 RADIAL_LIMIT = 0.1
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

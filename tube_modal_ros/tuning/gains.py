@@ -28,8 +28,9 @@ from typing import Any
 
 import numpy as np
 import qpsolvers
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from ..arrays import Array, Complex
 from ..errors import TuningError
 
 __all__ = [
@@ -44,8 +45,6 @@ __all__ = [
     "solve",
 ]
 
-Array = NDArray[np.float64]
-Complex = NDArray[np.complex128]
 Response = Callable[[Array], Complex]  # frequency_hz -> h[1, inputs, n_freq]
 
 

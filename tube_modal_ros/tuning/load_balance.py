@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from ..arrays import Array
 from ..errors import TuningError
 from ..physics.materials import ELASTIC_MATERIALS, ElasticMaterial
 from ..physics.modal import ModalModel
@@ -23,8 +24,6 @@ from ..physics.models import modal_model
 from ..physics.scanner import Load, Scanner
 
 __all__ = ["LoadPoint", "LoadSweep", "mode2_peak_db", "sweep_disk_thickness", "sweep_load_mass"]
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -14,14 +14,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from ..arrays import Array
 from ..errors import TuningError
 from ..physics.modal import ModalModel
 
 __all__ = ["Merit", "integral_bandwidth", "merit", "peak_gains_db", "phase_lag_deg"]
-
-Array = NDArray[np.float64]
 
 
 def peak_gains_db(

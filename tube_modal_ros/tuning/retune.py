@@ -13,8 +13,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from ..arrays import Array
 from ..errors import TuningError
 from ..identification.fit import ModalFit, modal_fit
 from ..identification.frf import FrequencyResponse
@@ -29,8 +30,6 @@ __all__ = [
     "measured_peaks",
     "run_retune",
 ]
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

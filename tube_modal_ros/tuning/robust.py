@@ -21,13 +21,12 @@ import numpy as np
 import scipy.optimize
 from numpy.typing import NDArray
 
+from ..arrays import Array
 from ..errors import TuningError
 from ..identification.fit import ModalFit
 from .gains import GainProblem, Response, TuningCase, paper_problem
 
 __all__ = ["TwoGroupResult", "measured_response", "robust_problem", "two_group_search"]
-
-Array = NDArray[np.float64]
 
 
 def robust_problem(
