@@ -437,21 +437,28 @@ def _analyze(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .identification.fit import modal_fit
-    from .identification.frf import per_line
+    from .identification.kinds import kind
     from .messages.bags import sweep_from_bag
     from .tuning.retune import gains_from_measurement
 
     sweep = sweep_from_bag(args.bag, args.sweep_id)
-    response = per_line(sweep.excitation, sweep.measured, inputs=sweep.inputs or None)
+    estimate = kind(sweep.excitation.kind).estimate
+    response = estimate(sweep.excitation, sweep.measured, sweep.inputs or None)
     fit = modal_fit(response, 2)
     report: dict[str, object] = {
         "bag": str(args.bag),
         "sweep_id": sweep.sweep_id,
+        "excitation": sweep.excitation.kind,
         "inputs": list(response.inputs),
         "lines": len(response.frequency_hz),
         "natural_frequency_hz": fit.natural_frequency_hz.tolist(),
         "damping_ratio": fit.damping_ratio.tolist(),
     }
+    distortion = {
+        "odd_distortion_db": response.odd_distortion_db,
+        "even_distortion_db": response.even_distortion_db,
+    }
+    report.update({key: round(v, 2) for key, v in distortion.items() if v is not None})
     if sweep.live_response is not None:
         live = sweep.live_response.h
         both = np.isfinite(live) & np.isfinite(response.h)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -26,14 +28,16 @@ from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.interfaces import msg, srv
-from tube_modal_ros.runtime.testing import TestGraph, fresh_domain_id
+from tube_modal_ros.runtime.testing import TestGraph, fresh_domain_id, run_cli
 from tube_modal_ros.tuning.retune import gains_from_measurement
 
 warnings.simplefilter("ignore", ThinShellWarning)
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _record_sweep(tmp_path: Path, storage: str) -> tuple[Path, object]:
+def _record_sweep(
+    tmp_path: Path, storage: str, extra: tuple[str, ...] = (), statuses: list | None = None
+) -> tuple[Path, object]:
     bag = tmp_path / f"bag_{storage}"
     args = [
         "--ros-args",
@@ -45,14 +49,15 @@ def _record_sweep(tmp_path: Path, storage: str) -> tuple[Path, object]:
         "sweep.periods:=60",
         "-p",
         "sweep.transient_periods:=5",
+        *(item for parameter in extra for item in ("-p", parameter)),
     ]
+    statuses = [] if statuses is None else statuses
     with TestGraph(threads=4, args=args) as graph:
         for cls in (AmplifierNode, PlantSimNode, SensorNode, FrfIdentifierNode):
             graph.add(cls(context=graph.context, namespace="tube"))
         recorder = graph.add(BagRecorderNode(context=graph.context, namespace="tube"))
         client = graph.node("client", "tube")
         live: list = []
-        statuses: list = []
         client.create_subscription(
             msg.FrequencyResponse, "frequency_response", live.append, api.LATCHED
         )
@@ -89,6 +94,31 @@ def test_recorded_sweep_analysed_offline_equals_live(tmp_path: Path, storage: st
     g_live = gains_from_measurement(live, (2,)).section_gains
     g_off = gains_from_measurement(offline, (2,)).section_gains
     assert np.abs(g_live - g_off).max() <= 1e-9 * np.abs(g_live).max()
+
+
+def test_odd_multisine_sweep_reports_the_slew_limit_live_and_offline(tmp_path: Path) -> None:
+    """An odd multisine through the nodes with the amplifier slew-limited at 4 V/us: the
+    sweep's status names odd distortion far over the noise and even distortion at it, and
+    ``tube-modal analyze`` of the recorded bag finds the same levels and the same response."""
+    statuses: list = []
+    extra = ("sweep.excitation:=odd_multisine", "slew_rate_v_per_us:=4.0")
+    bag, live = _record_sweep(tmp_path, "mcap", extra, statuses)
+    done = next(s for s in statuses if s.state == msg.SweepStatus.DONE)
+    assert done.excitation == "odd_multisine"
+    odd, even = (float(v) for v in re.findall(r"(?:odd|even) ([+-]\d+\.\d) dB", done.message))
+    print(done.message)
+    assert odd > 20.0 and abs(even) < 3.0, done.message
+    sweep = sweep_from_bag(bag)
+    offline = per_line(sweep.excitation, sweep.measured, inputs=sweep.inputs)
+    both = np.isfinite(live.h)
+    assert np.array_equal(both, np.isfinite(offline.h))
+    assert np.abs(offline.h[both] - live.h[both]).max() <= 1e-9 * np.abs(live.h[both]).max()
+    report = run_cli("analyze", str(bag), "--json", timeout=120)
+    assert report.returncode == 0, report.stderr
+    figures = json.loads(report.stdout)
+    assert figures["excitation"] == "odd_multisine"
+    assert figures["odd_distortion_db"] == pytest.approx(odd, abs=0.06)
+    assert figures["even_distortion_db"] == pytest.approx(even, abs=0.06)
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])

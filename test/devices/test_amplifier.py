@@ -135,9 +135,11 @@ def test_small_signal_response_and_phase_mismatch() -> None:
     assert np.array_equal(full, np.diag(np.diag(full)))  # a channel drives its own output
     h = np.diag(full)
     # Channel 3 lags channel 1 by its 5 degree all-pass plus its lower bandwidth.
-    base = Amplifier(
-        AmplifierConfig(channels=3, bandwidth_hz=(300e3, 250e3, 200e3), filter_order=2)
-    ).frequency_response([f])[:, :, 0].diagonal()
+    base = (
+        Amplifier(AmplifierConfig(channels=3, bandwidth_hz=(300e3, 250e3, 200e3), filter_order=2))
+        .frequency_response([f])[:, :, 0]
+        .diagonal()
+    )
     lag = np.degrees(np.angle(h / base))
     assert lag == pytest.approx([0.0, -2.0, -5.0], abs=1e-9)
     assert np.abs(h / base) == pytest.approx(1.0, abs=1e-9)

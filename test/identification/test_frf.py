@@ -145,7 +145,7 @@ def test_bad_estimation_input() -> None:
         per_line(ex, np.zeros(10))
     with pytest.raises(IdentificationError, match="NaN or Inf"):
         per_line(ex, np.full(ex.total_samples, np.nan))
-    with pytest.raises(IdentificationError, match="needs a multisine"):
+    with pytest.raises(IdentificationError, match="needs a periodic multisine"):
         per_line(chirp(2, resolution_hz=1000.0), np.zeros(10))
     with pytest.raises(IdentificationError, match="H2 is defined for one input"):
         welch_h2(np.zeros((2, 100)), np.zeros(100), 1.0, nperseg=16)

@@ -24,6 +24,7 @@ from suite_nodes import call_service, five_nodes
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.errors import BagError, ConfigError, ParameterError
+from tube_modal_ros.identification.kinds import SWEPT
 from tube_modal_ros.messages.bags import BagRecorder, read_messages, sweep_from_bag
 from tube_modal_ros.messages.convert import float64_array, signal_block
 from tube_modal_ros.nodes.amplifier import AmplifierNode
@@ -227,7 +228,7 @@ def test_a_forged_estimate_writer_fails_the_retune_naming_it(suite) -> None:
         ({"duration_s": -1.0}, "duration_s"),
         ({"amplitude_v": 1e6}, "amplitude_v"),
         ({"frequency_max_hz": 1e7}, "frequency_max_hz"),
-        ({"excitation": "square"}, "multisine or chirp"),
+        ({"excitation": "square"}, "multisine, odd_multisine, chirp"),
         (
             {"frequency_min_hz": 5e4, "frequency_max_hz": 2e4},
             "frequency_min_hz < frequency_max_hz",
@@ -276,7 +277,7 @@ def test_every_excitation_named_in_run_sweep_srv_runs() -> None:
     line = next(row for row in text.splitlines() if row.startswith("string excitation"))
     listed = line.split("#", 1)[1].split(";", 1)[0].replace(" or ", ",").split(",")
     kinds = [k.strip() for k in listed if k.strip()]
-    assert kinds == ["multisine", "chirp"]
+    assert kinds == list(SWEPT)  # the service names every kind of the excitation table
     with TestGraph(threads=4) as graph:
         for cls in (AmplifierNode, PlantSimNode, SensorNode, FrfIdentifierNode):
             graph.add(cls(context=graph.context, namespace=NS))

@@ -3,9 +3,11 @@
 A periodic multisine puts one line on every DFT bin of its period within the band; the
 lines are interleaved across channels (bin k goes to channel k mod J, optionally with a
 free detection bin after every J excited ones), so one experiment identifies all sections
-at once. Schroeder phases keep the crest factor low. Chirps (linear or logarithmic) are
-periodic too, played on one channel after the other, so that a Welch estimate with a
-rectangular window of one chirp period is free of leakage. A stepped sine holds each
+at once. Schroeder phases keep the crest factor low. An odd multisine excites odd bins
+only and leaves one odd bin per group free, so that odd and even nonlinear distortion show
+apart. Chirps (linear or logarithmic) are periodic too, played on one channel after the
+other, so that a Welch estimate with a rectangular window of one chirp period is free of
+leakage. A stepped sine holds each
 frequency for whole cycles after settling.
 
 All signals are deterministic functions of the sample index, so a node can stream any range
@@ -29,10 +31,9 @@ __all__ = [
     "Excitation",
     "chirp",
     "multisine",
+    "odd_multisine",
     "stepped_sine",
 ]
-
-KINDS = ("multisine", "chirp", "stepped_sine")
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,8 @@ class Excitation:
     Attributes
     ----------
     kind
-        ``multisine``, ``chirp`` or ``stepped_sine``.
+        Its entry in the excitation table (:mod:`.kinds`): ``multisine``, ``odd_multisine``,
+        ``chirp`` or ``stepped_sine``.
     sample_rate_hz
         Sample rate.
     period
@@ -170,6 +172,58 @@ def _check_positive(name: str, value: float) -> None:
         raise IdentificationError(message)
 
 
+def _check_periods(periods: int, transient_periods: int) -> None:
+    if periods < 1 or transient_periods < 0:
+        message = (
+            f"periods must be >= 1 and transient_periods >= 0, got {periods}, {transient_periods}"
+        )
+        raise IdentificationError(message)
+
+
+def _multisine_period(
+    channels: int,
+    sample_rate_hz: float,
+    frequency_min_hz: float,
+    frequency_max_hz: float,
+    resolution_hz: float,
+    rms_v: float,
+) -> int:
+    """Samples per period of a multisine of these settings (checked)."""
+    _check_band(sample_rate_hz, frequency_min_hz, frequency_max_hz)
+    _check_positive("rms_v", rms_v)
+    _check_positive("resolution_hz", resolution_hz)
+    if channels < 1:
+        message = f"channels must be >= 1, got {channels}"
+        raise IdentificationError(message)
+    samples = sample_rate_hz / resolution_hz
+    if abs(samples - round(samples)) > 1e-9 * samples:
+        message = (
+            f"resolution_hz {resolution_hz!r} must divide sample_rate_hz {sample_rate_hz!r} "
+            "into a whole number of samples per period"
+        )
+        raise IdentificationError(message)
+    return round(samples)
+
+
+def _period(lines: Sequence[NDArray[np.int64]], n: int, rms_v: float, seed: int | None) -> Array:
+    """One period (channels, n) with unit lines on each channel's bins and ``rms_v`` RMS:
+    Schroeder phases for ``seed`` None, else uniform random phases of that seed."""
+    rng = np.random.default_rng(seed)
+    period = np.zeros((len(lines), n))
+    for j, own in enumerate(lines):
+        count = len(own)
+        k = np.arange(1, count + 1)
+        if seed is None:
+            phase = -math.pi * k * (k - 1) / count
+        else:
+            phase = rng.uniform(-math.pi, math.pi, count)
+        spectrum = np.zeros(n // 2 + 1, dtype=complex)
+        spectrum[own] = np.exp(1j * phase)
+        row = np.fft.irfft(spectrum, n)
+        period[j] = row * (rms_v / math.sqrt(np.mean(row**2)))
+    return period
+
+
 def multisine(
     channels: int,
     *,
@@ -199,25 +253,10 @@ def multisine(
     phases
         ``schroeder`` (low crest factor) or ``random`` (seeded).
     """
-    _check_band(sample_rate_hz, frequency_min_hz, frequency_max_hz)
-    _check_positive("rms_v", rms_v)
-    _check_positive("resolution_hz", resolution_hz)
-    if channels < 1:
-        message = f"channels must be >= 1, got {channels}"
-        raise IdentificationError(message)
-    if periods < 1 or transient_periods < 0:
-        message = (
-            f"periods must be >= 1 and transient_periods >= 0, got {periods}, {transient_periods}"
-        )
-        raise IdentificationError(message)
-    samples = sample_rate_hz / resolution_hz
-    if abs(samples - round(samples)) > 1e-9 * samples:
-        message = (
-            f"resolution_hz {resolution_hz!r} must divide sample_rate_hz {sample_rate_hz!r} "
-            "into a whole number of samples per period"
-        )
-        raise IdentificationError(message)
-    n = round(samples)
+    n = _multisine_period(
+        channels, sample_rate_hz, frequency_min_hz, frequency_max_hz, resolution_hz, rms_v
+    )
+    _check_periods(periods, transient_periods)
     bins = np.arange(
         math.ceil(frequency_min_hz / resolution_hz),
         math.floor(frequency_max_hz / resolution_hz) + 1,
@@ -229,22 +268,10 @@ def multisine(
     position = np.arange(len(bins)) % stride
     lines = tuple(bins[position == j] for j in range(channels))
     detection = bins[position == channels] if detection_lines else np.zeros(0, dtype=np.int64)
-    rng = np.random.default_rng(seed)
-    period = np.zeros((channels, n))
-    for j, own in enumerate(lines):
-        count = len(own)
-        k = np.arange(1, count + 1)
-        if phases == "schroeder":
-            phase = -math.pi * k * (k - 1) / count
-        elif phases == "random":
-            phase = rng.uniform(-math.pi, math.pi, count)
-        else:
-            message = f"phases must be schroeder or random, got {phases!r}"
-            raise IdentificationError(message)
-        spectrum = np.zeros(n // 2 + 1, dtype=complex)
-        spectrum[own] = np.exp(1j * phase)
-        row = np.fft.irfft(spectrum, n)
-        period[j] = row * (rms_v / math.sqrt(np.mean(row**2)))
+    if phases not in ("schroeder", "random"):
+        message = f"phases must be schroeder or random, got {phases!r}"
+        raise IdentificationError(message)
+    period = _period(lines, n, rms_v, None if phases == "schroeder" else seed)
     return Excitation(
         kind="multisine",
         sample_rate_hz=float(sample_rate_hz),
@@ -254,6 +281,71 @@ def multisine(
         cycle_samples=n,
         lines=lines,
         detection=detection,
+    )
+
+
+def odd_multisine(
+    channels: int,
+    *,
+    sample_rate_hz: float = 1e6,
+    frequency_min_hz: float = 1e3,
+    frequency_max_hz: float = 120e3,
+    resolution_hz: float = 50.0,
+    rms_v: float = 5.0,
+    periods: int = 24,
+    transient_periods: int = 1,
+    seed: int = 0,
+) -> Excitation:
+    """Random-phase odd multisine with detection bins (Pintelon and Schoukens, System
+    Identification: A Frequency Domain Approach, 2nd ed., sec. 4.2 and 3.7).
+
+    Only odd bins of the band are excited; of every group of consecutive odd bins one,
+    chosen at random, is left free and the others go to the channels in turn (each channel
+    gets ``ceil(3 / channels)`` bins per group, so a single channel excites three of every
+    four odd bins). A static nonlinearity of even degree puts power on the even bins only,
+    one of odd degree on the odd bins only, so the free odd bins see odd distortion, the
+    even bins even distortion, both against the noise the periods show (:func:`.frf.per_line`
+    reports both). The phases are uniform random (seeded): the estimate is then the best
+    linear approximation of a nonlinear plant, as for a random-phase multisine.
+    """
+    n = _multisine_period(
+        channels, sample_rate_hz, frequency_min_hz, frequency_max_hz, resolution_hz, rms_v
+    )
+    _check_periods(periods, transient_periods)
+    bins = np.arange(
+        math.ceil(frequency_min_hz / resolution_hz),
+        math.floor(frequency_max_hz / resolution_hz) + 1,
+    )
+    odd = bins[bins % 2 == 1]
+    per_group = channels * math.ceil(3 / channels)
+    size = per_group + 1
+    if len(odd) < size:
+        message = (
+            f"the band holds {len(odd)} odd lines, fewer than the {size} of one group "
+            f"({per_group} excited, 1 free) for {channels} channels"
+        )
+        raise IdentificationError(message)
+    rng = np.random.default_rng(seed)
+    owner = np.empty(len(odd), dtype=np.int64)  # channel of each odd bin, -1 if free
+    for start in range(0, len(odd), size):
+        group = np.arange(start, min(start + size, len(odd)))
+        free = group[rng.integers(group.size)] if group.size == size else -1
+        taken = group[group != free]
+        owner[taken] = np.arange(taken.size) % channels
+        if free >= 0:
+            owner[free] = -1
+    lines = tuple(odd[owner == j] for j in range(channels))
+    even = bins[(bins % 2 == 0) & (bins > odd[0]) & (bins < odd[-1])]
+    detection = np.sort(np.concatenate([odd[owner < 0], even]))
+    return Excitation(
+        kind="odd_multisine",
+        sample_rate_hz=float(sample_rate_hz),
+        period=_period(lines, n, rms_v, int(rng.integers(2**31))),
+        repeats=periods + transient_periods,
+        transient_periods=transient_periods,
+        cycle_samples=n,
+        lines=lines,
+        detection=detection.astype(np.int64),
     )
 
 

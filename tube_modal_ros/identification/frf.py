@@ -59,6 +59,10 @@ class FrequencyResponse:
         Standard deviation of each estimate (same unit and shape), if known.
     distortion_to_noise_db
         Level at the detection lines over the noise level, if measured.
+    odd_distortion_db, even_distortion_db
+        For an odd multisine: the level at the free odd lines (odd nonlinear distortion)
+        and at the even lines (even distortion), each over the noise level at those lines
+        (about 0 dB for a linear plant).
     """
 
     frequency_hz: Array
@@ -69,6 +73,8 @@ class FrequencyResponse:
     unit: str = "m/V"
     noise: Array | None = None
     distortion_to_noise_db: float | None = None
+    odd_distortion_db: float | None = None
+    even_distortion_db: float | None = None
 
     def __post_init__(self) -> None:
         f = np.asarray(self.frequency_hz)
@@ -132,7 +138,7 @@ def per_line(
     outputs: Sequence[str] | None = None,
     unit: str = "m/V",
 ) -> FrequencyResponse:
-    """Per-line estimate from a periodic multisine (transient periods discarded).
+    """Per-line estimate from a periodic multisine, odd or not (transient periods discarded).
 
     Parameters
     ----------
@@ -143,8 +149,8 @@ def per_line(
     drive
         The drive actually applied, (channels, samples); default the excitation itself.
     """
-    if excitation.kind != "multisine":
-        message = f"per_line needs a multisine, got a {excitation.kind}"
+    if excitation.slots or excitation.steps:
+        message = f"per_line needs a periodic multisine, got a {excitation.kind}"
         raise IdentificationError(message)
     y = _as_rows(output, "output")
     n, total = excitation.period_samples, excitation.total_samples
@@ -175,11 +181,18 @@ def per_line(
         h[:, j, where] = y_mean[:, own] / u_mean[j, own]
         coherence[:, j, where] = np.abs(y_mean[:, own]) ** 2 / power[:, own]
         noise[:, j, where] = spread[:, own] / math.sqrt(used) / np.abs(u_mean[j, own])
-    distortion = None
-    if excitation.detection.size and used > 1:
-        excited_noise = np.mean(spread[:, lines] ** 2 / used)
-        detected = np.mean(np.abs(y_mean[:, excitation.detection]) ** 2)
-        distortion = 10 * math.log10(detected / excited_noise) if excited_noise > 0 else None
+    levels: dict[str, float | None] = {"all": None, "odd": None, "even": None}
+    detection = excitation.detection
+    if detection.size and used > 1:
+        excited_noise = float(np.mean(spread[:, lines] ** 2 / used))
+        detected = float(np.mean(np.abs(y_mean[:, detection]) ** 2))
+        if excited_noise > 0:
+            levels["all"] = 10 * math.log10(detected / excited_noise)
+        if np.all(lines % 2 == 1):  # an odd multisine: odd and even distortion apart
+            for name, parity in (("odd", 1), ("even", 0)):
+                levels[name] = _over_noise(
+                    y_mean, spread, used, detection[detection % 2 == parity]
+                )
     return FrequencyResponse(
         frequency_hz=np.asarray(lines * excitation.resolution_hz, dtype=float),
         h=h,
@@ -188,8 +201,24 @@ def per_line(
         outputs=_names(outputs, y.shape[0], "output"),
         unit=unit,
         noise=noise,
-        distortion_to_noise_db=distortion,
+        distortion_to_noise_db=levels["all"],
+        odd_distortion_db=levels["odd"],
+        even_distortion_db=levels["even"],
     )
+
+
+def _over_noise(
+    y_mean: Complex, spread: Array, used: int, bins: NDArray[np.int64]
+) -> float | None:
+    """Power of the period mean at ``bins`` over the noise power of that mean estimated at
+    the same bins from the spread between periods, in dB: about 0 where only noise is,
+    the distortion-to-noise ratio where a periodic nonlinear response adds to it."""
+    if not bins.size:
+        return None
+    noise = float(np.mean(spread[:, bins] ** 2 / used))
+    if not noise > 0:
+        return None
+    return 10 * math.log10(float(np.mean(np.abs(y_mean[:, bins]) ** 2)) / noise)
 
 
 def _segments(x: Array, window: Array, step: int) -> Complex:

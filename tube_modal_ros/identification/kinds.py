@@ -171,9 +171,7 @@ KINDS: dict[str, ExcitationKind] = {
             _odd_multisine,
             _periodic_rebuild,
         ),
-        ExcitationKind(
-            "chirp", "periodic chirp on each channel in turn", _chirp_estimate, _chirp
-        ),
+        ExcitationKind("chirp", "periodic chirp on each channel in turn", _chirp_estimate, _chirp),
         ExcitationKind("stepped_sine", "sine steps on one channel", _stepped_estimate),
     )
 }

@@ -15,7 +15,8 @@ import numpy as np
 from ..arrays import Array
 from ..errors import IdentificationError
 from .excitation import Excitation
-from .frf import FrequencyResponse, chirp_response, per_line, stepped_sine_response
+from .frf import FrequencyResponse
+from .kinds import kind
 
 __all__ = ["SweepSession"]
 
@@ -102,10 +103,5 @@ class SweepSession:
         if not self.done:
             message = f"sweep {self.sweep_id} is not complete ({self.progress:.0%})"
             raise IdentificationError(message)
-        names = self.inputs or None
-        kind = self.excitation.kind
-        if kind == "multisine":
-            return per_line(self.excitation, self._output, inputs=names)
-        if kind == "chirp":
-            return chirp_response(self.excitation, self._output, inputs=names)
-        return stepped_sine_response(self.excitation, self._output)
+        entry = kind(self.excitation.kind)
+        return entry.estimate(self.excitation, self._output, self.inputs or None)

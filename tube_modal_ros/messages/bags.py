@@ -34,9 +34,10 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ..arrays import Array
-from ..errors import BagError
+from ..errors import BagError, IdentificationError
 from ..identification.excitation import Excitation
 from ..identification.frf import FrequencyResponse
+from ..identification.kinds import kind as excitation_kind
 from ..runtime.definitions import PACKAGE
 from ..runtime.interfaces import definitions, msg
 
@@ -516,23 +517,13 @@ def _missing_message(
 
 
 def _excitation(layout: Any, drive: Array, sample_rate_hz: float) -> Excitation:
-    """The excitation of a recorded drive: its layout and the bins each channel carries."""
-    n = int(layout.cycle_samples)
-    transient = int(layout.transient_periods)
-    kind = str(layout.excitation)
-    if kind == "multisine":
-        period = drive[:, transient * n : (transient + 1) * n]
-        spectrum = np.abs(np.fft.rfft(period, axis=1))
-        lines = tuple(np.nonzero(row > 1e-9 * row.max())[0] for row in spectrum)
-        return Excitation(
-            kind=kind,
-            sample_rate_hz=sample_rate_hz,
-            period=period,
-            repeats=drive.shape[1] // n,
-            transient_periods=transient,
-            cycle_samples=n,
-            lines=lines,
-            detection=np.zeros(0, dtype=np.int64),
-        )
-    message = f"offline analysis handles multisine sweeps, this one is a {kind}"
-    raise BagError(message)
+    """The excitation of a recorded drive, rebuilt by its entry of the excitation table."""
+    name = str(layout.excitation)
+    try:
+        rebuild = excitation_kind(name, offline=True).rebuild
+    except IdentificationError as exc:
+        raise BagError(str(exc)) from exc
+    assert rebuild is not None  # an offline kind has a rebuild
+    return rebuild(
+        int(layout.cycle_samples), int(layout.transient_periods), drive, sample_rate_hz, name
+    )

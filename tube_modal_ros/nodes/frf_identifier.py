@@ -16,7 +16,8 @@ import time
 from typing import Any
 
 from ..errors import IdentificationError, TubeModalError
-from ..identification.excitation import chirp, multisine
+from ..identification.kinds import SWEPT, SweepSettings
+from ..identification.kinds import kind as excitation_kind
 from ..identification.session import SweepSession
 from ..messages.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime import api
@@ -50,7 +51,7 @@ class FrfIdentifierNode(SuiteNode):
             self,
             "sweep.excitation",
             "multisine",
-            "multisine or chirp" + later,
+            " or ".join(SWEPT) + later,
             apply=setter(self, "excitation", self._check_excitation),
         )
         self.f_min = declare(
@@ -149,9 +150,11 @@ class FrfIdentifierNode(SuiteNode):
 
     @staticmethod
     def _check_excitation(kind: str) -> None:
-        if kind not in ("multisine", "chirp"):
-            message = f"sweep.excitation must be multisine or chirp, got {kind!r}"
-            raise IdentificationError(message)
+        try:
+            excitation_kind(kind, swept=True)
+        except IdentificationError as exc:
+            message = f"sweep.{exc}"
+            raise IdentificationError(message) from exc
 
     @staticmethod
     def _check_band(low: float, high: float) -> None:
@@ -249,31 +252,21 @@ class FrfIdentifierNode(SuiteNode):
         if request.duration_s:
             cycle_s = 1.0 / self.resolution  # one excitation cycle
             periods = max(1, round(request.duration_s / cycle_s) - self.transient)
-        if kind == "multisine":
-            excitation = multisine(
-                channels,
-                sample_rate_hz=self.sample_rate_hz,
-                frequency_min_hz=low,
-                frequency_max_hz=high,
-                resolution_hz=self.resolution,
-                rms_v=amplitude,
-                periods=periods,
-                transient_periods=self.transient,
-            )
-        elif kind == "chirp":
-            excitation = chirp(
-                channels,
+        generate = excitation_kind(kind, swept=True).generate
+        assert generate is not None  # a swept kind has a generator
+        excitation = generate(
+            SweepSettings(
+                channels=channels,
                 sample_rate_hz=self.sample_rate_hz,
                 frequency_min_hz=low,
                 frequency_max_hz=high,
                 resolution_hz=self.resolution,
                 amplitude_v=amplitude,
-                periods=max(1, periods // channels),
+                periods=periods,
                 transient_periods=self.transient,
+                seed=self.next_id,
             )
-        else:
-            message = f"excitation must be multisine or chirp, got {kind!r}"
-            raise IdentificationError(message)
+        )
         names = self.channel_names if request.per_section else ("command",)
         return SweepSession(self.next_id, excitation, self.block, self.in_flight, names)
 
@@ -329,6 +322,11 @@ class FrfIdentifierNode(SuiteNode):
                 frequency_response_to_msg(estimate, session.sweep_id, self.get_name())
             )
             text = f"{len(estimate.frequency_hz)} lines"
+            if estimate.odd_distortion_db is not None and estimate.even_distortion_db is not None:
+                text += (
+                    f"; nonlinear distortion over noise: odd {estimate.odd_distortion_db:+.1f} dB,"
+                    f" even {estimate.even_distortion_db:+.1f} dB"
+                )
             report = self.distortion.pop(session.sweep_id, None)
             if report is not None:
                 self.health.count("distorted_sweeps")
