@@ -20,6 +20,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import docs_section
+
 from tube_modal_ros.physics.axisymmetric import solve_axisymmetric
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
 from tube_modal_ros.physics.shell import discretize, solve_modes
@@ -67,4 +69,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    docs_section.run(main, __file__)

@@ -22,6 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import docs_section
 from rosbags.highlevel import AnyReader
 
 from tube_modal_ros.messages.bags import BagRecorder
@@ -83,4 +84,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    docs_section.run(main, __file__)

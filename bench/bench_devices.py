@@ -25,6 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import control
+import docs_section
 
 from tube_modal_ros.devices.plant import Plant
 from tube_modal_ros.identification.excitation import multisine
@@ -189,4 +190,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    docs_section.run(main, __file__)

@@ -43,6 +43,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as tube-modal run does for
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
 
+import docs_section
+
 from tube_modal_ros.config import default_config
 from tube_modal_ros.devices.bench import Bench
 from tube_modal_ros.identification.excitation import multisine
@@ -494,4 +496,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    docs_section.run(main, __file__)

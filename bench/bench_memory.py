@@ -25,6 +25,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import docs_section
+
 from tube_modal_ros.messages.convert import signal_block
 from tube_modal_ros.nodes.amplifier import AmplifierNode
 from tube_modal_ros.nodes.plant_sim import PlantSimNode
@@ -83,4 +85,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(docs_section.run(main, __file__))

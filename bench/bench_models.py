@@ -22,6 +22,8 @@ import scipy.linalg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import docs_section
+
 from tube_modal_ros.physics.scanner import Load, Scanner, ThinShellWarning
 from tube_modal_ros.physics.shell import discretize, solve_modes
 
@@ -83,4 +85,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    docs_section.run(main, __file__)

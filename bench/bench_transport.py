@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+import docs_section
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 CHANNELS, SAMPLES = 5, 1000
@@ -264,4 +266,4 @@ def rosidl_forms() -> dict[str, float]:
 
 
 if __name__ == "__main__":
-    main()
+    docs_section.run(main, __file__)

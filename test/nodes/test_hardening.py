@@ -1,4 +1,5 @@
-"""Hostile input and faults against the running suite: one regression test per known defect.
+"""Hostile input and faults against the running suite: regression tests grouped by what they
+protect (blocks, responses, concurrent calls, requests, configuration, shutdown, bags).
 
 Each test drives the real nodes over real DDS (in one process, or as ``tube-modal run``
 processes where a signal or a process exit is the point) and asserts the behaviour: the
@@ -74,7 +75,7 @@ def _counts(node) -> dict:
     return dict(node.health.counts)
 
 
-# 1, 17, 19 ------------------------------------------------------------------------------
+# Blocks: size, range, time stamps ---------------------------------------------------------
 INPUTS = {
     "command": ("amplifier", 1),
     "section_command": ("amplifier", 5),
@@ -107,7 +108,7 @@ def test_huge_finite_and_far_and_oversized_blocks_are_counted(suite, topic) -> N
     _sweep_done(graph, client)
 
 
-# 2 -----------------------------------------------------------------------------------------
+# Frequency responses ----------------------------------------------------------------------
 def test_frequency_response_with_wrong_coherence_length_is_refused(suite) -> None:
     graph, nodes, client = suite
     optimizer = nodes["gain_optimizer"]
@@ -129,7 +130,7 @@ def test_frequency_response_with_wrong_coherence_length_is_refused(suite) -> Non
     assert optimizer.health.counts.get("callback_errors", 0) == 0
 
 
-# 3 -----------------------------------------------------------------------------------------
+# Concurrent calls -------------------------------------------------------------------------
 def test_concurrent_applying_calls_are_answered_and_only_successes_apply(suite) -> None:
     graph, _, client = suite
     applied: list = []
@@ -159,7 +160,7 @@ def test_concurrent_applying_calls_are_answered_and_only_successes_apply(suite) 
     assert len([g for g in applied if g.source in sources]) == len(ok)
 
 
-# 5 -----------------------------------------------------------------------------------------
+# Restarted and forged nodes ---------------------------------------------------------------
 def _stale_estimate(client, sweep_id: int):
     """A latched estimate under the id the next sweep will use, from a writer of the test."""
     stale = client.create_publisher(msg.FrequencyResponse, "frequency_response", api.LATCHED)
@@ -218,7 +219,7 @@ def test_a_forged_estimate_writer_fails_the_retune_naming_it(suite) -> None:
         client.destroy_publisher(forged)
 
 
-# 11, 12, 13, 15, 16 -------------------------------------------------------------------------
+# Requests: sweeps, retunes, gains ---------------------------------------------------------
 @pytest.mark.parametrize(
     ("fields", "named"),
     [
@@ -351,7 +352,7 @@ def test_a_restarted_amplifier_keeps_its_gains_in_the_gains_file(tmp_path) -> No
             AmplifierNode(context=graph.context, namespace=NS)
 
 
-# 9, 10 ---------------------------------------------------------------------------------------
+# Configuration files and parameters -------------------------------------------------------
 BAD_CONFIGS = {
     "channel_of_section": (
         "sections:\n        channel_of_section: ['a', 1, 1, 1, 1]",
@@ -401,7 +402,7 @@ def test_node_parameter_typo_is_refused_with_the_closest_name() -> None:
             SensorNode(context=graph.context, namespace=NS)
 
 
-# 14 and 4: shutdown during a sweep or a retune --------------------------------------------
+# Shutdown during a sweep or a retune ------------------------------------------------------
 def test_destroying_the_identifier_mid_sweep_publishes_aborted(suite) -> None:
     graph, nodes, client = suite
     statuses: list = []
@@ -508,7 +509,7 @@ def _try(call):
         return exc
 
 
-# 6, 8: bags --------------------------------------------------------------------------------
+# Bags -------------------------------------------------------------------------------------
 def test_play_ends_when_the_bag_ends(tmp_path) -> None:
     bag = tmp_path / "small"
     recorder = BagRecorder(bag, {"/tube/section_gains": "tube_modal_ros/msg/SectionGains"})
@@ -552,7 +553,7 @@ def test_corrupt_bag_records_give_a_clear_error(tmp_path) -> None:
     assert "Traceback" not in done.stderr
 
 
-# 18 ------------------------------------------------------------------------------------------
+# The participant limit --------------------------------------------------------------------
 @pytest.mark.slow
 def test_participant_limit_is_explained_in_one_line() -> None:
     domain = fresh_domain_id()
@@ -574,7 +575,7 @@ def test_participant_limit_is_explained_in_one_line() -> None:
     assert "TUBE_MODAL_MAX_PARTICIPANTS=0" in second.stderr and "Traceback" not in second.stderr
 
 
-# Issue 13: a retune checks itself on the verifying sweep ---------------------------------
+# A retune checks itself on the verifying sweep --------------------------------------------
 @pytest.mark.slow
 def test_a_retune_that_fails_its_verification_restores_the_gains() -> None:
     # A mode-1 bound of zero cannot be met by any new drive: the verification must fail.

@@ -1,4 +1,4 @@
-"""PIC151 data and its plane-stress reduction against PHYSICS.md and the 3-D compliance."""
+"""PIC151 data and its plane-stress reduction against docs/physics.md and 3-D compliance."""
 
 from __future__ import annotations
 

@@ -9,10 +9,10 @@ with D = E A / (1 - nu^2), A = 2 pi R h, a = h^2 / (12 R), b = h^2 / 12,
 c = 1/R^2 + h^2 / (12 R^4), d = nu / R. Boundary conditions: u(0) = 0, w = w' = 0 at both
 ends (rigid base, rigid load); the tip mass enters the natural condition at z = L.
 
-Piezo loads per volt on a section [z_a, z_b] (PHYSICS.md, "Actuation by sections"): an axial
-force resultant N = -2 pi h e31* / ln(r_o / r_i) acting through u(z_b) - u(z_a), and a radial
-load q = -2 pi e31* per unit length over the section acting on w. The sign makes a positive
-voltage extend the tube (e31* < 0 for a tube poled along its field).
+Piezo loads per volt on a section [z_a, z_b] (docs/physics.md, "Actuation by sections"):
+an axial force resultant N = -2 pi h e31* / ln(r_o / r_i) acting through u(z_b) - u(z_a),
+and a radial load q = -2 pi e31* per unit length over the section acting on w. The sign
+makes a positive voltage extend the tube (e31* < 0 for a tube poled along its field).
 
 Methods
 -------
@@ -22,12 +22,13 @@ Methods
     jumps where the piezo force resultant starts or stops.
 ``ritz``
     The paper's beam functions (section 2.4), in the numerically stable form with the
-    corrected exponent and sign (PHYSICS.md). U is spanned by (L / gamma_i) phi_i' and
-    (L / zeta_i) psi_i'; W by the clamped-clamped psi_i only, which meet W = W' = 0 at both
-    ends: the clamped-free phi_i, which the paper also puts into W, violate W(L) = W'(L) = 0
-    and are left out of W where a load holds the top end (they are kept for an unloaded,
-    free top end). Near-dependent directions of the basis are removed through the
-    eigen-decomposition of its mass matrix before the eigenvalue problem is solved.
+    corrected exponent and sign (docs/physics.md, "Ritz trial functions"). U is spanned by
+    (L / gamma_i) phi_i' and (L / zeta_i) psi_i'; W by the clamped-clamped psi_i only, which
+    meet W = W' = 0 at both ends: the clamped-free phi_i, which the paper also puts into W,
+    violate W(L) = W'(L) = 0 and are left out of W where a load holds the top end (they
+    are kept for an unloaded, free top end). Near-dependent directions of the basis are
+    removed through the eigen-decomposition of its mass matrix before the eigenvalue
+    problem is solved.
 ``rod``
     w = 0: an axial rod of modulus E / (1 - nu^2) with the tip mass (FE).
 ``radial``
