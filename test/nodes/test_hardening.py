@@ -34,6 +34,7 @@ from tube_modal_ros.nodes.plant_sim import PlantSimNode
 from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime import api
+from tube_modal_ros.runtime.domains import participants_on
 from tube_modal_ros.runtime.interfaces import msg, srv
 from tube_modal_ros.runtime.testing import TestGraph, fresh_domain_id, private_domain_id, run_cli
 from tube_modal_ros.suite import Suite, SuiteClient
@@ -184,7 +185,7 @@ def test_a_restarted_identifier_is_not_confused_with_the_old_one(suite) -> None:
     first_id = old.next_id
     graph.executor.remove_node(old)
     old.destroy_node()
-    time.sleep(0.2)
+    assert graph.spin_until(lambda: client.count_publishers("sweep_status") == 0, 10)
     new = graph.add(FrfIdentifierNode(context=graph.context, namespace=NS))
     nodes["frf_identifier"] = new
     assert new.next_id > first_id
@@ -566,7 +567,9 @@ def test_participant_limit_is_explained_in_one_line() -> None:
         text=True,
     )
     try:
-        time.sleep(3.0)
+        deadline = time.monotonic() + 60
+        while participants_on(domain) < 1 and first.poll() is None:  # the first sensor is up
+            assert time.monotonic() < deadline, "the first sensor never joined the domain"
         second = run_cli("run", "sensor", env=env, timeout=60)
     finally:
         first.send_signal(signal.SIGINT)
