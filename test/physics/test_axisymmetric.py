@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from tube_modal_ros.physics.axisymmetric import (
+    cache_dir,
     clear_cache,
     plate_frequencies,
     solve_axisymmetric,
@@ -114,6 +115,20 @@ def test_cache_is_used_and_can_be_cleared() -> None:
     assert np.array_equal(first.natural_frequency_hz, again.natural_frequency_hz)
     assert clear_cache() == 1
     assert clear_cache() == 0
+
+
+def test_a_half_written_cache_file_is_solved_again_not_read() -> None:
+    """Nodes that start together solve the same model at once: a reader never takes another
+    writer's half file (written under another name and renamed), and a damaged file is
+    solved again and replaced."""
+    first = solve_axisymmetric(PT130, n_modes=4)
+    (path,) = cache_dir().glob("*.npz")
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    again = solve_axisymmetric(PT130, n_modes=4)  # solved again (to rounding)
+    assert again.natural_frequency_hz == pytest.approx(first.natural_frequency_hz, rel=1e-9)
+    assert [p.name for p in cache_dir().iterdir()] == [path.name]
+    read = solve_axisymmetric(PT130, n_modes=4)  # the replaced file, read
+    assert np.array_equal(read.natural_frequency_hz, again.natural_frequency_hz)
 
 
 @pytest.mark.slow

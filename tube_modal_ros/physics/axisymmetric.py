@@ -25,6 +25,8 @@ import itertools
 import json
 import math
 import os
+import threading
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -170,21 +172,27 @@ def solve_axisymmetric(
     key = _key(scanner, size, n_modes)
     path = cache_dir() / f"{key}.npz"
     if use_cache and path.is_file():
-        data = np.load(path)
-        return AxisymmetricModel(
-            data["f"],
-            data["gain"],
-            data["static"],
-            data["disk"],
-            data["axial"],
-            int(data["dofs"]),
-            int(data["elements"]),
-        )
+        try:
+            with np.load(path) as data:
+                return AxisymmetricModel(
+                    data["f"],
+                    data["gain"],
+                    data["static"],
+                    data["disk"],
+                    data["axial"],
+                    int(data["dofs"]),
+                    int(data["elements"]),
+                )
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+            pass  # not a whole cache file (another writer's, damaged): solved again below
     result = _solve(scanner, n_modes, size)
     if use_cache:
         path.parent.mkdir(parents=True, exist_ok=True)
+        # Written whole under another name, then renamed: processes that solve the same model
+        # at once (nodes starting together) never read half a file.
+        partial = path.with_name(f"{path.stem}.{os.getpid()}.{threading.get_ident()}.npz")
         np.savez(
-            path,
+            partial,
             f=result.natural_frequency_hz,
             gain=result.modal_gain,
             static=result.static_m_per_v,
@@ -193,6 +201,7 @@ def solve_axisymmetric(
             dofs=result.dofs,
             elements=result.elements,
         )
+        os.replace(partial, path)
     return result
 
 
