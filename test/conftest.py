@@ -28,6 +28,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         for part in parts:
             for name in _MARKS.get(part, ()):
                 item.add_marker(name)
+        if "ros2" in parts:  # one worker of pytest -n runs them all, on one ROS 2 session
+            item.add_marker(pytest.mark.xdist_group("ros2"))
 
 
 @pytest.fixture

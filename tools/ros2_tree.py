@@ -22,6 +22,8 @@ with the Python that has numpy, scipy and the rest) and this checkout first on
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -29,6 +31,7 @@ import shutil
 import subprocess
 import sys
 import tarfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,6 +131,18 @@ def _remove_stale(distro: str, keep: Path) -> None:
                 entry.unlink(missing_ok=True)
 
 
+@contextlib.contextmanager
+def _locked(distro: str) -> Iterator[None]:
+    """Hold the exclusive lock of ``distro``'s cache (``.ros2/<distro>.lock``)."""
+    CACHE.mkdir(parents=True, exist_ok=True)
+    with (CACHE / f"{distro}.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def _extracted_prefix(distro: str, cache: Path) -> Path:
     prefix = cache / f"ros2-{distro}"
     if (prefix / "setup.bash").is_file():
@@ -210,11 +225,12 @@ def ros2_tree(distro: str = "humble", *, build: bool = True) -> Ros2Tree:
         raise Ros2UnavailableError(message)
     sourced = _sourced_prefix(distro)
     cache = cache_dir(distro, sourced)
-    prefix = sourced or _extracted_prefix(distro, cache)
-    env = _sourced_env(prefix)
-    install = cache / "install"
-    if build:
-        install = _build(distro, env, cache)
+    with _locked(distro):  # test workers (pytest -n) extract and build one at a time
+        prefix = sourced or _extracted_prefix(distro, cache)
+        env = _sourced_env(prefix)
+        install = cache / "install"
+        if build:
+            install = _build(distro, env, cache)
     site = str(install / PYTHON_DIR)
     _prepend(env, "AMENT_PREFIX_PATH", str(install))
     _prepend(env, "CMAKE_PREFIX_PATH", str(install))

@@ -34,4 +34,6 @@ for _ in $(seq 1 "${TUBE_MODAL_HOGS:-0}"); do
 done
 trap '[ "${#hogs[@]}" -gt 0 ] && kill "${hogs[@]}" 2>/dev/null' EXIT
 [ "${#hogs[@]}" -gt 0 ] && echo "running the tests beside ${#hogs[@]} CPU-bound processes"
-.venv/bin/python -m pytest "$@"
+# Two workers (pytest-xdist): most tests wait on processes and DDS rather than compute, so the
+# suite takes about half the time; TUBE_MODAL_TEST_WORKERS=0 runs it in one process.
+.venv/bin/python -m pytest -n "${TUBE_MODAL_TEST_WORKERS:-2}" --dist loadgroup "$@"
