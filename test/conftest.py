@@ -11,6 +11,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("TUBE_MODAL_RUNTIME", "dds")
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # Workers share the cores: a BLAS pool per worker would spin against the other's.
+    for _pool in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_pool, "1")
 
 
 # Whole folders or modules that are slow or need more than Python: marked here, once.

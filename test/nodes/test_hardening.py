@@ -29,7 +29,7 @@ from tube_modal_ros.identification.kinds import SWEPT
 from tube_modal_ros.messages.bags import BagRecorder, read_messages, sweep_from_bag
 from tube_modal_ros.messages.convert import float64_array, signal_block
 from tube_modal_ros.nodes.amplifier import AmplifierNode
-from tube_modal_ros.nodes.frf_identifier import FrfIdentifierNode
+from tube_modal_ros.nodes.frf_identifier import _ID_EPOCH_S, FrfIdentifierNode
 from tube_modal_ros.nodes.plant_sim import PlantSimNode
 from tube_modal_ros.nodes.sensor import SensorNode
 from tube_modal_ros.physics.scanner import ThinShellWarning
@@ -186,6 +186,8 @@ def test_a_restarted_identifier_is_not_confused_with_the_old_one(suite) -> None:
     graph.executor.remove_node(old)
     old.destroy_node()
     assert graph.spin_until(lambda: client.count_publishers("sweep_status") == 0, 10)
+    # Ids count in tenths of a second from the start: a restart comes at least that late.
+    assert graph.spin_until(lambda: int((time.time() - _ID_EPOCH_S) * 10) > first_id, 1)
     new = graph.add(FrfIdentifierNode(context=graph.context, namespace=NS))
     nodes["frf_identifier"] = new
     assert new.next_id > first_id
