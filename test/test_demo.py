@@ -79,13 +79,17 @@ def test_demo_prints_what_the_readme_shows(tmp_path) -> None:
     shown = readme[start + len("```text\n") : readme.index("```", start + 8)].strip().splitlines()
     done = run_cli("demo", "--out", str(tmp_path), timeout=600, cwd=ROOT)
     assert done.returncode == 0, done.stderr[-2000:]
-    printed = {NUMBER.sub("#", line): line for line in done.stdout.splitlines()}
+    printed = done.stdout.splitlines()
+
+    def close(want: str, got: str) -> bool:
+        # the same numbers, up to the last digit shown (other BLAS, other rounding)
+        return all(
+            float(b) == pytest.approx(float(a), rel=0.02, abs=0.15)
+            for a, b in zip(NUMBER.findall(want), NUMBER.findall(got), strict=True)
+        )
+
     for line in shown:
         skeleton = NUMBER.sub("#", line)
-        assert skeleton in printed, f"the demo no longer prints a line like: {line}"
-        for want, got in zip(NUMBER.findall(line), NUMBER.findall(printed[skeleton]), strict=True):
-            # the same numbers, up to the last digit shown (other BLAS, other rounding)
-            assert float(got) == pytest.approx(float(want), rel=0.02, abs=0.15), (
-                line,
-                printed[skeleton],
-            )
+        alike = [got for got in printed if NUMBER.sub("#", got) == skeleton]
+        assert alike, f"the demo no longer prints a line like: {line}"
+        assert any(close(line, got) for got in alike), (line, alike)

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from .errors import ConfigError, TubeModalError
 
@@ -241,12 +243,27 @@ def _retune(args: argparse.Namespace) -> int:
         "peak_change_db": [
             a - b for a, b in zip(reply.peak_after_db, reply.peak_before_db, strict=False)
         ],
+        "objective": reply.objective,
+        "level_db": reply.level_db,
+        "worst_mode": reply.worst_mode,
+        "worst_peak_db": reply.worst_peak_db,
+        "static_nm_per_v": [reply.static_before_nm_per_v, reply.static_after_nm_per_v],
+        "stroke_um": [reply.stroke_before_um, reply.stroke_after_um],
+        "tradeoff": [
+            list(pair)
+            for pair in zip(reply.tradeoff_margin_db, reply.tradeoff_static_ratio, strict=True)
+        ],
+        "drift": [
+            list(pair) for pair in zip(reply.drift_shift, reply.drift_suppression_db, strict=True)
+        ],
     }
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         print(reply.message)
         print("gains: " + "  ".join(f"{g:.4f}" for g in reply.gains))
+        for line in retune_lines(reply):
+            print(line)
     return 0 if reply.success else 1
 
 
@@ -364,6 +381,16 @@ def _demo(args: argparse.Namespace) -> int:
         "peak_before_db": list(reply.peak_before_db),
         "peak_after_db": list(reply.peak_after_db),
         "peak_change_db": change,
+        "retune_objective": reply.objective,
+        "level_db": reply.level_db,
+        "worst_mode": reply.worst_mode,
+        "worst_peak_db": reply.worst_peak_db,
+        "static_nm_per_v": [reply.static_before_nm_per_v, reply.static_after_nm_per_v],
+        "stroke_um": [reply.stroke_before_um, reply.stroke_after_um],
+        "tradeoff": [
+            list(pair)
+            for pair in zip(reply.tradeoff_margin_db, reply.tradeoff_static_ratio, strict=True)
+        ],
         "disk_comparison": disks,
         "out": str(out),
         "figures": figures["figures"],
@@ -396,6 +423,8 @@ def _demo(args: argparse.Namespace) -> int:
         )
     print("retuned gains (sections 1-5): " + "  ".join(f"{g:.4f}" for g in reply.gains))
     print(f"{'retune: ' if reply.success else 'retune failed: '}{reply.message}")
+    for line in retune_lines(reply):
+        print(line)
     if reply.success:
         print(
             f"on the simulated bench itself: mode 2 peak {true_before:+.1f} -> "
@@ -404,6 +433,50 @@ def _demo(args: argparse.Namespace) -> int:
     print(disk_lines[-1])
     print(f"figures and summary in {out}/ (summary.md, demo.json)")
     return 0 if reply.success else 1
+
+
+def retune_lines(reply: Any) -> list[str]:
+    """What a retune checked across the band, and what it kept of the stroke."""
+    lines: list[str] = []
+    before, after = list(reply.peak_before_db), list(reply.peak_after_db)
+    if len(after) != len(before) or not after:
+        return lines
+    level = float(reply.level_db)
+    shown = [k for k in range(len(after)) if max(before[k], after[k]) > level - 20.0]
+    lines.append(
+        f"resonances in the band: {len(after)}; those within 20 dB of the limit "
+        f"{level:+.1f} dB, before -> after (dB above static):"
+    )
+    for k in shown:
+        lines.append(
+            f"{k + 1:>4}  {reply.natural_frequency[k] / 1e3:8.3f} kHz  {before[k]:+6.1f} +- "
+            f"{reply.peak_before_std_db[k]:.2f} -> {after[k]:+6.1f} +- "
+            f"{reply.peak_after_std_db[k]:.2f} dB"
+        )
+    if reply.worst_mode:
+        lines.append(
+            f"largest peak above mode 1 after: mode {reply.worst_mode} "
+            f"({reply.natural_frequency[reply.worst_mode - 1] / 1e3:.1f} kHz) "
+            f"{reply.worst_peak_db:+.1f} dB, limit {level:+.1f} dB"
+        )
+    lines.append(
+        f"static gain {reply.static_before_nm_per_v:.2f} -> {reply.static_after_nm_per_v:.2f} "
+        f"nm/V, usable stroke {reply.stroke_before_um:.2f} -> {reply.stroke_after_um:.2f} um "
+        f"({reply.objective} objective)"
+    )
+    if len(reply.tradeoff_margin_db):
+        table = ", ".join(
+            f"{m:g} dB x{r:.3f}" if math.isfinite(r) else f"{m:g} dB none"
+            for m, r in zip(reply.tradeoff_margin_db, reply.tradeoff_static_ratio, strict=True)
+        )
+        lines.append(f"static gain kept against the margin: {table}")
+    if len(reply.drift_shift):
+        shifts = ", ".join(f"{100 * x:+g}" for x in reply.drift_shift)
+        depth = ", ".join(f"{d:.1f}" for d in reply.drift_suppression_db)
+        lines.append(
+            f"suppression with the mode moved by {shifts} %: {depth} dB (fitted model, shape kept)"
+        )
+    return lines
 
 
 def _reindex(args: argparse.Namespace) -> int:

@@ -594,8 +594,9 @@ def test_a_retune_that_fails_its_verification_restores_the_gains() -> None:
         assert not reply.success
         assert "verification failed: " in reply.message, reply.message
         assert "mode 1 moved" in reply.message and "previous gains are restored" in reply.message
-        # The peaks measured are still reported, with their uncertainties.
-        assert len(reply.peak_after_db) == len(reply.peak_after_std_db) == 2
+        # The peaks measured are still reported, every band mode's, with their uncertainties.
+        count = len(reply.natural_frequency)
+        assert count >= 2 and len(reply.peak_after_db) == len(reply.peak_after_std_db) == count
         assert all(0 < s < 1 for s in reply.peak_before_std_db + reply.peak_after_std_db)
         np.testing.assert_array_equal(nodes["amplifier"].device.gains, before)
         assert nodes["gain_optimizer"].health.counts.get("retunes_undone") == 1

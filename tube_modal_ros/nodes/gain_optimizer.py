@@ -15,6 +15,7 @@ asked for while the amplifier's gains are on trial is refused until then.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Any
@@ -28,7 +29,7 @@ from ..physics.models import modal_model
 from ..runtime import api
 from ..runtime.interfaces import msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains
-from ..tuning.retune import gains_from_measurement, run_retune
+from ..tuning.retune import OBJECTIVES, gains_from_measurement, run_retune
 from .common import (
     SuiteNode,
     declare,
@@ -86,6 +87,33 @@ class GainOptimizerNode(SuiteNode):
             low=0.0,
             high=1.0,
             apply=setter(self, "min_static_ratio"),
+        )
+        self.objective = declare(
+            self,
+            "retune.objective",
+            "stroke",
+            "gains by: " + " or ".join(OBJECTIVES) + " (stroke: the most static gain that "
+            "suppresses the modes and keeps the others retune.margin_db below their level)",
+            apply=setter(self, "objective", _check_objective),
+        )
+        self.margin_db = declare(
+            self,
+            "retune.margin_db",
+            1.0,
+            "how far below the suppressed modes' peak with uniform drive every other mode "
+            "but mode 1 must end, in dB (else the retune is undone)",
+            low=-20.0,
+            high=40.0,
+            apply=setter(self, "margin_db"),
+        )
+        self.stroke_span_v = declare(
+            self,
+            "retune.stroke_span_v",
+            160.0,
+            "amplifier output span (limit_high_v - limit_low_v) the usable stroke is given for",
+            low=1e-3,
+            high=1e5,
+            apply=setter(self, "stroke_span_v"),
         )
         self.trial_s = declare(
             self,
@@ -337,6 +365,13 @@ class GainOptimizerNode(SuiteNode):
                 "confirmed gains when the trial ends: call again then"
             )
             return response
+        objective = getattr(request, "objective", "") or self.objective
+        try:
+            _check_objective(objective)
+        except TuningError as exc:
+            response.success = False
+            response.message = str(exc)
+            return response
         applied = False
         previous = None if self.gains_in_force is None else self.gains_in_force.copy()
         trial = _Trial(self)
@@ -353,6 +388,8 @@ class GainOptimizerNode(SuiteNode):
                     apply,
                     self._suppressed(request.suppress_modes),
                     positive=bool(request.positive),
+                    objective=objective,
+                    margin_db=self.margin_db,
                     max_mode1_shift=self.max_mode1_shift,
                     min_static_ratio=self.min_static_ratio,
                 )
@@ -389,6 +426,7 @@ class GainOptimizerNode(SuiteNode):
         response.peak_after_std_db = after.peak_std_db.tolist()
         response.sweep_before = outcome.sweep_before
         response.sweep_after = outcome.sweep_after
+        self._report(outcome, previous, response)
         response.success = check.ok
         if check.ok:
             response.message = check.reason
@@ -400,6 +438,29 @@ class GainOptimizerNode(SuiteNode):
         else:
             response.message += "; no earlier gains known to restore"
         return response
+
+    def _report(self, outcome: Any, previous: np.ndarray | None, response: Any) -> None:
+        """The band check, static gain and stroke, trade-off and drift of a retune."""
+        check = outcome.check
+        response.objective = outcome.objective
+        response.level_db = float(check.level_db)
+        response.worst_mode = int(check.worst_mode)
+        response.worst_peak_db = float(check.worst_peak_db)
+        drive_before = previous if previous is not None else np.ones(len(outcome.gains))
+        for when, peaks, drive in (
+            ("before", outcome.before, drive_before),
+            ("after", outcome.after, outcome.gains),
+        ):
+            top = float(np.abs(drive).max()) or 1.0
+            per_volt = peaks.static / top  # per volt on the most driven channel
+            setattr(response, f"static_{when}_nm_per_v", per_volt * 1e9)
+            setattr(response, f"stroke_{when}_um", per_volt * self.stroke_span_v * 1e6)
+        response.tradeoff_margin_db = [float(m) for m, _ in outcome.tradeoff]
+        response.tradeoff_static_ratio = [
+            math.nan if r is None else float(r) for _, r in outcome.tradeoff
+        ]
+        response.drift_shift = [float(x) for x in outcome.drift_shifts]
+        response.drift_suppression_db = [float(x) for x in outcome.drift_db]
 
     def _restore(self, gains: np.ndarray) -> str:
         try:
@@ -441,6 +502,12 @@ class _Trial:
             self.thread.join()
         if self.node.gains_source.startswith("restored"):
             self.ended = self.ended or self.node.gains_source
+
+
+def _check_objective(value: str) -> None:
+    if value not in OBJECTIVES:
+        message = f"retune objective {value!r} must be one of {', '.join(OBJECTIVES)}"
+        raise TuningError(message)
 
 
 def main(args: list[str] | None = None) -> int:

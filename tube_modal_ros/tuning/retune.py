@@ -4,13 +4,21 @@ A measured response is sparse (a multisine knows each input at its own lines), s
 peaks and the gains are taken from a modal fit with common poles (:func:`modal_fit`): the
 fit is evaluated finely around each mode for its peak, and at the fitted natural
 frequencies for the gain problem.
+
+A retune (:func:`run_retune`) checks the whole band, not only the modes it suppresses: the
+verifying sweep reads the peak of every mode the per-section fit found in the band, before
+and after, and fails when a mode it did not suppress ends above the suppressed modes' peak
+with uniform drive less ``margin_db`` (the problem would only have moved). Its gains come
+from one of :data:`OBJECTIVES`: ``stroke`` (the most static gain that suppresses the modes
+and keeps the others below that level, :mod:`.stroke`) or ``paper`` (the paper's least
+squares, scaled so that the largest gain is 1).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -20,8 +28,17 @@ from ..errors import TuningError
 from ..identification.fit import ModalFit, modal_fit
 from ..identification.frf import FrequencyResponse
 from .gains import GainResult, TuningCase, paper_problem, solve
+from .stroke import drift_db, peaks_db, stroke_gains, tradeoff, windows
+
+OBJECTIVES = ("stroke", "paper")
+DESIGN_ALLOWANCE_DB = 0.5
+"""The stroke objective keeps the other modes this much further below the level than the
+check asks, for what the fitted model gets wrong."""
+DRIFT_SHIFTS = (-0.01, -0.005, 0.0, 0.005, 0.01)
 
 __all__ = [
+    "DESIGN_ALLOWANCE_DB",
+    "OBJECTIVES",
     "MeasuredPeaks",
     "RetuneCheck",
     "RetuneOutcome",
@@ -77,8 +94,10 @@ def measured_peaks(
         frequencies = np.asarray([poles[np.argmin(np.abs(poles - c))] for c in centres])
     peaks = []
     stds = []
-    for f0 in centres:
-        f = np.linspace((1 - width) * f0, (1 + width) * f0, 2001)
+    spans = windows(centres, width) if around_hz is not None else None
+    for k, f0 in enumerate(centres):
+        low, high = spans[k] if spans is not None else ((1 - width) * f0, (1 + width) * f0)
+        f = np.linspace(low, high, 2001)
         magnitude = np.abs(fit.frequency_response(f)[0, input_index])
         top = int(np.argmax(magnitude))
         peaks.append(20 * math.log10(float(magnitude[top]) / static))
@@ -108,6 +127,9 @@ class RetuneCheck:
     change_std_db: Array  # its standard uncertainty
     mode1_shift: float  # relative change of mode 1's frequency
     static_ratio: float  # static gain after over before
+    level_db: float = math.nan  # no unsuppressed mode may end above this (dB above static)
+    worst_mode: int = 0  # the largest peak above mode 1 after retuning: its mode number
+    worst_peak_db: float = math.nan  # and its height above static
 
 
 def check_retune(
@@ -118,10 +140,18 @@ def check_retune(
     max_mode1_shift: float = 0.005,
     min_static_ratio: float = 0.25,
     min_drop_sigmas: float = 3.0,
+    level_db: float = math.inf,
+    predicted_db: Array | None = None,
+    max_prediction_error_db: float = 1.5,
 ) -> RetuneCheck:
     """Did the new drive do what it was for? Every suppressed mode's peak must fall by more
-    than ``min_drop_sigmas`` of its uncertainty, mode 1 must move less than
-    ``max_mode1_shift`` (relative) and the static gain keep ``min_static_ratio`` of before."""
+    than ``min_drop_sigmas`` of its uncertainty, every other mode but mode 1 must end at or
+    below ``level_db`` (dB above static; the peaks are those of every band mode, mode 1
+    first), mode 1 must move less than ``max_mode1_shift`` (relative) and the static gain
+    keep ``min_static_ratio`` of before. With ``predicted_db`` (the peaks the per-section
+    measurement predicts for the new drive) every mode within 10 dB of the level (or of
+    mode 1) must be measured within ``max_prediction_error_db`` of its prediction: a bench
+    that changed between the sweeps, or a fit that is wrong, fails here."""
     change = after.peak_db - before.peak_db
     change_std = np.hypot(after.peak_std_db, before.peak_std_db)
     shift = float(after.natural_frequency_hz[0] / before.natural_frequency_hz[0] - 1)
@@ -135,6 +165,24 @@ def check_retune(
                 f"mode {mode} peak went {before.peak_db[k]:.1f} -> {after.peak_db[k]:.1f} dB "
                 f"({change[k]:+.1f} +- {sigma:.2f} dB), not down"
             )
+    others = [k for k in range(1, len(after.peak_db)) if k + 1 not in suppress]
+    for k in others:
+        if after.peak_db[k] > level_db:
+            problems.append(
+                f"mode {k + 1} ({after.natural_frequency_hz[k] / 1e3:.1f} kHz) ends at "
+                f"{after.peak_db[k]:+.1f} dB, above {level_db:+.1f} dB (the suppressed peak "
+                "with uniform drive less retune.margin_db): the problem would only move"
+            )
+    if predicted_db is not None:
+        for k, (want, got) in enumerate(zip(predicted_db, after.peak_db, strict=True)):
+            matters = max(want, got) > min(level_db, after.peak_db[0]) - 10.0
+            if matters and abs(got - want) > max_prediction_error_db:
+                problems.append(
+                    f"mode {k + 1} ({after.natural_frequency_hz[k] / 1e3:.1f} kHz) measured "
+                    f"{got:+.1f} dB where the per-section sweep predicts {want:+.1f} dB: the "
+                    "bench changed between the sweeps or the fit is wrong"
+                )
+    worst = max(range(1, len(after.peak_db)), key=lambda k: after.peak_db[k], default=0)
     if abs(shift) > max_mode1_shift:
         problems.append(f"mode 1 moved {shift:+.3%} (allowed +-{max_mode1_shift:.3%})")
     if ratio < min_static_ratio:
@@ -146,7 +194,16 @@ def check_retune(
         f"({change[m - 1]:+.1f} +- {change_std[m - 1]:.2f} dB)"
         for m in suppress
     )
-    summary += f", mode 1 moved {shift:+.3%}, static gain x{ratio:.3f}"
+    if worst:
+        summary += (
+            f", largest other peak mode {worst + 1} ({after.natural_frequency_hz[worst] / 1e3:.1f}"
+            f" kHz) {after.peak_db[worst]:+.1f} dB"
+        )
+    if predicted_db is not None:
+        near = np.maximum(predicted_db, after.peak_db) > min(level_db, after.peak_db[0]) - 10.0
+        error = float(np.max(np.abs(after.peak_db - predicted_db)[near], initial=0.0))
+        summary += f", peaks within {error:.2f} dB of the per-section prediction"
+    summary += f", static gain x{ratio:.3f}"
     return RetuneCheck(
         ok=not problems,
         reason="; ".join(problems) if problems else summary,
@@ -154,6 +211,9 @@ def check_retune(
         change_std_db=change_std,
         mode1_shift=shift,
         static_ratio=ratio,
+        level_db=level_db,
+        worst_mode=worst + 1 if worst else 0,
+        worst_peak_db=float(after.peak_db[worst]) if worst else math.nan,
     )
 
 
@@ -181,11 +241,16 @@ class RetuneOutcome:
     """What :func:`run_retune` measured and did."""
 
     gains: Array  # applied, largest magnitude 1
-    before: MeasuredPeaks
+    before: MeasuredPeaks  # every band mode, mode 1 first
     after: MeasuredPeaks
     check: RetuneCheck
     sweep_before: int
     sweep_after: int
+    objective: str = "paper"
+    reference_db: float = math.nan  # the suppressed modes' peak with uniform drive
+    tradeoff: tuple[tuple[float, float | None], ...] = ()  # (margin dB, static ratio)
+    drift_shifts: Array = field(default_factory=lambda: np.asarray(DRIFT_SHIFTS))
+    drift_db: Array = field(default_factory=lambda: np.zeros(0))  # suppression kept, dB
 
 
 def run_retune(
@@ -194,33 +259,81 @@ def run_retune(
     suppress: Sequence[int] = (2,),
     *,
     positive: bool = True,
+    objective: str = "stroke",
+    margin_db: float = 1.0,
     max_mode1_shift: float = 0.005,
     min_static_ratio: float = 0.25,
 ) -> RetuneOutcome:
     """The retune sequence: sweep the current drive, sweep each section, optimise, apply,
-    sweep the new drive and check it (:func:`check_retune`).
+    sweep the new drive and check every mode of the band (:func:`check_retune`).
 
     ``sweep(per_section)`` runs a sweep and returns (sweep id, response); ``apply(gains)``
     puts gains in force. Errors propagate; undoing ``apply`` when the check fails is the
     caller's (it knows what was in force).
     """
-    modes = max(suppress)
+    if objective not in OBJECTIVES:
+        message = f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}"
+        raise TuningError(message)
+    if not math.isfinite(margin_db):
+        message = f"margin_db must be finite, got {margin_db!r}"
+        raise TuningError(message)
+    if not suppress or min(suppress) < 2:
+        message = f"suppress must name modes >= 2, got {list(suppress)}"
+        raise TuningError(message)
     before_id, before = sweep(False)
     _, sections = sweep(True)
-    result = gains_from_measurement(sections, suppress, positive=positive)
-    # Modes from the per-section fit; the drive's peaks are read around them.
-    modes_hz = result.frequency_hz
-    peaks_before = measured_peaks(before, modes, around_hz=modes_hz)
-    # Keep the command range: scale so that the largest gain is 1.
-    gains = result.section_gains / np.abs(result.section_gains).max()
+    fit = modal_fit(sections, max(suppress))
+    low_hz = float(sections.frequency_hz.min())
+    band = fit.all_modes or fit.modes
+    band_hz = np.asarray([m.natural_frequency_hz for m in band])
+    uniform_peaks = peaks_db(fit, np.ones(fit.residues.shape[0]), low_hz)
+    suppressed_hz = [fit.modes[k - 1].natural_frequency_hz for k in suppress]
+    reference = max(float(uniform_peaks[np.argmin(np.abs(band_hz - f))]) for f in suppressed_hz)
+    if objective == "stroke":
+        found = stroke_gains(
+            fit,
+            suppress,
+            low_hz,
+            margin_db=margin_db + DESIGN_ALLOWANCE_DB,
+            reference_db=reference,
+            positive=positive,
+        )
+        gains = found.gains
+    else:
+        case = TuningCase("measured", (1,), tuple(suppress), positive)
+        result = solve(paper_problem(fit.frequency_response, fit.natural_frequency_hz, case))
+        gains = result.section_gains / np.abs(result.section_gains).max()
+    table = tuple(tradeoff(fit, suppress, low_hz, positive=positive))
+    drift = drift_db(fit, gains, suppress[0], low_hz, DRIFT_SHIFTS)
+    # Every band mode of the per-section fit; the drive's peaks are read around them.
+    peaks_before = measured_peaks(before, len(band_hz), around_hz=band_hz)
     apply(gains)
     after_id, after = sweep(False)
-    peaks_after = measured_peaks(after, modes, around_hz=modes_hz)
+    peaks_after = measured_peaks(after, len(band_hz), around_hz=band_hz)
     check = check_retune(
         peaks_before,
         peaks_after,
-        suppress,
+        [_band_number(band_hz, f) for f in suppressed_hz],
         max_mode1_shift=max_mode1_shift,
         min_static_ratio=min_static_ratio,
+        level_db=reference - margin_db,
+        predicted_db=peaks_db(fit, gains, low_hz),
     )
-    return RetuneOutcome(gains, peaks_before, peaks_after, check, before_id, after_id)
+    return RetuneOutcome(
+        gains,
+        peaks_before,
+        peaks_after,
+        check,
+        before_id,
+        after_id,
+        objective=objective,
+        reference_db=reference,
+        tradeoff=table,
+        drift_shifts=np.asarray(DRIFT_SHIFTS),
+        drift_db=drift,
+    )
+
+
+def _band_number(band_hz: Array, frequency_hz: float) -> int:
+    """1-based number of the band mode at ``frequency_hz``."""
+    return int(np.argmin(np.abs(band_hz - frequency_hz))) + 1

@@ -1,0 +1,192 @@
+"""Stroke-aware gains and the whole-band retune, on a bench that is not the model.
+
+The bench is the axisymmetric solid with the flexible 0.76 mm disk, seeded piezo spread,
+phase mismatch and noise; the retune sees only its sweeps. Its reported peaks are compared
+with the bench's exact response, its stroke with an independent optimiser on the same
+measurement, and its drift with the bench's disk made thinner and thicker.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import warnings
+
+import numpy as np
+import pytest
+from test_retune_truth import _Rig
+
+from tube_modal_ros.devices.bench import BenchTruth
+from tube_modal_ros.errors import TuningError
+from tube_modal_ros.identification.excitation import multisine
+from tube_modal_ros.identification.fit import modal_fit
+from tube_modal_ros.identification.frf import per_line
+from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
+from tube_modal_ros.tuning.retune import gains_from_measurement, run_retune
+from tube_modal_ros.tuning.stroke import peaks_db, stroke_gains, tradeoff, windows
+
+warnings.simplefilter("ignore", ThinShellWarning)
+SCANNER = Scanner.pt130()
+SECTIONS = multisine(5, resolution_hz=500.0, rms_v=5.0, periods=240, transient_periods=10)
+
+
+@functools.cache
+def _measured(seed: int = 0):
+    truth = BenchTruth(spread_seed=seed, sensor_seed=seed)
+    bench = truth.bench(SCANNER, truth.model(SCANNER))
+    run = bench.run(SECTIONS.sample_major(0, SECTIONS.total_samples))
+    response = per_line(SECTIONS, run.measured_m[:, 0])
+    return bench, response, modal_fit(response, 2), float(response.frequency_hz.min())
+
+
+def _exact_peaks(bench, gains, centres) -> np.ndarray:
+    """The bench's exact peak above static around each centre, in the retune's windows."""
+    static = abs(complex(np.asarray(gains) @ bench.frequency_response([500.0])[0][:, 0]))
+    out = []
+    for low, high in windows(centres):
+        f = np.linspace(low, high, 4001)
+        out.append(20 * math.log10(np.abs(gains @ bench.frequency_response(f)[0]).max() / static))
+    return np.asarray(out)
+
+
+def test_no_other_gains_keep_more_static_gain_under_the_same_limits() -> None:
+    """The linear programme against a brute-force grid (gains in steps of 0.05, one of them
+    1) on the exact, circular limits of the same fitted model."""
+    _, _, fit, low = _measured()
+    found = stroke_gains(fit, (2,), low, margin_db=1.0)
+    static = np.real(fit.frequency_response([low])[0, :, 0])
+    residue = fit.modes[1].residues
+    tau = 10 ** (-40 / 20) * abs(residue.sum()) / static.sum()
+    level = 10 ** (found.level_db / 20)
+    others = [m for m in fit.all_modes if m not in fit.modes[:2]]
+    rows = np.concatenate(
+        [
+            fit.frequency_response(
+                m.natural_frequency_hz * (1 + m.damping_ratio * np.arange(-2, 3))
+            )[0].T
+            for m in others
+        ]
+    )
+    steps = np.linspace(0.0, 1.0, 21)
+    best, best_gains = 0.0, None
+    for top in range(5):
+        grid = np.stack(np.meshgrid(*[steps] * 4, indexing="ij"), axis=0).reshape(4, -1)
+        g = np.insert(grid, top, 1.0, axis=0)  # (5, points)
+        lifted = static @ g
+        feasible = (np.abs(residue @ g) <= tau * lifted) & np.all(
+            np.abs(rows @ g) <= level * lifted, axis=0
+        )
+        if feasible.any():
+            ratio = lifted[feasible] / static.sum()
+            k = int(np.argmax(ratio))
+            if ratio[k] > best:
+                best, best_gains = float(ratio[k]), g[:, feasible][:, k]
+    print(f"linear programme x{found.static_ratio:.4f}, grid x{best:.4f} at {best_gains}")
+    assert best > 0.0
+    assert found.static_ratio >= best - 0.002  # nothing on the grid keeps more
+    assert found.static_ratio <= best + 0.05  # and the grid comes close
+    predicted = peaks_db(fit, found.gains, low)
+    assert np.all(np.delete(predicted, [0, 1]) <= found.level_db + 0.05)
+    assert abs(residue @ found.gains) <= 1.005 * tau * static @ found.gains
+
+
+def test_stroke_falls_as_the_margin_rises() -> None:
+    _, _, fit, low = _measured()
+    table = tradeoff(fit, (2,), low, (0.0, 1.0, 2.0, 3.0, 10.0))
+    ratios = [r for _, r in table]
+    print("margin -> static gain:", table)
+    assert ratios[-1] is None  # no positive gains hold mode 3 10 dB under mode 2's old peak
+    ratios = ratios[:-1]
+    assert all(r is not None for r in ratios)
+    assert ratios == sorted(ratios, reverse=True)
+    paper = gains_from_measurement(_measured()[1], (2,)).section_gains
+    paper_ratio = float(np.real(fit.frequency_response([low])[0, :, 0]) @ paper / abs(paper).max())
+    paper_ratio /= float(np.real(fit.frequency_response([low])[0, :, 0]).sum())
+    assert ratios[1] > 1.3 * paper_ratio  # the paper's corner keeps far less at 1 dB
+    with pytest.raises(TuningError, match="no positive gains suppress mode"):
+        stroke_gains(fit, (2,), low, margin_db=40.0)
+
+
+@pytest.mark.slow
+def test_the_retune_keeps_stroke_and_checks_the_whole_band_over_10_seeds() -> None:
+    lines = []
+    for seed in range(10):
+        bench, _, _, _ = _measured(seed)
+        bench.reset()
+        rig = _Rig(bench)
+        outcome = run_retune(rig.sweep, rig.apply, (2,), objective="stroke", margin_db=1.0)
+        centres = outcome.before.natural_frequency_hz
+        before = _exact_peaks(bench, np.ones(5), centres)
+        after = _exact_peaks(bench, outcome.gains, centres)
+        error = max(
+            np.abs(outcome.before.peak_db - before).max(),
+            np.abs(outcome.after.peak_db - after).max(),
+        )
+        check = outcome.check
+        lines.append(
+            f"seed {seed}: {'ok  ' if check.ok else 'FAIL'} mode 2 {before[1]:+.1f} -> "
+            f"{after[1]:+.1f} dB, worst other mode {check.worst_mode} {check.worst_peak_db:+.1f}"
+            f" (limit {check.level_db:+.1f}), static x{check.static_ratio:.3f}, "
+            f"reported peaks within {error:.2f} dB of the bench; {check.reason[:80]}"
+        )
+        if not check.ok:
+            continue
+        assert error <= 1.0, lines[-1]
+        assert before[1] - after[1] >= 20.0, lines[-1]
+        others = np.delete(after, [0, 1])
+        assert others.max() <= check.level_db + 0.3, lines[-1]
+        # within 5 % of the most static gain possible for the margin it reached
+        reached = outcome.reference_db - others.max()
+        _, _, fit, low = _measured(seed)
+        best = stroke_gains(fit, (2,), low, margin_db=reached - 0.05).static_ratio
+        assert check.static_ratio >= 0.95 * best, (lines[-1], best)
+    print("\n".join(lines))
+    assert sum(line.split()[2] == "ok" for line in lines) >= 9, "\n".join(lines)
+
+
+def test_a_retune_that_leaves_mode_3_above_the_limit_is_refused_naming_it() -> None:
+    """The paper's gains leave mode 3 at about +19 dB: with a 3 dB margin (limit +18.2 dB)
+    the retune must fail and say which mode moved the problem."""
+    bench, _, _, _ = _measured()
+    bench.reset()
+    rig = _Rig(bench)
+    outcome = run_retune(rig.sweep, rig.apply, (2,), objective="paper", margin_db=3.0)
+    assert not outcome.check.ok
+    assert "mode 3 (62.4 kHz) ends at +19" in outcome.check.reason, outcome.check.reason
+    assert "the problem would only move" in outcome.check.reason
+    assert outcome.check.change_db[1] < -20  # mode 2 itself went down: that is not enough
+
+
+@pytest.mark.slow
+def test_drift_of_the_disk_mode_on_the_bench() -> None:
+    """Gains tuned on the nominal bench, applied to benches whose disk is thinner or
+    thicker (its mode moves by about +-0.45 % and +-0.9 %, and its shape with it)."""
+    truth = BenchTruth()
+    load = SCANNER.load
+    _, response, fit, low = _measured()
+    gains = {
+        "paper": gains_from_measurement(response, (2,)).section_gains,
+        "stroke": stroke_gains(fit, (2,), low, margin_db=1.5).gains,
+    }
+    rows = []
+    for change in (-0.02, -0.01, 0.0, 0.01, 0.02):
+        scanner = SCANNER.with_load(
+            dataclasses.replace(load, thickness_m=load.thickness_m * (1 + change))
+        )
+        model = truth.model(scanner)
+        bench = truth.bench(scanner, model)
+        f2 = model.natural_frequency_hz[1]
+        uniform = bench.drive_peak(np.ones(5), f2)[0]
+        kept = {name: uniform - bench.drive_peak(g, f2)[0] for name, g in gains.items()}
+        rows.append((f2, kept))
+    nominal = rows[2][0]
+    for f2, kept in rows:
+        print(
+            f"mode 2 {f2 / nominal - 1:+.2%}: "
+            + ", ".join(f"{name} {depth:.1f} dB" for name, depth in kept.items())
+        )
+        shift = abs(f2 / nominal - 1)
+        for depth in kept.values():
+            assert depth >= (20.0 if shift < 0.005 else 18.0), (f2, kept)
+    assert rows[2][1]["stroke"] > rows[0][1]["stroke"] + 3  # the shape change costs depth
