@@ -112,7 +112,7 @@ def _model(args: argparse.Namespace) -> int:
 
 def _optimize(args: argparse.Namespace) -> int:
     from .physics.models import modal_model
-    from .tuning.gains import PAPER_CASES, optimize_gains
+    from .tuning.gains import PAPER_CASES, optimize_gains, suppression_summary
 
     scanner, _path, _ = _load_scanner(args.params_file)
     model = modal_model(scanner, args.method, 30)
@@ -130,6 +130,7 @@ def _optimize(args: argparse.Namespace) -> int:
         "natural_frequency_hz": result.frequency_hz.tolist(),
         "peak_change_db": result.peak_change_db.tolist(),
         "solver": result.solver,
+        "suppression": suppression_summary(case, result),
     }
     if args.json:
         print(json.dumps(report, indent=2))
@@ -140,6 +141,7 @@ def _optimize(args: argparse.Namespace) -> int:
     print(f"residual:   {result.residual:.4e} (m/V)^2")
     for f, change in zip(result.frequency_hz, result.peak_change_db, strict=True):
         print(f"  {f / 1e3:9.3f} kHz  {change:+7.1f} dB against uniform drive")
+    print(suppression_summary(case, result))
     return 0
 
 
@@ -414,14 +416,20 @@ def _demo(args: argparse.Namespace) -> int:
         f"{'mode':>4}  {'measured':>12}  {'model':>12}  {'damping':>8}  {'peak before':>11}  "
         f"{'peak after':>10}  {'change':>8}"
     )
-    for k in range(len(fit.natural_frequency_hz)):
+    for k in range(min(len(fit.natural_frequency_hz), len(reply.peak_after_db))):
         print(
             f"{k + 1:>4}  {fit.natural_frequency_hz[k] / 1e3:8.3f} kHz  "
             f"{model.natural_frequency_hz[k] / 1e3:8.3f} kHz  {fit.damping_ratio[k]:8.5f}  "
             f"{reply.peak_before_db[k]:8.1f} dB  {reply.peak_after_db[k]:7.1f} dB  "
             f"{change[k]:+6.1f} dB"
         )
-    print("retuned gains (sections 1-5): " + "  ".join(f"{g:.4f}" for g in reply.gains))
+    gains_text = "  ".join(f"{g:.4f}" for g in reply.gains)
+    if reply.success:
+        print(f"retuned gains (sections 1-5): {gains_text}")
+    elif len(reply.gains):
+        print(f"gains tried and taken back (sections 1-5): {gains_text}")
+    else:
+        print("no gains were applied: the gains in force stay")
     print(f"{'retune: ' if reply.success else 'retune failed: '}{reply.message}")
     for line in retune_lines(reply):
         print(line)

@@ -17,7 +17,7 @@ from .physics.materials import ELASTIC_MATERIALS
 from .physics.models import modal_model
 from .physics.scanner import Load, Scanner
 from .physics.shell import discretize, solve_modes
-from .tuning.gains import PAPER_CASES, optimize_gains
+from .tuning.gains import PAPER_CASES, optimize_gains, suppression_summary
 from .tuning.load_balance import sweep_disk_thickness
 from .tuning.merit import merit
 
@@ -156,13 +156,15 @@ def write_report(scanner: Scanner, out_dir: Path, *, n_modes: int = 30) -> dict[
         "",
         "## Modal actuation (normalised gains, Table 2 style)",
         "",
-        "| case | g1 | g2 | g3 | g4 | g5 | residual ((m/V)^2) | change at targets (dB) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| case | g1 | g2 | g3 | g4 | g5 | residual ((m/V)^2) | change at targets (dB) |"
+        " what it suppressed |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, result in cases.items():
+    for (name, result), case in zip(cases.items(), PAPER_CASES.values(), strict=True):
         gains = " | ".join(f"{g:.4f}" for g in result.normalized)
         change = ", ".join(f"{c:.1f}" for c in result.peak_change_db)
-        lines.append(f"| {name} | {gains} | {result.residual:.3e} | {change} |")
+        what = suppression_summary(case, result)
+        lines.append(f"| {name} | {gains} | {result.residual:.3e} | {change} | {what} |")
     lines += [
         "",
         "## Load balancing (rigid steel disk)",

@@ -89,3 +89,22 @@ def test_a_mode_that_is_not_there_is_missing_not_replaced() -> None:
     assert fit.modes[0].natural_frequency_hz == pytest.approx(19.27e3, rel=2e-3)
     with pytest.raises(IdentificationError, match="mode 2 missing"):
         modal_fit(response, 2, band_hz=(1e3, 40e3))
+
+
+@pytest.mark.slow
+def test_frequency_uncertainties_are_calibrated_over_20_seeds() -> None:
+    """The standard uncertainty the fit states for each natural frequency against the error
+    it makes on the bench's truth: RMS of error / sigma within 0.8-1.25 for modes 1 and 2."""
+    scanner = Scanner.pt130()
+    ratios: dict[int, list[float]] = {0: [], 1: []}
+    for seed in SEEDS:
+        truth = BenchTruth(spread_seed=seed, sensor_seed=seed)
+        model = truth.model(scanner)
+        fit = modal_fit(_measured(truth.bench(scanner, model)), 2)
+        for k in ratios:
+            mode = fit.modes[k]
+            error = mode.natural_frequency_hz - model.natural_frequency_hz[k]
+            ratios[k].append(error / mode.frequency_std_hz)
+    rms = {k + 1: float(np.sqrt(np.mean(np.square(v)))) for k, v in ratios.items()}
+    print("RMS of frequency error over its stated sigma:", rms)
+    assert all(0.8 <= value <= 1.25 for value in rms.values()), rms

@@ -28,7 +28,7 @@ from ..messages.convert import frequency_response_from_msg
 from ..physics.models import modal_model
 from ..runtime import api
 from ..runtime.interfaces import msg, srv
-from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains
+from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains, suppression_summary
 from ..tuning.retune import OBJECTIVES, gains_from_measurement, run_retune
 from .common import (
     SuiteNode,
@@ -328,6 +328,7 @@ class GainOptimizerNode(SuiteNode):
                 result = gains_from_measurement(
                     measured, suppress, positive=bool(request.positive)
                 )
+                case = TuningCase("measured", (1,), suppress, bool(request.positive))
             if request.apply:
                 self._apply(result.section_gains, "optimize_gains")
         except TubeModalError as exc:
@@ -338,7 +339,9 @@ class GainOptimizerNode(SuiteNode):
             if request.apply:
                 self.busy.release()
         response.success = True
-        response.message = "applied" if request.apply else "computed"
+        response.message = ("applied" if request.apply else "computed") + (
+            f"; {suppression_summary(case, result)}"
+        )
         response.gains = result.section_gains.tolist()
         response.normalized_gains = result.normalized.tolist()
         response.residual = result.residual

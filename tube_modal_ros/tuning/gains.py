@@ -43,6 +43,7 @@ __all__ = [
     "optimize_gains",
     "paper_problem",
     "solve",
+    "suppression_summary",
 ]
 
 Response = Callable[[Array], Complex]  # frequency_hz -> h[1, inputs, n_freq]
@@ -340,6 +341,27 @@ def paper_problem(
         groups=case.groups,
         uniform=np.ones(n_gains),
     )
+
+
+SUPPRESSED_DB = -10.0
+"""A target mode counts as suppressed where its response falls at least this far."""
+
+
+def suppression_summary(case: TuningCase, result: GainResult) -> str:
+    """Which of the modes a case asks to suppress the gains suppressed (response at the mode
+    down by at least 10 dB against uniform drive) and which they did not."""
+    modes = sorted(set(case.keep_modes) | set(case.suppress_modes))
+    change = dict(zip(modes, result.peak_change_db, strict=True))
+    done = [m for m in case.suppress_modes if change[m] <= SUPPRESSED_DB]
+    missed = [m for m in case.suppress_modes if change[m] > SUPPRESSED_DB]
+    text = "suppressed: " + (
+        ", ".join(f"mode {m} ({change[m]:+.1f} dB)" for m in done) if done else "none"
+    )
+    if missed:
+        text += "; asked but not suppressed: " + ", ".join(
+            f"mode {m} ({change[m]:+.1f} dB)" for m in missed
+        )
+    return text
 
 
 def optimize_gains(

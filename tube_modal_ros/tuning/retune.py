@@ -35,6 +35,8 @@ DESIGN_ALLOWANCE_DB = 0.5
 """The stroke objective keeps the other modes this much further below the level than the
 check asks, for what the fitted model gets wrong."""
 DRIFT_SHIFTS = (-0.01, -0.005, 0.0, 0.005, 0.01)
+SUPPRESSION_DEPTHS_DB = (40.0, 30.0, 20.0)
+TRADEOFF_MARGINS_DB = (-6.0, -3.0, 0.0, 1.0, 2.0, 3.0, 6.0)
 
 __all__ = [
     "DESIGN_ALLOWANCE_DB",
@@ -289,21 +291,26 @@ def run_retune(
     uniform_peaks = peaks_db(fit, np.ones(fit.residues.shape[0]), low_hz)
     suppressed_hz = [fit.modes[k - 1].natural_frequency_hz for k in suppress]
     reference = max(float(uniform_peaks[np.argmin(np.abs(band_hz - f))]) for f in suppressed_hz)
+    depths: tuple[float, ...] = SUPPRESSION_DEPTHS_DB
     if objective == "stroke":
-        found = stroke_gains(
-            fit,
-            suppress,
-            low_hz,
-            margin_db=margin_db + DESIGN_ALLOWANCE_DB,
-            reference_db=reference,
-            positive=positive,
+        gains, depth = _stroke(
+            fit, suppress, low_hz, margin_db + DESIGN_ALLOWANCE_DB, reference, positive
         )
-        gains = found.gains
+        depths = (depth,)  # the trade-off at the depth the gains reach
     else:
         case = TuningCase("measured", (1,), tuple(suppress), positive)
         result = solve(paper_problem(fit.frequency_response, fit.natural_frequency_hz, case))
         gains = result.section_gains / np.abs(result.section_gains).max()
-    table = tuple(tradeoff(fit, suppress, low_hz, positive=positive))
+    table = tuple(
+        tradeoff(
+            fit,
+            suppress,
+            low_hz,
+            TRADEOFF_MARGINS_DB,
+            positive=positive,
+            depths_db=depths,
+        )
+    )
     drift = drift_db(fit, gains, suppress[0], low_hz, DRIFT_SHIFTS)
     # Every band mode of the per-section fit; the drive's peaks are read around them.
     peaks_before = measured_peaks(before, len(band_hz), around_hz=band_hz)
@@ -332,6 +339,41 @@ def run_retune(
         drift_shifts=np.asarray(DRIFT_SHIFTS),
         drift_db=drift,
     )
+
+
+def _stroke(
+    fit: ModalFit,
+    suppress: Sequence[int],
+    low_hz: float,
+    margin_db: float,
+    reference_db: float,
+    positive: bool,
+) -> tuple[Array, float]:
+    """Stroke gains (and the depth they reach) that cut the suppressed modal force by 40 dB,
+    or by 30 or 20 dB where fewer channels (sections tied into groups) cannot reach that;
+    the last refusal if none."""
+    refusal: TuningError | None = None
+    for depth in SUPPRESSION_DEPTHS_DB:
+        try:
+            found = stroke_gains(
+                fit,
+                suppress,
+                low_hz,
+                margin_db=margin_db,
+                reference_db=reference_db,
+                positive=positive,
+                depth_db=depth,
+            )
+        except TuningError as exc:
+            refusal = exc
+            continue
+        return found.gains, depth
+    assert refusal is not None
+    message = (
+        f"{refusal} (retune.margin_db plus the {DESIGN_ALLOWANCE_DB:g} dB design allowance; a "
+        "lower or negative margin lets the other modes end higher)"
+    )
+    raise TuningError(message) from refusal
 
 
 def _band_number(band_hz: Array, frequency_hz: float) -> int:

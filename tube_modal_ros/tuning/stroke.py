@@ -233,15 +233,21 @@ def tradeoff(
     margins_db: Sequence[float] = (0.0, 1.0, 2.0, 3.0, 6.0),
     *,
     positive: bool = True,
+    depths_db: Sequence[float] = (40.0,),
 ) -> list[tuple[float, float | None]]:
     """Static gain (over uniform drive) against the margin: (margin, ratio or ``None`` where
-    no gains meet it)."""
+    no gains meet it at any of ``depths_db``, tried in turn)."""
     rows: list[tuple[float, float | None]] = []
     for margin in margins_db:
-        try:
-            found = stroke_gains(fit, suppress, low_hz, margin_db=margin, positive=positive)
-        except TuningError:
-            rows.append((float(margin), None))
-        else:
-            rows.append((float(margin), found.static_ratio))
+        ratio = None
+        for depth in depths_db:
+            try:
+                found = stroke_gains(
+                    fit, suppress, low_hz, margin_db=margin, positive=positive, depth_db=depth
+                )
+            except TuningError:
+                continue
+            ratio = found.static_ratio
+            break
+        rows.append((float(margin), ratio))
     return rows
