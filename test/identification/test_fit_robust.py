@@ -101,10 +101,10 @@ def test_frequency_uncertainties_are_calibrated_over_20_seeds() -> None:
         truth = BenchTruth(spread_seed=seed, sensor_seed=seed)
         model = truth.model(scanner)
         fit = modal_fit(_measured(truth.bench(scanner, model)), 2)
-        for k in ratios:
+        for k, found in ratios.items():
             mode = fit.modes[k]
             error = mode.natural_frequency_hz - model.natural_frequency_hz[k]
-            ratios[k].append(error / mode.frequency_std_hz)
+            found.append(error / mode.frequency_std_hz)
     rms = {k + 1: float(np.sqrt(np.mean(np.square(v)))) for k, v in ratios.items()}
     print("RMS of frequency error over its stated sigma:", rms)
     assert all(0.8 <= value <= 1.25 for value in rms.values()), rms

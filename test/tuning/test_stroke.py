@@ -190,3 +190,25 @@ def test_drift_of_the_disk_mode_on_the_bench() -> None:
         for depth in kept.values():
             assert depth >= (20.0 if shift < 0.005 else 18.0), (f2, kept)
     assert rows[2][1]["stroke"] > rows[0][1]["stroke"] + 3  # the shape change costs depth
+
+
+def test_a_bench_that_changes_between_the_sweeps_fails_the_prediction_check() -> None:
+    """Section gains do not move a linear plant's poles, so "mode 1 moved 0 %" alone proves
+    nothing; what fails for a real reason is the verifying sweep disagreeing with what the
+    per-section sweep predicts. Here the sections' piezo coefficients change (another 3 %
+    spread; a section partly depoled) after the gains are applied: the frequencies stay."""
+    bench, _, _, _ = _measured()
+    bench.reset()
+    rig = _Rig(bench)
+    other = BenchTruth(spread_seed=7, piezo_spread=0.10)
+    changed = other.bench(SCANNER, other.model(SCANNER))
+
+    def apply(gains) -> None:
+        rig.apply(gains)
+        rig.bench = changed  # the next sweep measures the changed bench
+
+    outcome = run_retune(rig.sweep, apply, (2,), objective="stroke", margin_db=1.0)
+    assert not outcome.check.ok
+    assert abs(outcome.check.mode1_shift) < 1e-4  # mode 1 did not move
+    assert "where the per-section sweep predicts" in outcome.check.reason, outcome.check.reason
+    assert "the bench changed between the sweeps or the fit is wrong" in outcome.check.reason

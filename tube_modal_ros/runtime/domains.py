@@ -7,12 +7,14 @@ exclusive lock on ``<tmp>/tube_modal_ros-domains/<id>.lock`` (held until the lea
 released or the process ends, whatever ends it) and then probes the domain for participants
 (someone else's ROS 2 nodes). The lock makes two suites started at the same moment pick two
 domains; the probe keeps a suite off a domain that something outside the suite uses.
+Leases are taken from domains 1 to 101, whose ports lie below the ephemeral port range.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import itertools
 import os
 import tempfile
 import time
@@ -24,8 +26,13 @@ from .dds.context import MAX_DOMAIN_ID, _domain
 
 __all__ = ["DomainLease", "domain_holder", "lease_domain", "participants_on"]
 
-LOW, HIGH = 100, MAX_DOMAIN_ID
+LOW, HIGH = 1, 101
+"""Leased domains: 0 is left to users' own default, and above 101 a domain's DDS ports
+(7400 + 250 x id + ...) fall into Linux's ephemeral port range (32768-60999), where any
+process's outgoing socket can take a port the domain needs; ROS 2 recommends 0-101 for that
+reason. Humble's rmw_cyclonedds then fails with "Failed to find a free participant index"."""
 PROBE_S = 0.3
+_LEASES = itertools.count()
 
 
 def _lock_dir() -> Path:
@@ -120,7 +127,9 @@ def lease_domain(
         message = f"domain range [{low}, {high}] is outside [0, {MAX_DOMAIN_ID}]"
         raise ConfigError(message)
     count = high - low + 1
-    start = os.getpid() % count
+    # Each lease of a process starts further on, so that a domain just released (whose
+    # processes may still be leaving) is not the next one taken.
+    start = (os.getpid() + 7 * next(_LEASES)) % count
     for step in range(count):
         domain_id = low + (start + step) % count
         lock = _try_lock(domain_id)

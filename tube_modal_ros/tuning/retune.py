@@ -152,8 +152,9 @@ def check_retune(
     first), mode 1 must move less than ``max_mode1_shift`` (relative) and the static gain
     keep ``min_static_ratio`` of before. With ``predicted_db`` (the peaks the per-section
     measurement predicts for the new drive) every mode within 10 dB of the level (or of
-    mode 1) must be measured within ``max_prediction_error_db`` of its prediction: a bench
-    that changed between the sweeps, or a fit that is wrong, fails here."""
+    mode 1) must be measured within ``max_prediction_error_db`` of its prediction, and no
+    suppressed mode that much above it: a bench that changed between the sweeps, or a fit
+    that is wrong, fails here."""
     change = after.peak_db - before.peak_db
     change_std = np.hypot(after.peak_std_db, before.peak_std_db)
     shift = float(after.natural_frequency_hz[0] / before.natural_frequency_hz[0] - 1)
@@ -177,8 +178,12 @@ def check_retune(
             )
     if predicted_db is not None:
         for k, (want, got) in enumerate(zip(predicted_db, after.peak_db, strict=True)):
-            matters = max(want, got) > min(level_db, after.peak_db[0]) - 10.0
-            if matters and abs(got - want) > max_prediction_error_db:
+            if k + 1 in suppress:  # a suppressed mode measured higher than predicted
+                wrong = got - want > max_prediction_error_db
+            else:  # a mode near the level (or mode 1) measured off its prediction
+                near = max(want, got) > min(level_db, after.peak_db[0]) - 10.0
+                wrong = near and abs(got - want) > max_prediction_error_db
+            if wrong:
                 problems.append(
                     f"mode {k + 1} ({after.natural_frequency_hz[k] / 1e3:.1f} kHz) measured "
                     f"{got:+.1f} dB where the per-section sweep predicts {want:+.1f} dB: the "
