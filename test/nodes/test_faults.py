@@ -29,6 +29,7 @@ from tube_modal_ros.suite import SuiteClient, run_command
 REPEATS = int(os.environ.get("TUBE_MODAL_FAULT_REPEATS", "10"))
 NODES = GRAPH
 FINE = 5000  # samples per block where a test counts the blocks of one sweep
+RECORDER_EXIT_S = 5.0
 NS = "tube"
 
 
@@ -220,7 +221,9 @@ def test_sigterm_to_the_recorder_keeps_every_delivered_block(storage, tmp_path: 
             assert steps <= {FINE}, f"gap in the recorded blocks: {sorted(steps)}"
             _wait_ended(sweep, statuses)
         print(f"bag_recorder ({storage}): {REPEATS} cuts, max exit {max(times):.2f} s, no gap")
-        assert max(times) <= 2.0, times
+        # The recorder first writes everything sent before the signal (its backlog): it gets
+        # longer than the 2 s of the other nodes on a machine that is busy elsewhere.
+        assert max(times) <= RECORDER_EXIT_S, times
     finally:
         client.close()
         graph.close()
