@@ -63,7 +63,7 @@ def _plain_endpoints(domain_id: int, writer: bool, history: str):
     from tube_modal_ros.runtime.dds.context import LOOPBACK_CONFIG
     from tube_modal_ros.runtime.dds.qos import to_cyclone
 
-    domain = Domain(domain_id, LOOPBACK_CONFIG.format(max_participants=32))
+    domain = Domain(domain_id, LOOPBACK_CONFIG.format(max_participants=32, whc_high="8MB"))
     participant = DomainParticipant(domain_id)
     block = _plain_types()
     topic = Topic(participant, "rt/bench_plain", block)
