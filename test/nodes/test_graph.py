@@ -186,3 +186,42 @@ def test_second_sweep_is_refused_and_a_dead_plant_fails_the_sweep(suite) -> None
         ),
         60,
     )
+
+
+def test_every_status_message_carries_a_stamp_and_its_node(suite) -> None:
+    """The message comments promise a stamp and a node name; ``/diagnostics`` names carry
+    the namespace, so two suites on one domain report apart."""
+    import time
+
+    from tube_modal_ros.runtime.interfaces import diagnostic_msgs
+
+    graph, _, client = suite
+    seen: dict[str, list] = {name: [] for name in ("gains", "modes", "status", "response", "diag")}
+    client.create_subscription(
+        msg.SectionGains, "section_gains", seen["gains"].append, api.LATCHED
+    )
+    client.create_subscription(msg.ModalSummary, "modes", seen["modes"].append, api.LATCHED)
+    client.create_subscription(msg.SweepStatus, "sweep_status", seen["status"].append, 50)
+    client.create_subscription(
+        msg.FrequencyResponse, "frequency_response", seen["response"].append, api.LATCHED
+    )
+    client.create_subscription(
+        diagnostic_msgs.DiagnosticArray, "/diagnostics", seen["diag"].append, 10
+    )
+    started = time.time()
+    reply = _call(graph, client, srv.RunSweep, "run_sweep", srv.RunSweep.Request(duration_s=0.05))
+    assert reply.success, reply.message
+    assert graph.spin_until(lambda: all(seen.values()) and len(seen["diag"]) >= 5, 60)
+    frames = {
+        "gains": "amplifier",
+        "modes": "plant_sim",
+        "status": "frf_identifier",
+        "response": "frf_identifier",
+    }
+    for name, frame in frames.items():
+        header = seen[name][-1].header
+        assert header.frame_id == frame, (name, header.frame_id)
+        assert abs(header.stamp.sec + header.stamp.nanosec * 1e-9 - started) < 120, name
+    for array in seen["diag"]:
+        assert array.header.stamp.sec > 0
+        assert all(status.name.startswith(f"/{NS}/") for status in array.status), array.status

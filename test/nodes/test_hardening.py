@@ -425,7 +425,7 @@ def test_destroying_the_identifier_mid_sweep_publishes_aborted(suite) -> None:
 
 
 def test_a_sweep_can_be_aborted_and_the_next_one_runs(suite) -> None:
-    graph, _, client = suite
+    graph, nodes, client = suite
     statuses: list = []
     client.create_subscription(msg.SweepStatus, "sweep_status", statuses.append, 50)
     nothing = _call(graph, client, srv.AbortSweep, "abort_sweep", srv.AbortSweep.Request())
@@ -454,6 +454,8 @@ def test_a_sweep_can_be_aborted_and_the_next_one_runs(suite) -> None:
         5,
     )
     _sweep_done(graph, client)
+    counts = nodes["frf_identifier"].health.counts
+    assert counts.get("sweeps_aborted") == 1 and not counts.get("sweeps_failed"), counts
 
 
 def _children(suite: Suite) -> dict:

@@ -140,11 +140,14 @@ def block_samples(
 
 
 def frequency_response_to_msg(
-    response: FrequencyResponse, sweep_id: int, frame_id: str = ""
+    response: FrequencyResponse, sweep_id: int, frame_id: str = "", stamp: Any = None
 ) -> Any:
-    """``FrequencyResponse`` message of output 0 (NaN where an input was not excited)."""
+    """``FrequencyResponse`` message of output 0 (NaN where an input was not excited);
+    ``stamp``: when the estimate was made."""
     header = msg.FrequencyResponse().header
     header.frame_id = frame_id
+    if stamp is not None:
+        header.stamp = stamp
     h = response.h[0]
     return msg.FrequencyResponse(
         header=header,
@@ -199,10 +202,12 @@ def frequency_response_from_msg(message: Any) -> FrequencyResponse:
     )
 
 
-def modal_summary(model: ModalModel, frame_id: str = "") -> Any:
-    """``ModalSummary`` of a modal model."""
+def modal_summary(model: ModalModel, frame_id: str = "", stamp: Any = None) -> Any:
+    """``ModalSummary`` of a modal model; ``stamp``: when the model was built."""
     header = msg.ModalSummary().header
     header.frame_id = frame_id
+    if stamp is not None:
+        header.stamp = stamp
     masses = model.modal_mass_kg if model.modal_mass_kg is not None else np.zeros(0)
     return msg.ModalSummary(
         header=header,
@@ -215,9 +220,14 @@ def modal_summary(model: ModalModel, frame_id: str = "") -> Any:
 
 
 def diagnostics(
-    name: str, hardware_id: str, level: int, message: str, values: dict[str, Any]
+    name: str,
+    hardware_id: str,
+    level: int,
+    message: str,
+    values: dict[str, Any],
+    stamp: Any = None,
 ) -> Any:
-    """A ``DiagnosticArray`` with one status (level 0 OK, 1 WARN, 2 ERROR)."""
+    """A ``DiagnosticArray`` with one status (level 0 OK, 1 WARN, 2 ERROR), stamped."""
     # ``byte`` fields are bytes under rosidl and integers in the DDS classes.
     level_value: Any = bytes([level]) if RUNTIME == "rclpy" else level
     status = diagnostic_msgs.DiagnosticStatus(
@@ -227,4 +237,7 @@ def diagnostics(
         hardware_id=hardware_id,
         values=[diagnostic_msgs.KeyValue(key=k, value=str(v)) for k, v in values.items()],
     )
-    return diagnostic_msgs.DiagnosticArray(status=[status])
+    array = diagnostic_msgs.DiagnosticArray(status=[status])
+    if stamp is not None:
+        array.header.stamp = stamp
+    return array

@@ -29,7 +29,7 @@ from ..devices.amplifier import Amplifier, AmplifierConfig
 from ..errors import ParameterError, TubeModalError
 from ..runtime import api
 from ..runtime.interfaces import msg, srv
-from .common import DeviceNode, declare, main_for, scanner_parameters
+from .common import DeviceNode, declare, main_for, now, scanner_parameters
 
 __all__ = ["AmplifierNode", "main"]
 
@@ -201,11 +201,12 @@ class AmplifierNode(DeviceNode):
     def _publish_gains(self, source: str, residual: float) -> None:
         if self.gains_file is not None and self.trial_ends is None:  # only confirmed gains
             save_gains_file(self.gains_file, self.device.gains, source)
-        self.gains_publisher.publish(
-            msg.SectionGains(
-                gains=self.device.gains.tolist(), source=source, residual=float(residual)
-            )
+        gains = msg.SectionGains(
+            gains=self.device.gains.tolist(), source=source, residual=float(residual)
         )
+        gains.header.stamp = now(self)  # when the gains took effect
+        gains.header.frame_id = self.get_name()
+        self.gains_publisher.publish(gains)
 
     def start_stream(self) -> None:
         """Count the last stream's distortion; device at rest."""
@@ -223,14 +224,15 @@ class AmplifierNode(DeviceNode):
         )
         if distorted != self._distorted:
             self._distorted = distorted
-            self.drive_status.publish(
-                msg.DriveStatus(
-                    sweep_id=int(block.sweep_id),
-                    samples=int(block.first_sample) + out.shape[0],
-                    clipped_samples=distorted[0],
-                    slew_limited_samples=distorted[1],
-                )
+            status = msg.DriveStatus(
+                sweep_id=int(block.sweep_id),
+                samples=int(block.first_sample) + out.shape[0],
+                clipped_samples=distorted[0],
+                slew_limited_samples=distorted[1],
             )
+            status.header.stamp = now(self)
+            status.header.frame_id = self.get_name()
+            self.drive_status.publish(status)
         self.voltages.publish(self.signal_block(block, out, "V"))
 
     def _keep_counts(self) -> None:

@@ -41,6 +41,7 @@ __all__ = [
     "declare_block_limit",
     "extra_writers",
     "main_for",
+    "now",
     "scanner_parameters",
     "setter",
     "wait_for",
@@ -216,11 +217,13 @@ class Health:
         text = self.last_error or "ok"
         self.publisher.publish(
             diagnostics(
-                f"{self.node.get_name()}: {self.component}",
+                # the node's full name: two suites on one domain report apart
+                f"{self.node.get_fully_qualified_name()}: {self.component}",
                 self.node.get_fully_qualified_name(),
                 level,
                 text,
                 values,
+                stamp=now(self.node),
             )
         )
 
@@ -452,6 +455,11 @@ class DeviceNode(SuiteNode):
         )
 
 
+def now(node: Any) -> Any:
+    """The node clock's time as ``builtin_interfaces/Time``, for a header's stamp."""
+    return node.get_clock().now().to_msg()
+
+
 def extra_writers(node: Any, topic: str) -> str:
     """ "" when ``topic`` has at most one writer (as the suite's graph has), else a reason
     that names the writers: a second sensor or a forged stream is never merged silently."""
@@ -476,7 +484,11 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
         logging.basicConfig(
             level=logging.INFO, format="[%(levelname)s] [%(asctime)s] [%(name)s]: %(message)s"
         )
-    api.init(args=args)
+    try:
+        api.init(args=args)
+    except START_ERRORS as exc:  # a bad --ros-args section: one line, not a traceback
+        print(f"[ERROR] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        return 2
     node = None
     threads = getattr(factory, "spin_threads", threads)
     executor = api.SingleThreadedExecutor() if threads == 1 else api.MultiThreadedExecutor(threads)

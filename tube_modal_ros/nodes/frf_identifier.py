@@ -28,6 +28,7 @@ from .common import (
     declare_block_limit,
     extra_writers,
     main_for,
+    now,
     scanner_parameters,
     setter,
 )
@@ -319,7 +320,7 @@ class FrfIdentifierNode(SuiteNode):
                 self._finish(msg.SweepStatus.FAILED, str(exc))
                 return
             self.response.publish(
-                frequency_response_to_msg(estimate, session.sweep_id, self.get_name())
+                frequency_response_to_msg(estimate, session.sweep_id, self.get_name(), now(self))
             )
             text = f"{len(estimate.frequency_hz)} lines"
             if estimate.odd_distortion_db is not None and estimate.even_distortion_db is not None:
@@ -387,26 +388,28 @@ class FrfIdentifierNode(SuiteNode):
         assert session is not None
         self.distortion.pop(session.sweep_id, None)
         self._status(state, session.progress, text)
-        self.health.count("sweeps_done" if state == msg.SweepStatus.DONE else "sweeps_failed")
+        ended = {msg.SweepStatus.DONE: "sweeps_done", msg.SweepStatus.ABORTED: "sweeps_aborted"}
+        self.health.count(ended.get(state, "sweeps_failed"))
         self.session = None
 
     def _status(self, state: int, progress: float, text: str) -> None:
         session = self.session
         assert session is not None
         excitation = session.excitation
-        self.status.publish(
-            msg.SweepStatus(
-                sweep_id=session.sweep_id,
-                state=state,
-                progress=float(progress),
-                message=text,
-                excitation=excitation.kind,
-                channels=excitation.channels,
-                cycle_samples=excitation.cycle_samples,
-                transient_periods=excitation.transient_periods,
-                total_samples=excitation.total_samples,
-            )
+        status = msg.SweepStatus(
+            sweep_id=session.sweep_id,
+            state=state,
+            progress=float(progress),
+            message=text,
+            excitation=excitation.kind,
+            channels=excitation.channels,
+            cycle_samples=excitation.cycle_samples,
+            transient_periods=excitation.transient_periods,
+            total_samples=excitation.total_samples,
         )
+        status.header.stamp = now(self)
+        status.header.frame_id = self.get_name()
+        self.status.publish(status)
 
 
 def main(args: list[str] | None = None) -> int:

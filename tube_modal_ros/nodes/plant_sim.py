@@ -21,7 +21,7 @@ from ..physics.modal import section_spread
 from ..physics.models import modal_model
 from ..runtime import api
 from ..runtime.interfaces import msg
-from .common import DeviceNode, declare, main_for, scanner_parameters, setter
+from .common import DeviceNode, declare, main_for, now, scanner_parameters, setter
 
 __all__ = ["METHODS", "PlantSimNode", "main"]
 
@@ -86,7 +86,7 @@ class PlantSimNode(DeviceNode):
         self.modes = self.create_publisher(msg.ModalSummary, "modes", api.LATCHED)
         self.create_subscription(msg.SignalBlock, "section_voltages", self.on_voltages, api.SIGNAL)
         self.create_timer(1.0, self.health.publish)
-        self.modes.publish(modal_summary(self.model, self.get_name()))
+        self.modes.publish(modal_summary(self.model, self.get_name(), stamp=now(self)))
         self.refuse_unknown("model.")
 
     def check_block(self, samples: Any) -> None:

@@ -1,7 +1,10 @@
 """ROS 2 parameters for the Cyclone DDS runtime: values, descriptors, files and arguments.
 
 Parameter files are read by :mod:`tube_modal_ros.config`. Command lines follow ``--ros-args`` with
-``--params-file FILE``, ``-p name:=value`` and ``-r __ns:=/ns`` / ``-r __node:=name``.
+``--params-file FILE``, ``-p name:=value`` and ``-r __ns:=/ns`` / ``-r __node:=name``, and
+rcl's logging and security arguments (``--log-level [logger:=]level``, ``--log-config-file``,
+``--log-file-name``, ``--enable-``/``--disable-`` ``rosout``/``stdout``/``external-lib``
+``-logs``, ``--enclave``/``-e``).
 """
 
 from __future__ import annotations
@@ -157,6 +160,18 @@ class RosArguments:
     node_name: str | None = None
     remaps: list[tuple[str | None, str, str]] = field(default_factory=list)
     node_renames: list[tuple[str, str, str]] = field(default_factory=list)
+    # rcl's logging and security arguments
+    log_levels: dict[str, str] = field(default_factory=dict)  # logger ("" for all) -> level
+    log_config_file: Path | None = None
+    log_file_name: str | None = None
+    rosout_logs: bool = True
+    stdout_logs: bool = True
+    external_lib_logs: bool = True
+    enclave: str | None = None
+
+    def log_level(self, logger: str) -> str | None:
+        """The level ``--log-level`` sets for ``logger`` (its own rule, else the default)."""
+        return self.log_levels.get(logger, self.log_levels.get(""))
 
     def node_identity(self, name: str, namespace: str | None) -> tuple[str, str | None]:
         """Name and namespace of node ``name`` after ``__node`` / ``__ns`` rules (rcl order:
@@ -181,6 +196,60 @@ class RosArguments:
             values.update(parameters_for_node(load_parameter_file(path), fully_qualified_name))
         values.update(self.overrides)
         return values
+
+
+LOG_LEVELS = ("debug", "info", "warn", "error", "fatal", "unset")
+_SWITCHES = {
+    f"--{sense}-{what}-logs": (f"{what.replace('-', '_')}_logs", sense == "enable")
+    for sense in ("enable", "disable")
+    for what in ("rosout", "stdout", "external-lib")
+}
+
+
+def _logging_argument(parsed: RosArguments, option: str, value: str) -> None:
+    """One of rcl's ``--log-level``, ``--log-config-file``, ``--log-file-name``,
+    ``--enclave`` (``-e``) with its value."""
+    if option == "--log-level":
+        logger, _, level = value.rpartition(":=")
+        if level.lower() not in LOG_LEVELS:
+            message = (
+                f"--log-level {value!r}: the level must be one of {', '.join(LOG_LEVELS)} "
+                "(or logger:=level)"
+            )
+            raise ConfigError(message)
+        parsed.log_levels[logger] = level.lower()
+    elif option == "--log-config-file":
+        parsed.log_config_file = Path(value)
+    elif option == "--log-file-name":
+        parsed.log_file_name = value
+    else:
+        parsed.enclave = value
+
+
+def _rule(parsed: RosArguments, option: str, value: str) -> None:
+    """``--params-file FILE``, ``-p name:=value`` or ``-r [node:]from:=to``."""
+    if option == "--params-file":
+        parsed.parameter_files.append(Path(value))
+        return
+    if ":=" not in value:
+        message = f"--ros-args rule {value!r} after {option} must read name:=value"
+        raise ConfigError(message)
+    name, text = value.split(":=", 1)
+    if option in ("-p", "--param"):
+        parsed.overrides[name] = load_yaml(text) if text else ""
+        return
+    # rcl: an optional ``node:`` prefix limits a rule to one node.
+    target, _, name = name.rpartition(":")
+    key = "__node" if name == "__name" else name
+    if key in ("__ns", "__node"):
+        if target:
+            parsed.node_renames.append((target, key, text))
+        elif key == "__ns":
+            parsed.namespace = text
+        else:
+            parsed.node_name = text
+    else:
+        parsed.remaps.append((target or None, name, text))
 
 
 def parse_ros_arguments(args: list[str] | None) -> tuple[RosArguments, list[str]]:
@@ -208,34 +277,22 @@ def parse_ros_arguments(args: list[str] | None) -> tuple[RosArguments, list[str]
         if not inside:
             rest.append(item)
             continue
+        if item in _SWITCHES:
+            setattr(parsed, _SWITCHES[item][0], _SWITCHES[item][1])
+            continue
+        if item in ("--log-level", "--log-config-file", "--log-file-name", "--enclave", "-e"):
+            if index >= len(items):
+                message = f"--ros-args option {item} needs a value"
+                raise ConfigError(message)
+            _logging_argument(parsed, item, items[index])
+            index += 1
+            continue
         if item in ("--params-file", "-p", "--param", "-r", "--remap"):
             if index >= len(items):
                 message = f"--ros-args option {item} needs a value"
                 raise ConfigError(message)
-            value = items[index]
+            _rule(parsed, item, items[index])
             index += 1
-            if item == "--params-file":
-                parsed.parameter_files.append(Path(value))
-                continue
-            if ":=" not in value:
-                message = f"--ros-args rule {value!r} after {item} must read name:=value"
-                raise ConfigError(message)
-            name, text = value.split(":=", 1)
-            if item in ("-p", "--param"):
-                parsed.overrides[name] = load_yaml(text) if text else ""
-                continue
-            # rcl: an optional ``node:`` prefix limits a rule to one node.
-            target, _, name = name.rpartition(":")
-            key = "__node" if name == "__name" else name
-            if key in ("__ns", "__node"):
-                if target:
-                    parsed.node_renames.append((target, key, text))
-                elif key == "__ns":
-                    parsed.namespace = text
-                else:
-                    parsed.node_name = text
-            else:
-                parsed.remaps.append((target or None, name, text))
         else:
             message = f"unsupported --ros-args option {item!r}"
             raise ConfigError(message)

@@ -60,6 +60,7 @@ class RcutilsLogger:
         self.name = name
         self._python = logging.getLogger(name or "root")
         self._sink = sink
+        self.console = True  # --disable-stdout-logs: False
         self._level = LoggingSeverity.UNSET
         self._lock = threading.Lock()
         self._seen: dict[tuple[str, int], float] = {}
@@ -129,7 +130,8 @@ class RcutilsLogger:
         ):
             return False
         text = str(message)
-        self._python.log(_TO_PYTHON[severity], text)
+        if self.console:
+            self._python.log(_TO_PYTHON[severity], text)
         sink = self._sink
         if sink is not None:
             try:

@@ -31,7 +31,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from ...errors import InterfaceError, ParameterError
+from ...errors import ConfigError, InterfaceError, ParameterError
 from ..parameters import (
     Parameter,
     ParameterDescriptor,
@@ -48,7 +48,7 @@ from .context import (
     normalize_namespace,
     validate_node_name,
 )
-from .logging import RcutilsLogger
+from .logging import LoggingSeverity, RcutilsLogger
 from .publisher import Publisher
 from .qos import (
     DurabilityPolicy,
@@ -99,11 +99,17 @@ class Node:
     ) -> None:
         self.context = context if context is not None else default_context()
         arguments = self.context.ros_arguments
+        _check_supported(arguments)
         name, chosen_namespace = arguments.node_identity(node_name, namespace)
         self._name = validate_node_name(name)
         self._namespace = normalize_namespace(chosen_namespace)
         self._remaps = arguments.remap_rules(node_name)
         self._logger = RcutilsLogger(self.get_fully_qualified_name().lstrip("/").replace("/", "."))
+        self._logger.console = arguments.stdout_logs
+        level = arguments.log_level(self._logger.name)
+        if level is not None:
+            self._logger.set_level(LoggingSeverity[level.upper()])
+        enable_rosout = enable_rosout and arguments.rosout_logs
         self._parameters: dict[str, Any] = {}
         self._descriptors: dict[str, ParameterDescriptor] = {}
         self._overrides = arguments.parameters(self.get_fully_qualified_name())
@@ -503,3 +509,17 @@ class Node:
         self._rosout = None
         self.context.changed()
         self.context.publish_graph()
+
+
+def _check_supported(arguments: Any) -> None:
+    """Refuse, in one line, the rcl arguments this runtime cannot honour."""
+    if arguments.enclave not in (None, "/"):
+        message = (
+            f"--enclave {arguments.enclave}: the DDS runtime has no security enclaves (only /); "
+            "run the node under rclpy with sros2 for one"
+        )
+        raise ConfigError(message)
+    path = arguments.log_config_file
+    if path is not None and not path.is_file():
+        message = f"--log-config-file {str(path)!r} does not exist"
+        raise ConfigError(message)

@@ -1,0 +1,97 @@
+"""rcl's standard arguments under the DDS runtime: taken as rclpy takes them, honoured where
+the runtime can, refused in one line where it cannot (never a traceback)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tube_modal_ros.errors import ConfigError
+from tube_modal_ros.runtime.parameters import parse_ros_arguments
+from tube_modal_ros.runtime.testing import fresh_domain_id
+
+
+def test_logging_and_security_arguments_are_parsed_as_rcl_takes_them(tmp_path) -> None:
+    config = tmp_path / "log.config"
+    config.write_text("")
+    parsed, rest = parse_ros_arguments(
+        [
+            "x",
+            "--ros-args",
+            "--log-level",
+            "DEBUG",
+            "--log-level",
+            "tube.sensor:=warn",
+            "--disable-rosout-logs",
+            "--disable-stdout-logs",
+            "--enable-external-lib-logs",
+            "--log-config-file",
+            str(config),
+            "--enclave",
+            "/",
+            "-p",
+            "a:=1",
+        ]
+    )
+    assert rest == ["x"]
+    assert parsed.log_level("tube.sensor") == "warn" and parsed.log_level("tube.plant") == "debug"
+    assert not parsed.rosout_logs and not parsed.stdout_logs and parsed.external_lib_logs
+    assert parsed.log_config_file == config and parsed.enclave == "/"
+    assert parsed.overrides == {"a": 1}
+    with pytest.raises(ConfigError, match="--log-level 'loud': the level must be one of debug"):
+        parse_ros_arguments(["--ros-args", "--log-level", "loud"])
+    with pytest.raises(ConfigError, match="option --enclave needs a value"):
+        parse_ros_arguments(["--ros-args", "--enclave"])
+
+
+def _run(*ros_args: str) -> subprocess.CompletedProcess[str]:
+    """A sensor node under the DDS runtime, stopped after it started (or failed to)."""
+    env = {
+        **os.environ,
+        "TUBE_MODAL_RUNTIME": "dds",
+        "ROS_DOMAIN_ID": str(fresh_domain_id()),
+        "PYTHONUNBUFFERED": "1",
+    }
+    code = (
+        "import sys, threading, os, signal\n"
+        "from tube_modal_ros.nodes.sensor import main\n"
+        "stop = threading.Timer(4.0, lambda: os.kill(os.getpid(), signal.SIGINT))\n"
+        "stop.daemon = True\n"
+        "stop.start()\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    return subprocess.run(
+        [sys.executable, "-c", code, "--ros-args", *ros_args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+
+
+@pytest.mark.slow
+def test_a_node_takes_log_level_debug_and_quiet_console() -> None:
+    debug = _run("--log-level", "debug", "-p", "sensor.seed:=3")
+    assert debug.returncode == 0, debug.stderr
+    quiet = _run("--disable-stdout-logs", "--disable-rosout-logs")
+    assert quiet.returncode == 0, quiet.stderr
+    assert "[INFO]" not in quiet.stderr and "[INFO]" not in quiet.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("ros_args", "said"),
+    [
+        (("--enclave", "/secure"), "--enclave /secure: the DDS runtime has no security enclaves"),
+        (("--log-config-file", "/nonexistent.conf"), "does not exist"),
+        (("--log-level", "chatty"), "the level must be one of"),
+    ],
+)
+def test_what_the_runtime_cannot_honour_is_refused_in_one_line(ros_args, said) -> None:
+    done = _run(*ros_args)
+    assert done.returncode == 2, done.stderr
+    assert said in done.stderr and "Traceback" not in done.stderr, done.stderr
