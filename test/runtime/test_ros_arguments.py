@@ -95,3 +95,19 @@ def test_what_the_runtime_cannot_honour_is_refused_in_one_line(ros_args, said) -
     done = _run(*ros_args)
     assert done.returncode == 2, done.stderr
     assert said in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+def test_use_sim_time_is_declared_as_rclpy_declares_it_and_only_false_is_taken() -> None:
+    from tube_modal_ros.runtime import api
+    from tube_modal_ros.runtime.testing import TestGraph
+
+    with TestGraph() as graph:
+        node = graph.node("clocked", "t")
+        assert node.get_parameter("use_sim_time").value is False
+        (refused,) = node.set_parameters([api.Parameter("use_sim_time", value=True)])
+        assert not refused.successful and "only false is allowed" in refused.reason
+        (kept,) = node.set_parameters([api.Parameter("use_sim_time", value=False)])
+        assert kept.successful
+    with pytest.raises(ConfigError, match="use_sim_time = True: the DDS runtime keeps system"):
+        with TestGraph(args=["--ros-args", "-p", "use_sim_time:=true"]) as graph:
+            graph.node("clocked", "t")

@@ -136,6 +136,16 @@ class Node:
             self._log_type = dds_interfaces.message("rcl_interfaces/msg/Log")
             self._rosout = self.create_publisher(self._log_type, "/rosout", _ROSOUT_QOS)
             self._logger.set_sink(self._to_rosout)
+        # rclpy's TimeSource declares use_sim_time on every node; this runtime has no /clock
+        # subscription, so only false is taken.
+        if self._overrides.get("use_sim_time", False) is not False:
+            message = (
+                f"use_sim_time = {self._overrides['use_sim_time']!r}: the DDS runtime keeps "
+                "system time (no /clock); only false is allowed"
+            )
+            raise ConfigError(message)
+        self.declare_parameter("use_sim_time", False)
+        self._set_callbacks.append(_system_time_only)
         if start_parameter_services:
             from .parameter_service import ParameterService
 
@@ -523,3 +533,15 @@ def _check_supported(arguments: Any) -> None:
     if path is not None and not path.is_file():
         message = f"--log-config-file {str(path)!r} does not exist"
         raise ConfigError(message)
+
+
+def _system_time_only(parameters: list[Parameter]) -> SetParametersResult:
+    """Refuse ``use_sim_time`` true: the DDS runtime keeps system time (no /clock)."""
+    for parameter in parameters:
+        if parameter.name == "use_sim_time" and parameter.value is not False:
+            reason = (
+                f"use_sim_time = {parameter.value!r}: the DDS runtime keeps system time "
+                "(no /clock); only false is allowed"
+            )
+            return SetParametersResult(successful=False, reason=reason)
+    return SetParametersResult(successful=True, reason="")
