@@ -50,3 +50,21 @@ def test_invalid_names_are_refused(graph) -> None:
     with pytest.raises(InterfaceError, match="invalid topic or service name"):
         node.resolve_topic_name("bad-topic")
     assert node.resolve_topic_name("~/status") == "/named/status"
+
+
+def test_on_a_humble_localhost_domain_only_the_indices_humble_calls_are_taken() -> None:
+    """Humble's rmw_cyclonedds sends discovery to the ports of participant indices 0-8 only:
+    a DDS-runtime participant at 9 or above would show in ``ros2 node list`` and never
+    answer, so there the runtime takes 0-8 and refuses a tenth process in one line."""
+    from tube_modal_ros.runtime.dds.context import discovery_config
+
+    humble = discovery_config({"ROS_LOCALHOST_ONLY": "1"}, "humble")
+    assert "<MaxAutoParticipantIndex>8</MaxAutoParticipantIndex>" in humble
+    for env, distro in (({}, "humble"), ({"ROS_LOCALHOST_ONLY": "1"}, "jazzy")):
+        assert "<MaxAutoParticipantIndex>32</MaxAutoParticipantIndex>" in discovery_config(
+            env, distro
+        )
+    raised = discovery_config(
+        {"ROS_LOCALHOST_ONLY": "1", "TUBE_MODAL_MAX_PARTICIPANTS": "20"}, "humble"
+    )
+    assert "<MaxAutoParticipantIndex>20</MaxAutoParticipantIndex>" in raised

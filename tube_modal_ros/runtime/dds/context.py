@@ -97,7 +97,7 @@ def discovery_config(environ: dict[str, str] | None = None, distro: str | None =
     range_text = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip()
     peers_text = env.get("ROS_STATIC_PEERS", "").strip()
     loopback = LOOPBACK_CONFIG.format(
-        max_participants=int(env.get("TUBE_MODAL_MAX_PARTICIPANTS", "32")),
+        max_participants=max_participant_index(env, distro),
         whc_high=env.get("TUBE_MODAL_WHC_HIGH", "8MB"),
     )
     if distro == "humble":
@@ -115,6 +115,22 @@ def discovery_config(environ: dict[str, str] | None = None, distro: str | None =
     if range_text or peers_text or localhost_only or uri:
         return _range_config(range_text or "SUBNET", peers_text) + uri
     return loopback
+
+
+def max_participant_index(environ: Any = None, distro: str | None = None) -> int:
+    """The largest participant index this runtime takes on loopback.
+
+    ``TUBE_MODAL_MAX_PARTICIPANTS`` if set; else 8 under Humble with ``ROS_LOCALHOST_ONLY=1``,
+    where Humble's rmw_cyclonedds (Cyclone DDS 0.10) sends discovery only to the ports of
+    indices 0-8: a participant at 9 or above would be seen but never called, so it is
+    refused at start instead. Otherwise 32.
+    """
+    env = os.environ if environ is None else environ
+    text = env.get("TUBE_MODAL_MAX_PARTICIPANTS", "").strip()
+    if text:
+        return int(text)
+    humble = (distro or ros_distro()) == "humble"
+    return 8 if humble and env.get("ROS_LOCALHOST_ONLY", "").strip() == "1" else 32
 
 
 def _range_config(range_text: str, peers_text: str) -> str:
@@ -261,11 +277,11 @@ class Context:
                         self.domain_id, qos=Qos(Policy.Userdata(data=ENCLAVE_USER_DATA))
                     )
                 except DDSException as exc:
-                    limit = os.environ.get("TUBE_MODAL_MAX_PARTICIPANTS", "32")
+                    limit = max_participant_index()
                     message = (
                         f"cannot join DDS domain {self.domain_id} ({exc}): on loopback without "
                         f"multicast each process takes a participant index, at most "
-                        f"{int(limit) + 1} per domain (TUBE_MODAL_MAX_PARTICIPANTS={limit}); "
+                        f"{limit + 1} per domain (TUBE_MODAL_MAX_PARTICIPANTS={limit}); "
                         "stop other processes on the domain or raise the limit on every one"
                     )
                     raise InterfaceError(message) from exc
