@@ -225,3 +225,18 @@ def test_every_status_message_carries_a_stamp_and_its_node(suite) -> None:
     for array in seen["diag"]:
         assert array.header.stamp.sec > 0
         assert all(status.name.startswith(f"/{NS}/") for status in array.status), array.status
+
+
+def test_every_scanner_parameter_is_read_only_empty_lists_too(suite) -> None:
+    """The scanner is built once, at start: a set of any scanner.* parameter is refused,
+    the list ones whose YAML value is empty included."""
+    _, nodes, _ = suite
+    node = nodes["plant_sim"]
+    for name, value in {
+        "scanner.sections.channel_of_section": [1, 1, 1, 2, 2],
+        "scanner.sections.z_ranges_mm": [0.0, 10.0],
+        "scanner.damping.modal_damping_ratios": [0.01],
+        "scanner.tube.length_mm": 31.0,
+    }.items():
+        (result,) = node.set_parameters([api.Parameter(name, value=value)])
+        assert not result.successful and "read-only" in result.reason, (name, result.reason)

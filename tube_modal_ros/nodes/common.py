@@ -125,7 +125,8 @@ def scanner_parameters(node: Any) -> Scanner:
             value = node.declare_parameter(
                 name,
                 default or typed,
-                api.ParameterDescriptor(description=name, dynamic_typing=True),
+                # read-only as every scanner.* parameter: the scanner is built once, at start
+                api.ParameterDescriptor(description=name, dynamic_typing=True, read_only=True),
             ).value
             if value is None:
                 value = []  # rcl gives an empty YAML list as a parameter without a value
