@@ -54,3 +54,15 @@ def test_the_suite_and_tube_modal_run_follow_the_registry() -> None:
             "gain_optimizer",
         )
     )
+
+
+def test_the_launch_file_starts_the_registry_graph() -> None:
+    import ast
+
+    tree = ast.parse((ROOT / "launch" / "suite.launch.py").read_text())
+    nodes = next(
+        ast.literal_eval(node.value)
+        for node in tree.body
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "NODES"
+    )
+    assert tuple(nodes) == tuple(GRAPH)

@@ -83,6 +83,40 @@ def test_every_node_starts_under_ros2_run(ros2: Ros2Session, config: str | None,
     ros2.check_alive()
 
 
+def test_ros2_launch_starts_the_suite_and_stops_it(ros2: Ros2Session, tmp_path) -> None:
+    """``ros2 launch tube_modal_ros suite.launch.py``: the five nodes and, with record:=true,
+    the recorder, on the installed pt130 configuration; a sweep runs; Ctrl-C ends them all."""
+    bag = tmp_path / "launched"
+    launch = ros2.spawn(f"exec ros2 launch tube_modal_ros suite.launch.py record:=true bag:={bag}")
+    _nodes(ros2, [f"/tube/{n}" for n in (*NODES, "bag_recorder")])
+    method = ros2.until(
+        "ros2 param get --no-daemon /tube/plant_sim model.method", "String value is: axisymmetric"
+    )
+    assert "axisymmetric" in method  # the installed share/tube_modal_ros/config/pt130.yaml
+    done = ros2.run(
+        "ros2 service call /tube/run_sweep tube_modal_ros/srv/RunSweep "
+        '"{duration_s: 0.05, per_section: true}"',
+        timeout=120,
+    )
+    assert "success=True" in done.stdout, done.stdout
+    sweep = re.search(r"sweep_id=(\d+)", done.stdout)
+    assert sweep is not None, done.stdout
+    ros2.until(  # the estimate of that sweep, latched
+        "ros2 topic echo --once --no-daemon --qos-durability transient_local "
+        "--qos-reliability reliable /tube/frequency_response --field sweep_id",
+        rf"^{sweep[1]}$",
+        120,
+    )
+    out = Ros2Session.stop(launch, timeout=30)
+    assert launch.returncode == 0, out[-3000:]
+    for name in (*NODES, "bag_recorder"):
+        assert re.search(rf"\[{name}-\d+\]: process has finished cleanly", out), (
+            name,
+            out[-3000:],
+        )
+    assert (bag / "metadata.yaml").is_file()
+
+
 def _export(line: str, distro: str) -> str:
     """The README's discovery line for ``distro`` (Jazzy's is in the line's comment)."""
     command, _, comment = line.partition("#")

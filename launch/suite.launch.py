@@ -1,0 +1,72 @@
+"""The suite's five nodes, as ROS 2 launches them.
+
+    ros2 launch tube_modal_ros suite.launch.py [namespace:=tube] [params_file:=FILE]
+                                               [record:=true] [bag:=PATH]
+
+``params_file`` defaults to the installed ``config/pt130.yaml`` (the realistic bench); with
+``record:=true`` a ``bag_recorder`` records the sweep topics into ``bag`` (default: a
+``bags/session_<time>`` folder in the working directory). Ctrl-C stops every node.
+"""
+
+from __future__ import annotations
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+
+from launch import LaunchDescription
+
+NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+
+
+def generate_launch_description() -> LaunchDescription:
+    share = get_package_share_directory("tube_modal_ros")
+    namespace = LaunchConfiguration("namespace")
+    params = LaunchConfiguration("params_file")
+    record = LaunchConfiguration("record")
+    bag = LaunchConfiguration("bag")
+    actions = [
+        DeclareLaunchArgument("namespace", default_value="tube", description="node namespace"),
+        DeclareLaunchArgument(
+            "params_file",
+            default_value=os.path.join(share, "config", "pt130.yaml"),
+            description="ROS 2 parameter file for every node",
+        ),
+        DeclareLaunchArgument(
+            "record", default_value="false", description="also record the sweep topics"
+        ),
+        DeclareLaunchArgument("bag", default_value="", description="bag path ('' for a new one)"),
+    ]
+    for name in NODES:
+        actions.append(
+            Node(
+                package="tube_modal_ros",
+                executable=name,
+                name=name,
+                namespace=namespace,
+                parameters=[params],
+                output="screen",
+            )
+        )
+    for given in (True, False):  # a bag path given, or the recorder's own session folder
+        test = "!=" if given else "=="
+        actions.append(
+            Node(
+                package="tube_modal_ros",
+                executable="bag_recorder",
+                name="bag_recorder",
+                namespace=namespace,
+                parameters=[params, {"bag.path": bag}] if given else [params],
+                output="screen",
+                condition=IfCondition(
+                    PythonExpression(
+                        ["'", record, "'.lower() == 'true' and '", bag, f"' {test} ''"]
+                    )
+                ),
+            )
+        )
+    return LaunchDescription(actions)
