@@ -517,6 +517,7 @@ def _reindex(args: argparse.Namespace) -> int:
 def _analyze(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from .errors import IdentificationError
     from .identification.fit import modal_fit
     from .identification.kinds import kind
     from .messages.bags import sweep_from_bag
@@ -525,7 +526,10 @@ def _analyze(args: argparse.Namespace) -> int:
     sweep = sweep_from_bag(args.bag, args.sweep_id)
     estimate = kind(sweep.excitation.kind).estimate
     response = estimate(sweep.excitation, sweep.measured, sweep.inputs or None)
-    fit = modal_fit(response, 2)
+    try:
+        fit = modal_fit(response, 2)
+    except IdentificationError as exc:  # the lines and the distortion are still worth showing
+        return _analysis_without_fit(args, sweep, response, exc)
     report: dict[str, object] = {
         "bag": str(args.bag),
         "sweep_id": sweep.sweep_id,
@@ -562,6 +566,28 @@ def _analyze(args: argparse.Namespace) -> int:
     for key, value in report.items():
         print(f"{key}: {value}")
     return 0
+
+
+def _analysis_without_fit(args: argparse.Namespace, sweep: Any, response: Any, error: Any) -> int:
+    """What ``analyze`` can say of a sweep whose modes could not be fitted; exit status 1."""
+    report: dict[str, object] = {
+        "bag": str(args.bag),
+        "sweep_id": sweep.sweep_id,
+        "excitation": sweep.excitation.kind,
+        "inputs": list(response.inputs),
+        "lines": len(response.frequency_hz),
+        "fit_error": str(error),
+    }
+    for key in ("odd_distortion_db", "even_distortion_db"):
+        value = getattr(response, key)
+        if value is not None:
+            report[key] = round(value, 2)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        for key, value in report.items():
+            print(f"{key}: {value}")
+    return 1
 
 
 def _node_with(name: str, args: argparse.Namespace, parameters: dict[str, str]) -> int:

@@ -101,7 +101,13 @@ def test_odd_multisine_sweep_reports_the_slew_limit_live_and_offline(tmp_path: P
     sweep's status names odd distortion far over the noise and even distortion at it, and
     ``tube-modal analyze`` of the recorded bag finds the same levels and the same response."""
     statuses: list = []
-    extra = ("sweep.excitation:=odd_multisine", "slew_rate_v_per_us:=4.0")
+    # 250 Hz lines: an odd multisine on five channels puts each channel on one bin in twelve
+    extra = (
+        "sweep.excitation:=odd_multisine",
+        "slew_rate_v_per_us:=4.0",
+        "sweep.resolution_hz:=250.0",
+        "sweep.periods:=30",
+    )
     bag, live = _record_sweep(tmp_path, "mcap", extra, statuses)
     done = next(s for s in statuses if s.state == msg.SweepStatus.DONE)
     assert done.excitation == "odd_multisine"

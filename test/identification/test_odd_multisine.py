@@ -39,8 +39,10 @@ def test_only_odd_bins_are_excited_and_each_group_leaves_one_free(channels: int)
     free = np.setdiff1d(odd, excited)
     groups = odd[: odd.size - odd.size % (per_group + 1)].reshape(-1, per_group + 1)
     assert all(np.intersect1d(group, free).size == 1 for group in groups)
-    assert np.array_equal(np.sort(ex.detection[ex.detection % 2 == 1]), free)
-    assert np.array_equal(ex.detection[ex.detection % 2 == 0], np.arange(4, 240, 2))
+    inside = (free > excited.min()) & (free < excited.max())
+    assert np.array_equal(ex.detection[ex.detection % 2 == 1], free[inside])
+    even = np.arange(excited.min() + 1, excited.max(), 2)
+    assert np.array_equal(ex.detection[ex.detection % 2 == 0], even)
     spectrum = np.fft.rfft(ex.period, axis=1)
     for j, own in enumerate(ex.lines):
         active = np.nonzero(np.abs(spectrum[j]) > 1e-9 * np.abs(spectrum[j]).max())[0]

@@ -309,7 +309,8 @@ def test_graph_tests_pass_under_rclpy(ros2: Ros2Session) -> None:
     )
     print(done.stdout[-1500:])
     assert done.returncode == 0, done.stdout[-5000:] + done.stderr[-3000:]
-    assert re.search(r"\b6 passed\b", done.stdout), done.stdout[-2000:]
+    tests = len(re.findall(r"^def test_", (ROOT / "test/nodes/test_graph.py").read_text(), re.M))
+    assert re.search(rf"\b{tests} passed\b", done.stdout), done.stdout[-2000:]
 
 
 @pytest.mark.parametrize("runtime", ["dds", "rclpy"])

@@ -88,7 +88,10 @@ def test_discovery_configuration_as_rmw_cyclonedds(
 ) -> None:
     got = discovery_config(env, distro)
     if expect == "loopback":
-        assert got.startswith(LOOPBACK_CONFIG.format(max_participants=32, whc_high="8MB"))
+        # Humble's rmw_cyclonedds sends discovery to indices 0-8 only under localhost-only
+        humble_localhost = distro == "humble" and env.get("ROS_LOCALHOST_ONLY") == "1"
+        limit = 8 if humble_localhost else 32
+        assert got.startswith(LOOPBACK_CONFIG.format(max_participants=limit, whc_high="8MB"))
         assert "<AllowMulticast>false</AllowMulticast>" in got
     else:
         assert got == expect

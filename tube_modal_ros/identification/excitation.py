@@ -335,8 +335,10 @@ def odd_multisine(
         if free >= 0:
             owner[free] = -1
     lines = tuple(odd[owner == j] for j in range(channels))
-    even = bins[(bins % 2 == 0) & (bins > odd[0]) & (bins < odd[-1])]
-    detection = np.sort(np.concatenate([odd[owner < 0], even]))
+    # Every bin between the first and the last excited one that no channel carries: what a
+    # recorded drive shows, so that a bag's analysis finds the same detection bins.
+    excited = np.sort(np.concatenate(lines))
+    detection = np.setdiff1d(np.arange(excited[0], excited[-1] + 1), excited)
     return Excitation(
         kind="odd_multisine",
         sample_rate_hz=float(sample_rate_hz),
