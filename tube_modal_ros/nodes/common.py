@@ -520,13 +520,15 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
             stop_node()  # running operations end now, so that the shutdown below is quick
         return 0
     finally:
-        for number, handler in previous.items():
-            signal.signal(number, handler)
+        # A second SIGINT is common (Ctrl-C reaches every process of the terminal's group,
+        # and ros2 launch forwards one more): the handlers stay until the node is down.
         executor.shutdown()
         if node is not None:
             node.destroy_node()
         if api.ok():
             api.shutdown()
+        for number, handler in previous.items():
+            signal.signal(number, handler)
         # The process ends next: with what exists now frozen, the interpreter's teardown
         # skips its collection passes over scipy's and the middleware's objects (about
         # 0.3 s of an exit otherwise).
