@@ -246,15 +246,7 @@ def _retune(args: argparse.Namespace) -> int:
             a - b for a, b in zip(reply.peak_after_db, reply.peak_before_db, strict=False)
         ],
         "objective": reply.objective,
-        "level_db": reply.level_db,
-        "worst_mode": reply.worst_mode,
-        "worst_peak_db": reply.worst_peak_db,
-        "static_nm_per_v": [reply.static_before_nm_per_v, reply.static_after_nm_per_v],
-        "stroke_um": [reply.stroke_before_um, reply.stroke_after_um],
-        "tradeoff": [
-            list(pair)
-            for pair in zip(reply.tradeoff_margin_db, reply.tradeoff_static_ratio, strict=True)
-        ],
+        **_band_report(reply),
         "drift": [
             list(pair) for pair in zip(reply.drift_shift, reply.drift_suppression_db, strict=True)
         ],
@@ -384,15 +376,7 @@ def _demo(args: argparse.Namespace) -> int:
         "peak_after_db": list(reply.peak_after_db),
         "peak_change_db": change,
         "retune_objective": reply.objective,
-        "level_db": reply.level_db,
-        "worst_mode": reply.worst_mode,
-        "worst_peak_db": reply.worst_peak_db,
-        "static_nm_per_v": [reply.static_before_nm_per_v, reply.static_after_nm_per_v],
-        "stroke_um": [reply.stroke_before_um, reply.stroke_after_um],
-        "tradeoff": [
-            list(pair)
-            for pair in zip(reply.tradeoff_margin_db, reply.tradeoff_static_ratio, strict=True)
-        ],
+        **_band_report(reply),
         "disk_comparison": disks,
         "out": str(out),
         "figures": figures["figures"],
@@ -441,6 +425,21 @@ def _demo(args: argparse.Namespace) -> int:
     print(disk_lines[-1])
     print(f"figures and summary in {out}/ (summary.md, demo.json)")
     return 0 if reply.success else 1
+
+
+def _band_report(reply: Any) -> dict[str, Any]:
+    """The band check, static gain, stroke and trade-off of a Retune reply, for JSON."""
+    return {
+        "level_db": reply.level_db,
+        "worst_mode": reply.worst_mode,
+        "worst_peak_db": reply.worst_peak_db,
+        "static_nm_per_v": [reply.static_before_nm_per_v, reply.static_after_nm_per_v],
+        "stroke_um": [reply.stroke_before_um, reply.stroke_after_um],
+        "tradeoff": [
+            list(pair)
+            for pair in zip(reply.tradeoff_margin_db, reply.tradeoff_static_ratio, strict=True)
+        ],
+    }
 
 
 def retune_lines(reply: Any) -> list[str]:

@@ -205,6 +205,11 @@ def _multisine_period(
     return round(samples)
 
 
+def _band_bins(low_hz: float, high_hz: float, resolution_hz: float) -> NDArray[np.int64]:
+    """The DFT bins of one cycle inside the band [low_hz, high_hz]."""
+    return np.arange(math.ceil(low_hz / resolution_hz), math.floor(high_hz / resolution_hz) + 1)
+
+
 def _period(lines: Sequence[NDArray[np.int64]], n: int, rms_v: float, seed: int | None) -> Array:
     """One period (channels, n) with unit lines on each channel's bins and ``rms_v`` RMS:
     Schroeder phases for ``seed`` None, else uniform random phases of that seed."""
@@ -257,10 +262,7 @@ def multisine(
         channels, sample_rate_hz, frequency_min_hz, frequency_max_hz, resolution_hz, rms_v
     )
     _check_periods(periods, transient_periods)
-    bins = np.arange(
-        math.ceil(frequency_min_hz / resolution_hz),
-        math.floor(frequency_max_hz / resolution_hz) + 1,
-    )
+    bins = _band_bins(frequency_min_hz, frequency_max_hz, resolution_hz)
     stride = channels + (1 if detection_lines else 0)
     if len(bins) < stride:
         message = f"the band holds {len(bins)} lines, fewer than the {stride} needed"
@@ -312,10 +314,7 @@ def odd_multisine(
         channels, sample_rate_hz, frequency_min_hz, frequency_max_hz, resolution_hz, rms_v
     )
     _check_periods(periods, transient_periods)
-    bins = np.arange(
-        math.ceil(frequency_min_hz / resolution_hz),
-        math.floor(frequency_max_hz / resolution_hz) + 1,
-    )
+    bins = _band_bins(frequency_min_hz, frequency_max_hz, resolution_hz)
     odd = bins[bins % 2 == 1]
     per_group = channels * math.ceil(3 / channels)
     size = per_group + 1
@@ -392,7 +391,7 @@ def chirp(
         start = j * n * per_slot
         period[j, start : start + n * per_slot] = np.tile(one, per_slot)
         slots.append((j, start, n * per_slot))
-    bins = np.arange(math.ceil(f0 / resolution_hz), math.floor(f1 / resolution_hz) + 1)
+    bins = _band_bins(f0, f1, resolution_hz)
     return Excitation(
         kind="chirp",
         sample_rate_hz=float(sample_rate_hz),

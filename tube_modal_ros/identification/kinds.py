@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 
@@ -71,13 +72,27 @@ class ExcitationKind:
     rebuild: Callable[[int, int, Array, float, str], Excitation] | None = None
 
 
+class _Band(TypedDict):
+    sample_rate_hz: float
+    frequency_min_hz: float
+    frequency_max_hz: float
+    resolution_hz: float
+
+
+def _band(settings: SweepSettings) -> _Band:
+    """The keyword arguments every generator takes alike: rate, band and line spacing."""
+    return {
+        "sample_rate_hz": settings.sample_rate_hz,
+        "frequency_min_hz": settings.frequency_min_hz,
+        "frequency_max_hz": settings.frequency_max_hz,
+        "resolution_hz": settings.resolution_hz,
+    }
+
+
 def _multisine(settings: SweepSettings) -> Excitation:
     return multisine(
         settings.channels,
-        sample_rate_hz=settings.sample_rate_hz,
-        frequency_min_hz=settings.frequency_min_hz,
-        frequency_max_hz=settings.frequency_max_hz,
-        resolution_hz=settings.resolution_hz,
+        **_band(settings),
         rms_v=settings.amplitude_v,
         periods=settings.periods,
         transient_periods=settings.transient_periods,
@@ -87,10 +102,7 @@ def _multisine(settings: SweepSettings) -> Excitation:
 def _odd_multisine(settings: SweepSettings) -> Excitation:
     return odd_multisine(
         settings.channels,
-        sample_rate_hz=settings.sample_rate_hz,
-        frequency_min_hz=settings.frequency_min_hz,
-        frequency_max_hz=settings.frequency_max_hz,
-        resolution_hz=settings.resolution_hz,
+        **_band(settings),
         rms_v=settings.amplitude_v,
         periods=settings.periods,
         transient_periods=settings.transient_periods,
@@ -101,10 +113,7 @@ def _odd_multisine(settings: SweepSettings) -> Excitation:
 def _chirp(settings: SweepSettings) -> Excitation:
     return chirp(
         settings.channels,
-        sample_rate_hz=settings.sample_rate_hz,
-        frequency_min_hz=settings.frequency_min_hz,
-        frequency_max_hz=settings.frequency_max_hz,
-        resolution_hz=settings.resolution_hz,
+        **_band(settings),
         amplitude_v=settings.amplitude_v,
         periods=max(1, settings.periods // settings.channels),
         transient_periods=settings.transient_periods,
