@@ -12,7 +12,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "tube_modal_ros"
-CORE = ("physics", "identification", "tuning", "devices")
+CORE = ("physics", "identification", "tuning", "devices", "zloop")
 FORBIDDEN = {"rclpy", "cyclonedds", "rosbags", "rcl_interfaces"}
 
 

@@ -1,0 +1,408 @@
+"""Design a z controller from the measured plant: the largest crossover at set margins.
+
+The plant is what was measured: the per-section responses as fitted (``ModalFit``, every
+pole of the rational fit, so the amplifier, hold and sensor lags the sweep saw are in it)
+combined with the section gains in force, ``P = sum_j g_j H_j``. The controller adds its own
+computation delay. For a structure (:data:`.controller.STRUCTURES`) and each candidate shape
+(PI zero, notch widths, damping gain and feedthrough) the integral gain is raised by
+bisection to the largest value at which every plant variant meets the margins:
+
+- the plant as fitted, every fitted mode moved by +-``shift`` together, and each fitted mode
+  moved by +-``shift`` on its own (:func:`..tuning.stroke.shifted`: shape kept);
+- gain margin, phase margin and modulus margin (:mod:`.figures`) at least the bounds.
+
+Each check is made on a grid over the measured band, fine enough (0.1 % steps) to resolve
+the lightest fitted mode; below the band the fit is extrapolated (the integral action
+dominates there), above it the loop gain must already be small (checked: a design whose
+loop gain at the top of the band is above -20 dB is refused as unverifiable). Because
+every margin is checked on the way up from a small gain, a loop that meets them is also
+stable: its Nyquist curve cannot have crossed -1 on the way (each crossing of the negative
+real axis stays inside -1/2).
+
+Among the candidates the design with the highest crossover of the nominal loop wins. A
+structure none of whose candidates meets the margins at any gain is refused with the margins
+it reached.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..arrays import Array, Complex
+from ..errors import TuningError
+from ..identification.fit import ModalFit
+from ..tuning.stroke import shifted
+from .controller import STRUCTURES, Controller, Notch
+from .figures import LoopFigures, loop_figures
+
+__all__ = ["Design", "DesignBounds", "PlantVariants", "design_controller", "plant_variants"]
+
+Plant = Callable[[Array], Complex]
+
+
+@dataclass(frozen=True)
+class DesignBounds:
+    """What a design must meet."""
+
+    gain_margin_db: float = 6.0
+    phase_margin_deg: float = 45.0
+    modulus_margin: float = 0.5
+    shift: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not 0 < self.gain_margin_db <= 40:
+            message = f"gain_margin_db must be in (0, 40], got {self.gain_margin_db!r}"
+            raise TuningError(message)
+        if not 0 < self.phase_margin_deg < 90:
+            message = f"phase_margin_deg must be in (0, 90), got {self.phase_margin_deg!r}"
+            raise TuningError(message)
+        if not 0 < self.modulus_margin < 1:
+            message = f"modulus_margin must be in (0, 1), got {self.modulus_margin!r}"
+            raise TuningError(message)
+        if not 0 <= self.shift <= 0.1:
+            message = f"shift must be in [0, 0.1], got {self.shift!r}"
+            raise TuningError(message)
+
+
+@dataclass(frozen=True)
+class PlantVariants:
+    """The plant responses a design is checked on, on one grid."""
+
+    frequency_hz: Array
+    nominal: Complex
+    shifted: tuple[Complex, ...]
+    labels: tuple[str, ...]
+    band_hz: tuple[float, float]
+    modes_hz: Array
+    static: float
+
+
+def _grid(band_hz: tuple[float, float]) -> Array:
+    low, high = band_hz
+    start = low / 20
+    return np.geomspace(start, high, int(math.log(high / start) / 0.001) + 1)
+
+
+def plant_variants(
+    fit: ModalFit, gains: Array, band_hz: tuple[float, float], shift: float = 0.01
+) -> PlantVariants:
+    """The measured plant with ``gains`` in force and its shifted variants, on a grid over
+    the measured band ``band_hz``."""
+    g = np.asarray(gains, dtype=float)
+    band = (float(band_hz[0]), float(band_hz[1]))
+    if not 0 < band[0] < band[1]:
+        message = f"band_hz must be two ascending positive frequencies, got {band_hz!r}"
+        raise TuningError(message)
+    f = _grid(band)
+
+    def response(model: ModalFit) -> Complex:
+        return g @ model.frequency_response(f)[0]
+
+    modes = np.asarray([m.natural_frequency_hz for m in fit.all_modes or fit.modes])
+    variants: list[Complex] = []
+    labels: list[str] = []
+    if shift > 0:
+        for sign in (1, -1):
+            moved = fit
+            for f0 in modes:
+                moved = shifted(moved, float(f0), 1 + sign * shift)
+            variants.append(response(moved))
+            labels.append(f"all modes {sign * shift:+.1%}")
+        for f0 in modes:
+            for sign in (1, -1):
+                variants.append(response(shifted(fit, float(f0), 1 + sign * shift)))
+                labels.append(f"{f0 / 1e3:.1f} kHz {sign * shift:+.1%}")
+    static = float((g @ fit.frequency_response([band[0]])[0]).real[0])
+    return PlantVariants(f, response(fit), tuple(variants), tuple(labels), band, modes, static)
+
+
+@dataclass(frozen=True)
+class Design:
+    """A designed controller and its figures on the plant as measured."""
+
+    controller: Controller
+    nominal: LoopFigures
+    worst: LoopFigures  # the smallest margins over the variants (each figure on its own)
+    worst_variant: str
+    bounds: DesignBounds
+    candidates: int
+
+    def lines(self) -> list[str]:
+        """Human-readable report."""
+        n, w = self.nominal, self.worst
+        return [
+            self.controller.describe(),
+            f"design: crossover {n.crossover_hz / 1e3:.2f} kHz, -3 dB {n.minus3_hz / 1e3:.2f} "
+            f"kHz, -6 dB {n.minus6_hz / 1e3:.2f} kHz, peaking {n.peaking_db:.1f} dB; "
+            f"{n.margins_text()}",
+            f"with modes shifted +-{self.bounds.shift:.0%}: {w.margins_text()} "
+            f"(worst: {self.worst_variant})",
+        ]
+
+
+def _parts(
+    controller: Controller, variants: PlantVariants, plant: Complex
+) -> tuple[Complex, Complex]:
+    """``A`` and ``B`` with ``L = alpha A + B`` for the integral gain ``alpha ki``."""
+    f = variants.frequency_hz
+    c, k, n = controller.responses(f)
+    delay = np.exp(-2j * math.pi * f * controller.delay_samples / controller.sample_rate_hz)
+    return delay * n * c * plant, -delay * n * k * plant
+
+
+def _closed(
+    controller: Controller, variants: PlantVariants, plant: Complex, factor: float
+) -> tuple[Complex, Complex]:
+    a, b = _parts(controller, variants, plant)
+    loop = factor * a + b
+    c, _, n = controller.responses(variants.frequency_hz)
+    return loop, plant * n * c * factor / (1 + loop)
+
+
+def _figures(
+    controller: Controller, variants: PlantVariants, plant: Complex, factor: float
+) -> LoopFigures:
+    loop, closed = _closed(controller, variants, plant, factor)
+    mode2 = float(variants.modes_hz[1]) if variants.modes_hz.size > 1 else math.nan
+    return loop_figures(variants.frequency_hz, loop, closed, mode2_hz=mode2)
+
+
+def evaluate(
+    controller: Controller, variants: PlantVariants, bounds: DesignBounds
+) -> tuple[LoopFigures, LoopFigures, str]:
+    """Nominal figures, the worst margins over the variants, and the worst variant's name."""
+    nominal = _figures(controller, variants, variants.nominal, 1.0)
+    worst = nominal
+    label = "as fitted"
+    score = _score(nominal, bounds)
+    for plant, name in zip(variants.shifted, variants.labels, strict=True):
+        figures = _figures(controller, variants, plant, 1.0)
+        worst = replace(
+            worst,
+            gain_margin_db=min(worst.gain_margin_db, figures.gain_margin_db),
+            phase_margin_deg=min(worst.phase_margin_deg, figures.phase_margin_deg),
+            modulus_margin=min(worst.modulus_margin, figures.modulus_margin),
+        )
+        s = _score(figures, bounds)
+        if s < score:
+            score, label = s, name
+    return nominal, worst, label
+
+
+def _score(figures: LoopFigures, bounds: DesignBounds) -> float:
+    """How far the tightest margin is from its bound (negative: violated), relative."""
+    return min(
+        figures.gain_margin_db / bounds.gain_margin_db - 1,
+        figures.phase_margin_deg / bounds.phase_margin_deg - 1,
+        figures.modulus_margin / bounds.modulus_margin - 1,
+    )
+
+
+def _feasible(
+    controller: Controller,
+    variants: PlantVariants,
+    bounds: DesignBounds,
+    parts: Sequence[tuple[Complex, Complex]],
+    factor: float,
+) -> bool:
+    mode2 = math.nan
+    for a, b in parts:
+        loop = factor * a + b
+        figures = loop_figures(variants.frequency_hz, loop, loop / (1 + loop), mode2_hz=mode2)
+        if not figures.meets(
+            bounds.gain_margin_db, bounds.phase_margin_deg, bounds.modulus_margin
+        ):
+            return False
+    return True
+
+
+def _largest_gain(
+    controller: Controller, variants: PlantVariants, bounds: DesignBounds
+) -> Controller | None:
+    """The controller with the largest ki (times its given value) meeting the bounds."""
+    plants = (variants.nominal, *variants.shifted)
+    parts = [_parts(controller, variants, p) for p in plants]
+    low = 1e-6
+    if not _feasible(controller, variants, bounds, parts, low):
+        return None
+    high = low
+    while _feasible(controller, variants, bounds, parts, high * 2):
+        high *= 2
+        if high > 1e9:
+            return None
+    high *= 2
+    for _ in range(40):
+        mid = math.sqrt(low * high) if low > 1e-6 else high / 2
+        if _feasible(controller, variants, bounds, parts, mid):
+            low = mid
+        else:
+            high = mid
+        if high / low < 1.002:
+            break
+    top = abs(float(np.abs(low * parts[0][0][-1] + parts[0][1][-1])))
+    if top > 0.1:
+        return None  # the loop gain at the top of the band is too large to verify
+    return controller.scaled(low)
+
+
+def _base(
+    structure: str, variants: PlantVariants, sample_rate_hz: float, delay_samples: int
+) -> Controller:
+    """A controller of unit loop gain per second at DC: ki = 1 / |P(0)|."""
+    static = variants.static
+    if static == 0:
+        message = "the measured plant has zero static gain with these section gains"
+        raise TuningError(message)
+    return Controller(
+        structure=structure,
+        ki=1.0 / abs(static),
+        delay_samples=delay_samples,
+        sample_rate_hz=sample_rate_hz,
+        sign=1 if static > 0 else -1,
+    )
+
+
+NOTCH_WIDTHS = (0.02, 0.05, 0.1, 0.2, 0.4)
+NOTCH_DEPTHS_DB = (20.0, 40.0, 60.0)
+PI_ZEROS = (2.0, 5.0, 20.0)  # PI zero over the I design's crossover
+IRC_FEEDTHROUGH = (2.5, 3.0, 4.0, 6.0)  # |D| over |P(0)|
+IRC_POLE = (0.01, 0.03, 0.1, 0.3)  # Gamma |D| over the first mode's rad/s
+
+
+def _candidates(
+    structure: str,
+    base: Controller,
+    variants: PlantVariants,
+    bounds: DesignBounds,
+    best_i: Controller | None,
+) -> list[Controller]:
+    if structure == "I":
+        return [base]
+    if structure == "PI":
+        if best_i is None:
+            return []
+        crossover = _figures(best_i, variants, variants.nominal, 1.0).crossover_hz
+        return [
+            replace(base, kp=base.ki / (2 * math.pi * ratio * crossover)) for ratio in PI_ZEROS
+        ]
+    if structure == "IRC":
+        w1 = 2 * math.pi * float(variants.modes_hz[0])
+        out: list[Controller] = []
+        for d in IRC_FEEDTHROUGH:
+            feed = d * abs(variants.static)
+            out.extend(
+                replace(base, damping_gain=pole * w1 / feed, feedthrough=feed) for pole in IRC_POLE
+            )
+        return out
+    return []
+
+
+def _binding_mode(
+    controller: Controller, variants: PlantVariants, taken: Sequence[float]
+) -> float | None:
+    """The fitted mode nearest where the loop comes closest to -1 (not yet notched)."""
+    loop, _ = _closed(controller, variants, variants.nominal, 1.0)
+    f = variants.frequency_hz
+    order = np.argsort(np.abs(1 + loop))
+    for k in order[:50].tolist():
+        near = variants.modes_hz[np.abs(variants.modes_hz / f[k] - 1) < 0.08]
+        for f0 in near.tolist():
+            if all(abs(f0 / t - 1) > 0.01 for t in taken):
+                return float(f0)
+    return None
+
+
+def design_controller(
+    fit: ModalFit,
+    gains: Sequence[float] | Array,
+    band_hz: tuple[float, float],
+    structure: str = "I",
+    *,
+    bounds: DesignBounds | None = None,
+    sample_rate_hz: float = 1e6,
+    delay_samples: int = 1,
+    max_notches: int = 3,
+    variants: PlantVariants | None = None,
+) -> Design:
+    """The best controller of ``structure`` for the measured plant (see the module)."""
+    if structure not in STRUCTURES:
+        message = f"structure {structure!r} is not one of {', '.join(STRUCTURES)}"
+        raise TuningError(message)
+    bounds = bounds or DesignBounds()
+    g = np.asarray(gains, dtype=float)
+    variants = variants or plant_variants(fit, g, band_hz, bounds.shift)
+    base = _base(structure, variants, sample_rate_hz, delay_samples)
+    best_i = _largest_gain(replace(base, structure="I"), variants, bounds)
+    found: list[Controller] = []
+    tried = 0
+    if structure == "I":
+        found = [best_i] if best_i else []
+        tried = 1
+    elif structure == "I+notch":
+        current = best_i
+        tried = 1
+        notches: list[Notch] = []
+        while current is not None and len(notches) < max_notches:
+            mode = _binding_mode(current, variants, [n.frequency_hz for n in notches])
+            if mode is None:
+                break
+            options = []
+            for width in NOTCH_WIDTHS:
+                for depth in NOTCH_DEPTHS_DB:
+                    shape = replace(base, notches=(*notches, Notch(mode, width, depth)))
+                    tried += 1
+                    got = _largest_gain(shape, variants, bounds)
+                    if got is not None:
+                        options.append(got)
+            if not options:
+                break
+            better = max(options, key=lambda c: _crossover(c, variants))
+            if _crossover(better, variants) <= _crossover(current, variants) * 1.01:
+                break
+            current = better
+            notches = list(better.notches)
+        found = [current] if current is not None and current.notches else []
+    else:
+        for shape in _candidates(structure, base, variants, bounds, best_i):
+            tried += 1
+            got = _largest_gain(shape, variants, bounds)
+            if got is not None:
+                found.append(got)
+    if not found:
+        low = base.scaled(1e-6)
+        _, worst, label = evaluate(low, variants, bounds)
+        message = (
+            f"no {structure} controller meets GM >= {bounds.gain_margin_db:g} dB, PM >= "
+            f"{bounds.phase_margin_deg:g} deg, MM >= {bounds.modulus_margin:g} with modes "
+            f"shifted +-{bounds.shift:.0%} ({tried} candidates); at the smallest gain: "
+            f"{worst.margins_text()} ({label})"
+        )
+        raise TuningError(message)
+    best = max(found, key=lambda c: _crossover(c, variants))
+    nominal, worst, label = evaluate(best, variants, bounds)
+    return Design(best, nominal, worst, label, bounds, tried)
+
+
+def _crossover(controller: Controller, variants: PlantVariants) -> float:
+    value = _figures(controller, variants, variants.nominal, 1.0).crossover_hz
+    return value if math.isfinite(value) else 0.0
+
+
+def check_controller(
+    controller: Controller, variants: PlantVariants, bounds: DesignBounds
+) -> Design:
+    """A given controller's figures; refused (TuningError, with its margins) where it does
+    not meet ``bounds`` on every variant."""
+    nominal, worst, label = evaluate(controller, variants, bounds)
+    if not worst.meets(bounds.gain_margin_db, bounds.phase_margin_deg, bounds.modulus_margin):
+        message = (
+            f"controller refused: {worst.margins_text()} ({label}), needs GM >= "
+            f"{bounds.gain_margin_db:g} dB, PM >= {bounds.phase_margin_deg:g} deg, MM >= "
+            f"{bounds.modulus_margin:g}"
+        )
+        raise TuningError(message)
+    return Design(controller, nominal, worst, label, bounds, 1)

@@ -1,0 +1,129 @@
+"""Closed-loop sweeps on the bench: tracking, loop gain and margins as measured.
+
+Two periodic multisine experiments on a running :class:`~.loop.ZLoop` (limits inactive at
+these levels, checked: a sweep that drove any limit is refused):
+
+- the reference: a multisine added to the reference gives ``T = Y / R`` (reference to the
+  measured displacement) and ``E / R`` (reference to error);
+- the plant input: a multisine ``w`` added to the command gives the loop gain broken at the
+  plant input, ``L = -U_c / U`` with ``U`` the command and ``U_c = U - W`` the controller's
+  own part (exact for any loop, noise averaged over periods).
+
+The figures (:mod:`.figures`) are taken on the measured lines, each with the same
+definitions as the design's, so the two can be set side by side.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..arrays import Array, Complex
+from ..devices.bench import Bench
+from ..errors import DeviceError
+from ..identification.excitation import multisine
+from ..physics.modal import ModalModel
+from .figures import LoopFigures, loop_figures
+from .loop import ZLoop
+
+__all__ = ["ClosedLoopSweep", "closed_loop_sweep", "shifted_bench"]
+
+
+@dataclass(frozen=True)
+class ClosedLoopSweep:
+    """Measured closed-loop responses on the multisine lines."""
+
+    frequency_hz: Array
+    tracking: Complex  # reference -> measured displacement
+    error: Complex  # reference -> error
+    loop_gain: Complex  # broken at the plant input
+    figures: LoopFigures
+    noise: Array  # standard deviation of the loop-gain estimate per line
+
+
+def _spectrum(
+    signal: Array, period: int, transient: int, bins: NDArray[np.int64]
+) -> tuple[Complex, Array]:
+    """Mean spectrum of the steady periods at ``bins`` and the standard deviation of the
+    mean across periods."""
+    steady = signal[transient * period :].reshape(-1, period)
+    spectra = np.fft.rfft(steady, axis=1)[:, bins]
+    mean = spectra.mean(axis=0)
+    std = (
+        spectra.std(axis=0, ddof=1) / math.sqrt(steady.shape[0])
+        if steady.shape[0] > 1
+        else np.zeros(bins.size)
+    )
+    return mean, np.abs(std)
+
+
+def closed_loop_sweep(
+    loop: ZLoop,
+    *,
+    frequency_min_hz: float = 20.0,
+    frequency_max_hz: float = 100e3,
+    resolution_hz: float = 20.0,
+    reference_rms_m: float = 10e-9,
+    injection_rms_v: float = 0.5,
+    periods: int = 8,
+    transient_periods: int = 2,
+    mode2_hz: float = math.nan,
+) -> ClosedLoopSweep:
+    """Measure tracking and loop gain of ``loop`` (from its current state on)."""
+    fs = loop.sample_rate_hz
+    shape = multisine(
+        1,
+        sample_rate_hz=fs,
+        frequency_min_hz=frequency_min_hz,
+        frequency_max_hz=frequency_max_hz,
+        resolution_hz=resolution_hz,
+        rms_v=1.0,
+        periods=periods,
+        transient_periods=transient_periods,
+    )
+    signal = shape.sample_major(0, shape.total_samples)[:, 0]
+    period = shape.period_samples
+    bins = np.asarray(shape.lines[0], dtype=np.int64)
+    f = bins * fs / period
+    before = loop.counters.as_dict()
+    hold = loop.integrator_v
+    out_r = loop.run(reference=reference_rms_m * signal)
+    w = injection_rms_v * signal
+    out_w = loop.run(injection=w)
+    after = loop.counters.as_dict()
+    limited = {
+        k: after[k] - before[k]
+        for k in ("command_limited", "amplifier_clipped", "slew_limited", "contact_lost")
+    }
+    if any(limited.values()):
+        busy = ", ".join(f"{k} {v}" for k, v in limited.items() if v)
+        message = (
+            f"closed-loop sweep drove the loop into its limits ({busy}; integrator at "
+            f"{hold:.2f} V): lower reference_rms_m or injection_rms_v"
+        )
+        raise DeviceError(message)
+    y, _ = _spectrum(out_r[:, 0], period, transient_periods, bins)
+    e, _ = _spectrum(out_r[:, 1], period, transient_periods, bins)
+    r, _ = _spectrum(reference_rms_m * signal, period, transient_periods, bins)
+    u, u_std = _spectrum(out_w[:, 2], period, transient_periods, bins)
+    wf, _ = _spectrum(w, period, transient_periods, bins)
+    tracking = y / r
+    gain = -(u - wf) / u
+    noise = np.abs(wf) * u_std / np.abs(u) ** 2
+    figures = loop_figures(f, gain, tracking, mode2_hz=mode2_hz)
+    return ClosedLoopSweep(f, tracking, e / r, gain, figures, noise)
+
+
+def shifted_bench(bench: Bench, factor: float) -> Bench:
+    """A bench like ``bench`` with every mode's natural frequency times ``factor``, its
+    static contribution kept (modal gains times ``factor**2``)."""
+    model: ModalModel = bench.model
+    moved = replace(
+        model,
+        natural_frequency_hz=model.natural_frequency_hz * factor,
+        modal_gain=model.modal_gain * factor**2,
+    )
+    return Bench(moved, bench.amplifier.config, bench.sensor.config)
