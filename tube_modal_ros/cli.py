@@ -746,6 +746,9 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
     interfaces = commands.add_parser("interfaces", help="list messages and services")
     interfaces.add_argument("--json", action="store_true", help="machine-readable output")
     handlers["interfaces"] = _interfaces
+    from .loop_cli import add_commands
+
+    add_commands(commands, handlers)
     return parser, handlers
 
 

@@ -202,20 +202,32 @@ def _score(figures: LoopFigures, bounds: DesignBounds) -> float:
     )
 
 
-def _feasible(
-    controller: Controller,
-    variants: PlantVariants,
-    bounds: DesignBounds,
-    parts: Sequence[tuple[Complex, Complex]],
-    factor: float,
-) -> bool:
-    mode2 = math.nan
-    for a, b in parts:
-        loop = factor * a + b
-        figures = loop_figures(variants.frequency_hz, loop, loop / (1 + loop), mode2_hz=mode2)
-        if not figures.meets(
-            bounds.gain_margin_db, bounds.phase_margin_deg, bounds.modulus_margin
-        ):
+def _feasible(bounds: DesignBounds, a: Complex, b: Complex, factor: float) -> bool:
+    """Every plant (rows of ``a``, ``b``: ``L = factor a + b``) meets the margins, with the
+    definitions of :func:`.figures.loop_figures`, all plants at once."""
+    loop = factor * a + b
+    if np.abs(1 + loop).min() < bounds.modulus_margin:
+        return False
+    im = loop.imag
+    cross = np.signbit(im[:, :-1]) != np.signbit(im[:, 1:])
+    if cross.any():
+        r, k = np.nonzero(cross)
+        i0, i1 = im[r, k], im[r, k + 1]
+        t = np.where(i0 != i1, i0 / np.where(i0 != i1, i0 - i1, 1.0), 0.0)
+        re = loop[r, k].real + t * (loop[r, k + 1].real - loop[r, k].real)
+        worst = (-re[re < 0]).max(initial=0.0)
+        if worst > 10 ** (-bounds.gain_margin_db / 20):
+            return False
+    magnitude = np.abs(loop)
+    over = magnitude >= 1
+    change = over[:, :-1] != over[:, 1:]
+    if change.any():
+        r, k = np.nonzero(change)
+        m0, m1 = np.log(magnitude[r, k]), np.log(magnitude[r, k + 1])
+        t = np.where(m1 != m0, -m0 / np.where(m1 != m0, m1 - m0, 1.0), 0.0)
+        value = loop[r, k] + t * (loop[r, k + 1] - loop[r, k])
+        margin = 180.0 - np.abs(np.degrees(np.angle(value)))
+        if margin.min() < bounds.phase_margin_deg:
             return False
     return True
 
@@ -226,18 +238,19 @@ def _largest_gain(
     """The controller with the largest ki (times its given value) meeting the bounds."""
     plants = (variants.nominal, *variants.shifted)
     parts = [_parts(controller, variants, p) for p in plants]
+    a = np.stack([p[0] for p in parts])
+    b = np.stack([p[1] for p in parts])
     low = 1e-6
-    if not _feasible(controller, variants, bounds, parts, low):
+    if not _feasible(bounds, a, b, low):
         return None
-    high = low
-    while _feasible(controller, variants, bounds, parts, high * 2):
-        high *= 2
-        if high > 1e9:
+    high = low * 10
+    while _feasible(bounds, a, b, high):
+        low, high = high, high * 10
+        if high > 1e12:
             return None
-    high *= 2
     for _ in range(40):
-        mid = math.sqrt(low * high) if low > 1e-6 else high / 2
-        if _feasible(controller, variants, bounds, parts, mid):
+        mid = math.sqrt(low * high)
+        if _feasible(bounds, a, b, mid):
             low = mid
         else:
             high = mid

@@ -16,7 +16,7 @@ Definitions used everywhere in the z-loop reports:
 - peaking: the largest ``|T|`` in dB.
 
 Crossings are located between grid points by linear interpolation (in log frequency for
-magnitudes).
+magnitudes); a measured loop gain is read only where its noise is small against it.
 """
 
 from __future__ import annotations
@@ -76,10 +76,17 @@ def loop_figures(
     closed: Complex,
     *,
     mode2_hz: float = math.nan,
+    noise: Array | None = None,
 ) -> LoopFigures:
     """Figures of the loop gain ``loop`` and closed loop ``closed`` on ``frequency_hz``
-    (ascending)."""
-    f = np.asarray(frequency_hz, dtype=float)
+    (ascending). With ``noise`` (the standard deviation of each measured ``loop`` value) the
+    margins are read only from lines known to better than a quarter of their value (where
+    the loop gain is large the plant input is small and its estimate is noise)."""
+    f_closed = np.asarray(frequency_hz, dtype=float)
+    f = f_closed
+    if noise is not None:
+        keep = np.asarray(noise) < 0.25 * np.abs(loop)
+        f, loop = f[keep], loop[keep]
     magnitude = np.abs(loop)
     crossings = np.nonzero((magnitude[:-1] >= 1) & (magnitude[1:] < 1))[0]
     ups = np.nonzero((magnitude[:-1] < 1) & (magnitude[1:] >= 1))[0]
@@ -113,8 +120,8 @@ def loop_figures(
         phase_margin_deg=float(phase_margin),
         gain_margin_db=float(gain_margin),
         modulus_margin=float(np.abs(1 + loop).min()),
-        minus3_hz=_falls_below(f, closed_mag / reference, 10 ** (-3 / 20)),
-        minus6_hz=_falls_below(f, closed_mag / reference, 10 ** (-6 / 20)),
+        minus3_hz=_falls_below(f_closed, closed_mag / reference, 10 ** (-3 / 20)),
+        minus6_hz=_falls_below(f_closed, closed_mag / reference, 10 ** (-6 / 20)),
         peaking_db=float(20 * math.log10(closed_mag.max() / reference)),
         mode2_loop_gain_db=mode2,
     )

@@ -176,6 +176,12 @@ class ZLoop(Device):
         """Counts since the start of the stream."""
         return LoopCounters(*(int(v) for v in self._counters))
 
+    def hold_integrator(self, value_v: float) -> None:
+        """Set the integrator (V of command), clamped to the command range: with the
+        controller's gains at zero the command stays there."""
+        low, high = self.command_range_v
+        self.loop_state[0] = min(max(float(value_v), low), high)
+
     @property
     def integrator_v(self) -> float:
         """The integrator's value (V of command)."""

@@ -29,7 +29,13 @@ from ..physics.modal import ModalModel
 from .figures import LoopFigures, loop_figures
 from .loop import ZLoop
 
-__all__ = ["ClosedLoopSweep", "closed_loop_sweep", "shifted_bench"]
+__all__ = [
+    "ClosedLoopSweep",
+    "StepResponse",
+    "closed_loop_sweep",
+    "shifted_bench",
+    "step_response",
+]
 
 
 @dataclass(frozen=True)
@@ -113,7 +119,7 @@ def closed_loop_sweep(
     tracking = y / r
     gain = -(u - wf) / u
     noise = np.abs(wf) * u_std / np.abs(u) ** 2
-    figures = loop_figures(f, gain, tracking, mode2_hz=mode2_hz)
+    figures = loop_figures(f, gain, tracking, mode2_hz=mode2_hz, noise=noise)
     return ClosedLoopSweep(f, tracking, e / r, gain, figures, noise)
 
 
@@ -127,3 +133,35 @@ def shifted_bench(bench: Bench, factor: float) -> Bench:
         modal_gain=model.modal_gain * factor**2,
     )
     return Bench(moved, bench.amplifier.config, bench.sensor.config)
+
+
+@dataclass(frozen=True)
+class StepResponse:
+    """The loop's answer to a topography step (the error after the step)."""
+
+    overshoot: float  # largest excursion past the new level, over the step
+    settling_s: float  # time until the error stays within the band
+    band: float  # the settling band, fraction of the step
+
+
+def step_response(
+    loop: ZLoop, step_m: float = 20e-9, *, duration_s: float = 0.01, band: float = 0.05
+) -> StepResponse:
+    """Settle the loop, put a topography step of ``step_m`` under it and time the error's
+    decay: settling time to within ``band`` of the step, and the overshoot (ringing). The
+    error is read through a 10 us moving mean, so that the sensor's noise alone (0.7 nm per
+    sample at the default density) does not count as unsettled."""
+    fs = loop.sample_rate_hz
+    settle = int(0.005 * fs)
+    loop.run(samples=settle)
+    n = int(duration_s * fs)
+    out = loop.run(topography=np.full(n, step_m))
+    window = max(1, round(10e-6 * fs))
+    raw = out[:, 1] / -step_m  # 1 right after the step, 0 when tracked
+    error = np.convolve(raw, np.ones(window) / window)[: raw.size]
+    outside = np.nonzero(np.abs(error) > band)[0]
+    settling = (outside[-1] + 1) / fs if outside.size else 0.0
+    if outside.size and outside[-1] == n - 1:
+        settling = math.inf
+    overshoot = float(max(0.0, -error.min()))
+    return StepResponse(overshoot, float(settling), band)

@@ -1,0 +1,434 @@
+"""The z-loop commands of ``tube-modal``: ``loop`` (design from the measurement and measure
+on the bench), ``scan`` (image a sample through the loop) and ``loop-report`` (the tables
+and images of docs/zloop.md)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+
+DRIVES = ("uniform", "modal (paper)", "modal (stroke)")
+DRIVE_NAMES = {"uniform": "uniform", "paper": "modal (paper)", "stroke": "modal (stroke)"}
+
+
+@dataclasses.dataclass
+class LoopBench:
+    """A scanner's bench as its parameter file describes it, and its measurement."""
+
+    name: str
+    bench: Any
+    nominal: Any
+    measurement: Any
+    drives: dict[str, Any]
+
+
+def load_bench(params_file: str | None, sensor_bandwidth_hz: float | None = None) -> LoopBench:
+    """The bench the suite's nodes would simulate with ``params_file`` (the plant_sim,
+    amplifier and sensor parameters), identified as the suite identifies it."""
+    from .config import default_config, load_parameter_file, parameters_for_node
+    from .devices.bench import truth_from_parameters
+    from .physics.models import modal_model
+    from .physics.scanner import Scanner
+    from .zloop.study import identify, retuned_drives
+
+    path = params_file or str(default_config("pt130"))
+    scanner = Scanner.from_file(path)
+    entries = load_parameter_file(path)
+    truth = truth_from_parameters(
+        *(parameters_for_node(entries, f"/tube/{n}") for n in ("plant_sim", "amplifier", "sensor"))
+    )
+    if sensor_bandwidth_hz is not None:
+        truth = dataclasses.replace(truth, sensor={"bandwidth_hz": float(sensor_bandwidth_hz)})
+    bench = truth.bench(scanner, truth.model(scanner))
+    measurement = identify(bench)
+    return LoopBench(
+        scanner.name,
+        bench,
+        modal_model(scanner, n_modes=30, channels=True),
+        measurement,
+        retuned_drives(measurement),
+    )
+
+
+def _drive(name: str) -> str:
+    if name not in DRIVE_NAMES:
+        message = f"drive {name!r} is not one of {', '.join(DRIVE_NAMES)}"
+        raise ConfigError(message)
+    return DRIVE_NAMES[name]
+
+
+def _design(setup: LoopBench, drive: str, structure: str, delay: int = 1) -> Any:
+    from .zloop.design import design_controller
+
+    m = setup.measurement
+    return design_controller(
+        m.fit,
+        setup.drives[drive],
+        m.band_hz,
+        structure,
+        sample_rate_hz=setup.bench.sample_rate_hz,
+        delay_samples=delay,
+    )
+
+
+def static_gain(setup: LoopBench, gains: Any) -> float:
+    """Identified static gain (m/V) of the drive, at the lowest measured line."""
+    m = setup.measurement
+    return float((np.asarray(gains) @ m.fit.frequency_response([m.band_hz[0]])[0]).real[0])
+
+
+def _loop(args: argparse.Namespace) -> int:
+    from .zloop.loop import ZLoop
+    from .zloop.measure import closed_loop_sweep, step_response
+
+    setup = load_bench(args.params_file, args.sensor_bandwidth_hz)
+    drive = _drive(args.drive)
+    design = _design(setup, drive, args.structure, args.delay_samples)
+    gains = setup.drives[drive]
+    setup.bench.reset()
+    loop = ZLoop(setup.bench, gains, design.controller)
+    loop.run(samples=50_000)
+    sweep = closed_loop_sweep(loop, mode2_hz=setup.measurement.fit.modes[1].natural_frequency_hz)
+    setup.bench.reset()
+    step = step_response(ZLoop(setup.bench, gains, design.controller))
+    m = sweep.figures
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "scanner": setup.name,
+                    "drive": drive,
+                    "gains": [float(g) for g in gains],
+                    "controller": design.controller.describe(),
+                    "design": dataclasses.asdict(design.nominal),
+                    "design_worst": dataclasses.asdict(design.worst),
+                    "measured": dataclasses.asdict(m),
+                    "step": dataclasses.asdict(step),
+                },
+                indent=2,
+            )
+        )
+        return 0
+    print(f"{setup.name}, {drive} drive, gains {np.round(gains, 3).tolist()}")
+    for line in design.lines():
+        print(line)
+    print(
+        f"measured: crossover {m.crossover_hz / 1e3:.2f} kHz, -3 dB {m.minus3_hz / 1e3:.2f} "
+        f"kHz, -6 dB {m.minus6_hz / 1e3:.2f} kHz, peaking {m.peaking_db:.1f} dB; "
+        f"{m.margins_text()}; loop gain at mode 2 {m.mode2_loop_gain_db:.1f} dB"
+    )
+    print(
+        f"step of 20 nm: settles to {step.band:.0%} in {step.settling_s * 1e6:.0f} us, "
+        f"overshoot {step.overshoot:.0%}"
+    )
+    return 0
+
+
+def _scan(args: argparse.Namespace) -> int:
+    from .zloop.loop import ZLoop
+    from .zloop.scan import ScanSettings, raster_scan, sample_from_spec, save_gwy, save_png
+
+    sample = sample_from_spec(args.sample)
+    settings = ScanSettings(
+        pixels=args.pixels,
+        lines=args.lines,
+        line_rate_hz=args.line_rate,
+        setpoint_m=args.setpoint_nm * 1e-9,
+    )
+    setup = load_bench(args.params_file)
+    drive = _drive(args.drive)
+    design = _design(setup, drive, args.structure)
+    gains = setup.drives[drive]
+    setup.bench.reset()
+    loop = ZLoop(setup.bench, gains, design.controller, contact=True)
+    if not args.json:
+        print(f"{setup.name}, {drive} drive; {design.controller.describe()}")
+
+    def line_done(line: Any) -> None:
+        if not args.json:
+            print(f"\rline {line.index + 1}/{settings.lines}", end="", flush=True)
+
+    started = time.monotonic()
+    result = raster_scan(loop, sample, settings, static_gain(setup, gains), on_line=line_done)
+    if not args.json:
+        print()
+    out = Path(args.out)
+    png = save_png(result, out / "scan.png")
+    gwy = save_gwy(result, out / "scan.gwy")
+    wall = time.monotonic() - started
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "summary": result.summary(),
+                    "png": str(png),
+                    "gwy": str(gwy),
+                    "tracking_rms_m": result.tracking_rms_m,
+                    "tracking_max_m": result.tracking_max_m,
+                    "height_error_rms_m": result.height_error_rms_m,
+                    "step_height_m": result.step_height_m(),
+                    "counters": result.counters,
+                    "events": result.events,
+                    "wall_s": wall,
+                },
+                indent=2,
+            )
+        )
+        return 0
+    print(result.summary())
+    for event in result.events[:10]:
+        print(event)
+    step = result.step_height_m()
+    if math.isfinite(step):
+        print(
+            f"step height in the image: {step * 1e9:.2f} nm "
+            f"(sample: {sample.feature_m * 1e9:.3g} nm)"
+        )
+    print(f"wrote {png} and {gwy} ({wall:.1f} s)")
+    return 0
+
+
+def add_commands(commands: Any, handlers: dict[str, Callable[[argparse.Namespace], int]]) -> None:
+    """Register ``loop``, ``scan`` and ``loop-report``."""
+    from .zloop.controller import STRUCTURES
+
+    loop = commands.add_parser("loop", help="design the z loop from the measurement, measure it")
+    scan = commands.add_parser("scan", help="image a sample through the z loop")
+    for sub in (loop, scan):
+        sub.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
+        sub.add_argument("--structure", choices=STRUCTURES, default="I+notch")
+        sub.add_argument(
+            "--drive",
+            choices=list(DRIVE_NAMES),
+            default="stroke",
+            help="section gains: uniform, or retuned for mode 2 (paper, stroke)",
+        )
+        sub.add_argument("--json", action="store_true", help="machine-readable output")
+    loop.add_argument("--sensor-bandwidth-hz", type=float, help="another sensor bandwidth")
+    loop.add_argument("--delay-samples", type=int, default=1, help="computation delay")
+    handlers["loop"] = _loop
+    scan.add_argument(
+        "--sample",
+        default="grating",
+        help="grating[:pitch_m=..,step_m=..], terraces[:..], or a .npy/.png/.gwy",
+    )
+    scan.add_argument("--pixels", type=int, default=256)
+    scan.add_argument("--lines", type=int, default=256)
+    scan.add_argument("--line-rate", type=float, default=10.0, help="lines per second")
+    scan.add_argument("--setpoint-nm", type=float, default=10.0, help="deflection setpoint")
+    scan.add_argument("--out", default="scan_out", help="folder for scan.png and scan.gwy")
+    handlers["scan"] = _scan
+    report = commands.add_parser("loop-report", help="write docs/zloop.md: tables and images")
+    report.add_argument("--out", default="docs", help="folder (zloop.md and zloop/*.png)")
+    handlers["loop-report"] = _loop_report
+
+
+def _loop_report(args: argparse.Namespace) -> int:
+    path = write_report(Path(args.out), progress=print)
+    print(f"wrote {path}")
+    return 0
+
+
+def rates_table(rows: Sequence[tuple[str, str, float, Any]]) -> list[str]:
+    """Markdown rows of (drive, controller, line rate, ScanResult)."""
+    out = [
+        "| drive | controller | lines/s | tracking error rms nm (of step) | max nm | "
+        "height image rms nm | contact lost samples |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for drive, controller, rate, r in rows:
+        out.append(
+            f"| {drive} | {controller} | {rate:g} | {r.tracking_rms_m * 1e9:.2f} "
+            f"({r.tracking_rms_m / r.feature_m:.1%}) | {r.tracking_max_m * 1e9:.1f} | "
+            f"{r.height_error_rms_m * 1e9:.2f} | {r.counters.get('contact_lost', 0)} |"
+        )
+    return out
+
+
+REPORT_RATES = (1.0, 3.0, 10.0, 30.0, 100.0)
+REPORT_STRUCTURES = ("I", "I+notch", "IRC")
+WITHIN = 0.05  # tracking error rms, fraction of the step, for "the fastest line rate"
+
+
+def _fastest(rows: Sequence[tuple[float, Any]]) -> float:
+    """The highest line rate (log-interpolated) at which the rms tracking error is within
+    ``WITHIN`` of the step, from (rate, result) in ascending rate."""
+    best = math.nan
+    previous: tuple[float, float] | None = None
+    for rate, r in rows:
+        value = r.tracking_rms_m / r.feature_m
+        if value <= WITHIN:
+            best = rate
+        elif previous is not None and previous[1] <= WITHIN:
+            t = (math.log(WITHIN) - math.log(previous[1])) / (
+                math.log(value) - math.log(previous[1])
+            )
+            best = math.exp(math.log(previous[0]) + t * (math.log(rate) - math.log(previous[0])))
+            break
+        else:
+            break
+        previous = (rate, value)
+    return best
+
+
+def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
+    """Measure everything docs/zloop.md shows and write it (with its images)."""
+    from .config import default_config
+    from .zloop.loop import ZLoop
+    from .zloop.measure import step_response
+    from .zloop.scan import Grating, ScanSettings, raster_scan, save_png
+    from .zloop.study import loop_table, table_lines
+
+    images = out / "zloop"
+    images.mkdir(parents=True, exist_ok=True)
+    started = time.monotonic()
+    sections: list[str] = []
+    setups = (
+        ("pt130 (config/pt130.yaml): the demo's bench, 100 kHz sensor", None, None),
+        ("pt130 with a 400 kHz sensor (less lag in the loop)", None, 400e3),
+        (
+            "thick disk (config/pt130_thick_disk.yaml): load balancing",
+            str(default_config("pt130_thick_disk")),
+            None,
+        ),
+    )
+    default_setup: LoopBench | None = None
+    for title, params, sensor in setups:
+        progress(f"closed-loop table: {title}")
+        setup = load_bench(params, sensor)
+        if default_setup is None:
+            default_setup = setup
+        rows = loop_table(
+            setup.bench,
+            setup.measurement,
+            setup.drives,
+            structures=REPORT_STRUCTURES,
+            nominal_model=setup.nominal,
+        )
+        gains = "; ".join(f"{k} {np.round(v, 2).tolist()}" for k, v in setup.drives.items())
+        missing = [d for d in DRIVES if d not in setup.drives]
+        note = (
+            f" No {', '.join(missing)} gains: the stroke retune found none that suppress mode "
+            "2 by 20 dB or more with the other modes 1 dB below its old peak."
+            if missing
+            else ""
+        )
+        sections += [f"### {title}", "", f"Gains: {gains}.{note}", "", *table_lines(rows), ""]
+    assert default_setup is not None
+    setup = default_setup
+    grating = Grating()
+    compared = ("uniform", "modal (stroke)")
+    static = {d: static_gain(setup, setup.drives[d]) for d in compared}
+    designs = {
+        (d, s): _design(setup, d, s)
+        for d in ("uniform", "modal (stroke)")
+        for s in REPORT_STRUCTURES
+    }
+    progress("error against line rate")
+    rate_rows: list[tuple[str, str, float, Any]] = []
+    steps: list[str] = [
+        "| drive | controller | settling to 5 % us | overshoot |",
+        "|---|---|---|---|",
+    ]
+    fastest: list[str] = []
+    for (drive, structure), design in designs.items():
+        setup.bench.reset()
+        response = step_response(ZLoop(setup.bench, setup.drives[drive], design.controller))
+        steps.append(
+            f"| {drive} | {structure} | {response.settling_s * 1e6:.0f} | "
+            f"{response.overshoot:.0%} |"
+        )
+        results = []
+        for rate in REPORT_RATES:
+            setup.bench.reset()
+            loop = ZLoop(setup.bench, setup.drives[drive], design.controller, contact=True)
+            r = raster_scan(
+                loop, grating, ScanSettings(pixels=256, lines=4, line_rate_hz=rate), static[drive]
+            )
+            rate_rows.append((drive, structure, rate, r))
+            results.append((rate, r))
+        best = _fastest(results)
+        fastest.append(
+            f"| {drive} | {structure} | "
+            f"{'below 1' if not math.isfinite(best) else f'{best:.3g}'} |"
+        )
+    progress("images")
+    pictures: list[str] = []
+    for drive in compared:
+        for rate in (2.0, 100.0):
+            setup.bench.reset()
+            design = designs[(drive, "I+notch")]
+            loop = ZLoop(setup.bench, setup.drives[drive], design.controller, contact=True)
+            r = raster_scan(
+                loop, grating, ScanSettings(pixels=256, lines=32, line_rate_hz=rate), static[drive]
+            )
+            name = f"grating_{drive.split()[0]}_{rate:g}.png"
+            save_png(
+                r,
+                images / name,
+                title=f"{drive} drive, I+notch, {rate:g} lines/s: "
+                f"rms error {r.tracking_rms_m * 1e9:.2f} nm, image rms "
+                f"{r.height_error_rms_m * 1e9:.2f} nm",
+            )
+            pictures.append(f"![{drive}, {rate:g} lines/s](zloop/{name})")
+    path = out / "zloop.md"
+    text = [
+        "# The z loop, closed on the bench",
+        "",
+        "Written by `tube-modal loop-report --out docs` (all figures measured in that run, "
+        f"{time.monotonic() - started:.0f} s on this machine). The loop runs sample by sample "
+        "at 1 MHz on the realistic bench (axisymmetric tube with the flexible disk and base, "
+        "3 % piezo spread, amplifier phase mismatch, slew and limits, sensor noise and "
+        "bandwidth); each controller is designed from the measured per-section responses "
+        "with the drive's gains (GM >= 6 dB, PM >= 45 deg, modulus margin >= 0.5 with every "
+        "fitted mode moved +-1 % together and one by one, one sample of computation delay), "
+        "then measured on the bench by closed-loop sweeps, and again on benches with every "
+        "mode moved -1 % and +1 %. Definitions: crossover where |L| falls through 1; -3 and "
+        "-6 dB of the closed loop reference -> measured z; peaking its largest gain; GM, PM, "
+        "MM of the loop gain measured at the plant input; loop gain at mode 2 from the "
+        "measured L. Lateral motion is ideal.",
+        "",
+        "## Bandwidth and robustness",
+        "",
+        *sections,
+        "The offline column is `tuning/merit.py`'s integral bandwidth on the nominal 1-D "
+        "model: no sensor, amplifier, hold or computation delay, and a notch with zeros "
+        "exactly on the model's own mode-1 poles. It is an upper bound that no loop on the "
+        "bench reaches (10-20 kHz against 0.1-4 kHz measured), kept only as the paper's kind "
+        "of figure; the measured columns are the ones to use.",
+        "",
+        "## Tracking a grating against line rate",
+        "",
+        f"Grating: pitch {grating.pitch_m * 1e6:g} um, step {grating.step_m * 1e9:g} nm, "
+        "256 pixels, deflection setpoint 10 nm (down steps faster than the loop lift the "
+        "tip off: counted as contact lost).",
+        "",
+        *rates_table(rate_rows),
+        "",
+        f"Fastest line rate with the rms tracking error within {WITHIN:.0%} of the step:",
+        "",
+        "| drive | controller | lines/s |",
+        "|---|---|---|",
+        *fastest,
+        "",
+        "Ringing after a 20 nm topography step:",
+        "",
+        *steps,
+        "",
+        "## Images",
+        "",
+        *pictures,
+        "",
+    ]
+    path.write_text("\n".join(text))
+    return path
