@@ -66,7 +66,7 @@ def test_anti_windup_holds_the_integrator_at_the_range(bench: Bench) -> None:
     there (conditional integration) and the loop is back on a reachable reference within
     a millisecond, as without any windup."""
     loop = ZLoop(bench, np.ones(5), Controller(ki=5e10))
-    low, high = loop.command_range_v
+    _, high = loop.command_range_v
     loop.run(reference=np.full(50_000, 5e-6))  # 5 um: far past the ~1.4 um of stroke
     assert loop.counters.command_limited > 0
     assert loop.counters.windup_held > 0
