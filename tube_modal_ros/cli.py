@@ -676,6 +676,7 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
             "frf_identifier",
             "gain_optimizer",
             "bag_recorder",
+            "z_controller",
         ],
     )
     run.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")

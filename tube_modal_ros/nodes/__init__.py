@@ -34,5 +34,6 @@ REGISTRY: dict[str, NodeEntry] = {
     "gain_optimizer": NodeEntry("gain_optimizer", "GainOptimizerNode", True),
     "bag_recorder": NodeEntry("bag_recorder", "BagRecorderNode", False),
     "bag_player": NodeEntry("bag_player", "BagPlayerNode", False),
+    "z_controller": NodeEntry("z_controller", "ZControllerNode", False),
 }
 GRAPH: tuple[str, ...] = tuple(name for name, entry in REGISTRY.items() if entry.in_graph)

@@ -3,7 +3,8 @@
 Under ROS 2 (rclpy runtime) these are the rosidl-generated classes. Otherwise they are
 Cyclone DDS classes built at import from the package's ``msg/`` and ``srv/`` files
 (:mod:`tube_modal_ros.runtime.dds.type_support`), with ``std_msgs``, ``builtin_interfaces`` and
-``diagnostic_msgs`` from rosbags' definitions. Both construct from keywords with defaults::
+``diagnostic_msgs`` from rosbags' definitions. ``sensor_msgs`` (``Image``) is ``None`` under
+a ROS 2 without that package. Both construct from keywords with defaults::
 
     from tube_modal_ros.runtime.interfaces import msg, srv
     block = msg.SignalBlock(channels=5, sample_rate=1e6, data=[...])
@@ -27,6 +28,7 @@ __all__ = [
     "definitions",
     "diagnostic_msgs",
     "msg",
+    "sensor_msgs",
     "srv",
     "std_msgs",
     "type_descriptions",
@@ -61,6 +63,10 @@ if RUNTIME == "rclpy":  # pragma: no cover - needs a ROS 2 installation
         _namespace({name: getattr(importlib.import_module(f"{pkg}.msg"), name) for name in names})
         for pkg, names in _STANDARD.items()
     )
+    try:
+        sensor_msgs: Any = _namespace({"Image": importlib.import_module("sensor_msgs.msg").Image})
+    except ImportError:
+        sensor_msgs = None
 else:
     from .dds.type_support import DdsInterfaces
 
@@ -71,3 +77,4 @@ else:
         _namespace({name: dds_interfaces.message(f"{pkg}/msg/{name}") for name in names})
         for pkg, names in _STANDARD.items()
     )
+    sensor_msgs = _namespace({"Image": dds_interfaces.message("sensor_msgs/msg/Image")})

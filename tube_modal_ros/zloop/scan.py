@@ -206,9 +206,13 @@ def sample_from_spec(spec: str) -> Sample:
     return kinds[name](**fields)
 
 
+APPROACH_CHUNKS = 50  # approach_s each, at most
+
+
 @dataclass(frozen=True)
 class ScanSettings:
-    """What to scan and how fast."""
+    """What to scan and how fast (``approach_s``: the approach checks for a settled
+    deflection every ``approach_s``, up to 50 times)."""
 
     pixels: int = 256
     lines: int = 256
@@ -368,14 +372,21 @@ def raster_scan(
     )
     reference = np.full(n, settings.setpoint_m)
     first = sample.height(x[:1], centre[0])[0] + offset
-    approach = max(1, int(settings.approach_s * fs))
-    out = loop.run(
-        reference=np.full(approach, settings.setpoint_m), topography=np.full(approach, first)
-    )
-    if abs(out[-1, 1]) > 0.2 * settings.setpoint_m:
+    # Approach: hold the first pixel until the deflection has stayed at the setpoint for a
+    # whole chunk (out of contact the error is only the setpoint, so a slow loop takes long).
+    chunk = max(1, int(settings.approach_s * fs))
+    settled = False
+    for _ in range(APPROACH_CHUNKS):
+        out = loop.run(
+            reference=np.full(chunk, settings.setpoint_m), topography=np.full(chunk, first)
+        )
+        if np.abs(out[chunk // 2 :, 1]).max() < 0.2 * settings.setpoint_m:
+            settled = True
+            break
+    if not settled:
         result.events.append(
             f"approach did not settle: deflection error {out[-1, 1] * 1e9:.2f} nm after "
-            f"{settings.approach_s * 1e3:g} ms (command {out[-1, 2]:.1f} V)"
+            f"{APPROACH_CHUNKS * settings.approach_s * 1e3:g} ms (command {out[-1, 2]:.1f} V)"
         )
     start = loop.counters.as_dict()
     errors: list[Array] = []

@@ -1,0 +1,465 @@
+"""``z_controller`` node: the z loop, designed from the measurement, and raster imaging.
+
+The loop itself runs here, sample by sample, the way an FPGA owns its ADC and DAC: a
+:class:`~..zloop.loop.ZLoop` on the bench that ``bench.params_file`` describes (the same
+plant_sim, amplifier and sensor parameters the suite's nodes run; default the package's
+``config/pt130.yaml``). The graph configures and supervises it:
+
+- subscribes the latched ``section_gains`` (the gains in force) and ``frequency_response``
+  (the last per-section measurement of frf_identifier);
+- ``design_z_loop``: a controller of the asked structure for the measured plant with those
+  gains, at the ``design.*`` margins; measured on the bench by closed-loop sweeps; applied
+  on request. A controller that meets no margin is refused with the margins it reached;
+- ``run_scan`` starts a raster scan in a worker thread: each line on ``scan_line``, the
+  height image so far on ``scan_image`` (``sensor_msgs/Image``, 32FC1, metres), progress on
+  ``scan_status``; ``abort_scan`` cancels (the tube is retracted), so does stopping the node;
+- ``/diagnostics``: the loop's counters (command at a limit, integrator held, amplifier
+  clipped, slew limited, contact lost, sensor saturated) and the state.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import default_config
+from ..errors import ConfigError, TubeModalError, TuningError
+from ..messages.convert import frequency_response_from_msg
+from ..runtime import api
+from ..runtime.interfaces import msg, sensor_msgs, srv, std_msgs
+from ..zloop.controller import STRUCTURES
+from ..zloop.design import Design, DesignBounds, design_controller, plant_variants
+from ..zloop.loop import ZLoop
+from ..zloop.measure import closed_loop_sweep
+from ..zloop.scan import (
+    LineResult,
+    ScanSettings,
+    raster_scan,
+    sample_from_spec,
+    save_gwy,
+    save_png,
+)
+from ..zloop.study import LOOP_FIT_ORDERS
+from .common import SuiteNode, declare, main_for, now, setter
+
+__all__ = ["ZControllerNode", "main"]
+
+
+def _bench(params_file: str) -> Any:
+    from ..config import load_parameter_file, parameters_for_node
+    from ..devices.bench import truth_from_parameters
+    from ..physics.scanner import Scanner
+
+    path = Path(params_file)
+    if not path.is_file():
+        message = f"bench.params_file {params_file!r} does not exist"
+        raise ConfigError(message)
+    scanner = Scanner.from_file(path)
+    entries = load_parameter_file(path)
+    truth = truth_from_parameters(
+        *(parameters_for_node(entries, f"/tube/{n}") for n in ("plant_sim", "amplifier", "sensor"))
+    )
+    return truth.bench(scanner, truth.model(scanner))
+
+
+class ZControllerNode(SuiteNode):
+    """The z loop and imaging as a ROS 2 node."""
+
+    def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
+        super().__init__("z_controller", "z_controller", namespace=namespace, context=context)
+        params_file = declare(
+            self,
+            "bench.params_file",
+            str(default_config("pt130")),
+            "parameter file whose plant_sim, amplifier and sensor sections the loop's bench is",
+            read_only=True,
+        )
+        self.structure = declare(
+            self,
+            "controller.structure",
+            "I+notch",
+            f"structure design_z_loop uses when the request names none: {', '.join(STRUCTURES)}",
+            apply=setter(self, "structure", self._check_structure),
+        )
+        self.delay_samples = declare(
+            self,
+            "controller.delay_samples",
+            1,
+            "computation delay of the loop, in samples",
+            low=1,
+            high=1000,
+            read_only=True,
+        )
+        self.bounds = DesignBounds()
+        for name, default, low, high, text in (
+            ("gain_margin_db", 6.0, 0.1, 40.0, "least gain margin of a design, in dB"),
+            ("phase_margin_deg", 45.0, 1.0, 89.0, "least phase margin of a design, in deg"),
+            ("modulus_margin", 0.5, 0.01, 0.99, "least distance of the loop gain from -1"),
+            ("shift", 0.01, 0.0, 0.1, "relative shift of the fitted modes a design must hold"),
+        ):
+            value = declare(
+                self,
+                f"design.{name}",
+                default,
+                text,
+                low=low,
+                high=high,
+                apply=self._bound_setter(name),
+            )
+            self.bounds = DesignBounds(**{**self.bounds.__dict__, name: float(value)})
+        self.setpoint_nm = declare(
+            self,
+            "scan.setpoint_nm",
+            10.0,
+            "deflection setpoint when a scan names none, in nm",
+            low=0.1,
+            high=500.0,
+            apply=setter(self, "setpoint_nm"),
+        )
+        self.bench = _bench(str(params_file))
+        self.gains = np.ones(self.bench.n_inputs)
+        self.gains_source = "default"
+        self.response: Any = None
+        self.design: Design | None = None
+        self.design_gains: np.ndarray | None = None
+        self.loop: ZLoop | None = None
+        self.scan_id = 0
+        self.scan_thread: threading.Thread | None = None
+        self.cancel = threading.Event()
+        self.lock = threading.Lock()
+        self.state = "idle"
+        self.group = api.ReentrantCallbackGroup()
+        self.lines = self.create_publisher(msg.ScanLine, "scan_line", 50)
+        self.status = self.create_publisher(msg.ScanStatus, "scan_status", 50)
+        self.image = (
+            self.create_publisher(sensor_msgs.Image, "scan_image", 5)
+            if sensor_msgs is not None
+            else None
+        )
+        if self.image is None:
+            self.get_logger().warning("sensor_msgs is not installed: no scan_image topic")
+        self.create_subscription(msg.SectionGains, "section_gains", self.on_gains, api.LATCHED)
+        self.create_subscription(
+            msg.FrequencyResponse, "frequency_response", self.on_response, api.LATCHED
+        )
+        self.create_service(
+            srv.DesignZLoop, "design_z_loop", self.on_design, callback_group=self.group
+        )
+        self.create_service(srv.RunScan, "run_scan", self.on_run_scan, callback_group=self.group)
+        self.create_service(
+            srv.AbortScan, "abort_scan", self.on_abort_scan, callback_group=self.group
+        )
+        self.create_timer(1.0, self.publish_health)
+
+    # parameters --------------------------------------------------------------------------
+    @staticmethod
+    def _check_structure(value: Any) -> None:
+        if value not in STRUCTURES:
+            message = f"structure {value!r} is not one of {', '.join(STRUCTURES)}"
+            raise TuningError(message)
+
+    def _bound_setter(self, name: str) -> Any:
+        def apply(value: Any) -> Any:
+            bounds = DesignBounds(**{**self.bounds.__dict__, name: float(value)})
+            return lambda: setattr(self, "bounds", bounds)
+
+        return apply
+
+    # inputs ------------------------------------------------------------------------------
+    def on_gains(self, message: Any) -> None:
+        gains = np.asarray(message.gains, dtype=float)
+        self.bench.amplifier.check_gains(gains)
+        self.gains = gains
+        self.gains_source = str(message.source)
+
+    def on_response(self, message: Any) -> None:
+        self.response = frequency_response_from_msg(message)
+
+    # design ------------------------------------------------------------------------------
+    def on_design(self, request: Any, response: Any) -> Any:
+        structure = request.structure or self.structure
+        try:
+            self._check_structure(structure)
+            if self.state == "scanning":
+                message = "a scan is running: cancel it (abort_scan) or wait for it to end"
+                raise TuningError(message)
+            design, measured = self._design(structure)
+        except TubeModalError as error:
+            response.success = False
+            response.message = str(error)
+            self.health.last_error = f"design_z_loop: {error}"
+            self.get_logger().warning(f"design_z_loop refused: {error}")
+            return response
+        n, w, m = design.nominal, design.worst, measured
+        response.success = True
+        response.controller = design.controller.describe()
+        response.crossover_hz, response.minus3_hz = n.crossover_hz, n.minus3_hz
+        response.minus6_hz, response.peaking_db = n.minus6_hz, n.peaking_db
+        response.gain_margin_db, response.phase_margin_deg = n.gain_margin_db, n.phase_margin_deg
+        response.modulus_margin = n.modulus_margin
+        response.worst_gain_margin_db = w.gain_margin_db
+        response.worst_phase_margin_deg = w.phase_margin_deg
+        response.worst_modulus_margin = w.modulus_margin
+        response.worst_variant = design.worst_variant
+        response.measured_crossover_hz = m.crossover_hz
+        response.measured_minus3_hz, response.measured_minus6_hz = m.minus3_hz, m.minus6_hz
+        response.measured_peaking_db = m.peaking_db
+        response.measured_gain_margin_db = m.gain_margin_db
+        response.measured_phase_margin_deg = m.phase_margin_deg
+        response.measured_modulus_margin = m.modulus_margin
+        response.measured_mode2_loop_gain_db = m.mode2_loop_gain_db
+        applied = "applied" if request.apply else "not applied"
+        response.message = (
+            "; ".join(design.lines())
+            + f"; measured: crossover {m.crossover_hz / 1e3:.2f} kHz, {m.margins_text()} "
+            f"({applied})"
+        )
+        if request.apply:
+            with self.lock:
+                self.design = design
+                self.design_gains = self.gains.copy()
+                self.bench.reset()
+                self.loop = ZLoop(self.bench, self.gains, design.controller, contact=True)
+        self.get_logger().info(f"design_z_loop: {response.message}")
+        return response
+
+    def _design(self, structure: str) -> tuple[Design, Any]:
+        if self.response is None:
+            message = "no per-section measurement yet: run a per-section sweep (run_sweep) first"
+            raise TuningError(message)
+        response = self.response
+        if response.h.shape[1] != self.gains.size:
+            message = (
+                f"the last measurement has {response.h.shape[1]} input(s), the amplifier "
+                f"{self.gains.size} channels: run a per-section sweep"
+            )
+            raise TuningError(message)
+        from ..identification.fit import modal_fit
+
+        fit = modal_fit(response, 2, orders=LOOP_FIT_ORDERS)
+        band = (float(response.frequency_hz.min()), float(response.frequency_hz.max()))
+        variants = plant_variants(fit, self.gains, band, self.bounds.shift)
+        design = design_controller(
+            fit,
+            self.gains,
+            band,
+            structure,
+            bounds=self.bounds,
+            sample_rate_hz=self.bench.sample_rate_hz,
+            delay_samples=int(self.delay_samples),
+            variants=variants,
+        )
+        self.bench.reset()
+        loop = ZLoop(self.bench, self.gains, design.controller)
+        loop.run(samples=50_000)
+        mode2 = fit.modes[1].natural_frequency_hz if len(fit.modes) > 1 else math.nan
+        measured = closed_loop_sweep(loop, mode2_hz=mode2).figures
+        self.bench.reset()
+        return design, measured
+
+    # scans -------------------------------------------------------------------------------
+    def on_run_scan(self, request: Any, response: Any) -> Any:
+        try:
+            with self.lock:
+                if self.state == "scanning":
+                    message = f"scan {self.scan_id} is running: abort_scan it first"
+                    raise TuningError(message)
+                if self.loop is None or self.design is None:
+                    message = "no z controller: call design_z_loop with apply: true first"
+                    raise TuningError(message)
+                if self.design_gains is not None and not np.allclose(
+                    self.design_gains, self.gains
+                ):
+                    message = (
+                        f"the section gains changed since the controller was designed "
+                        f"({np.round(self.design_gains, 3).tolist()} -> "
+                        f"{np.round(self.gains, 3).tolist()}): call design_z_loop again"
+                    )
+                    raise TuningError(message)
+                sample = sample_from_spec(request.sample or "grating")
+                settings = ScanSettings(
+                    pixels=int(request.pixels) or 256,
+                    lines=int(request.lines) or 256,
+                    line_rate_hz=float(request.line_rate_hz) or 10.0,
+                    setpoint_m=(float(request.setpoint_nm) or float(self.setpoint_nm)) * 1e-9,
+                )
+                self.scan_id += 1
+                self.state = "scanning"
+                self.cancel.clear()
+                self.bench.reset()
+                self.loop = ZLoop(self.bench, self.gains, self.design.controller, contact=True)
+                scan_id = self.scan_id
+                thread = threading.Thread(
+                    target=self._scan,
+                    args=(scan_id, sample, settings, request.out_dir),
+                    name=f"scan-{scan_id}",
+                    daemon=True,
+                )
+                self.scan_thread = thread
+            thread.start()
+        except TubeModalError as error:
+            response.success = False
+            response.message = str(error)
+            self.get_logger().warning(f"run_scan refused: {error}")
+            return response
+        response.success = True
+        response.scan_id = scan_id
+        response.message = (
+            f"scan {scan_id}: {sample.name}, {settings.lines} lines of {settings.pixels} px at "
+            f"{settings.line_rate_hz:g} lines/s"
+        )
+        return response
+
+    def _scan(self, scan_id: int, sample: Any, settings: ScanSettings, out_dir: str) -> None:
+        assert self.loop is not None and self.design is not None
+        loop = self.loop
+        static = float((self.gains @ self.bench.frequency_response([100.0])[0]).real[0])
+        image = np.full((settings.lines, settings.pixels), np.nan, dtype=np.float32)
+        self._status(scan_id, msg.ScanStatus.RUNNING, 0, settings, sample.name, "approach")
+
+        def on_line(line: LineResult) -> None:
+            self._line(scan_id, line, settings, sample)
+            image[line.index] = line.height_trace
+            self._image(image, sample)
+            self._status(
+                scan_id, msg.ScanStatus.RUNNING, line.index + 1, settings, sample.name, ""
+            )
+
+        try:
+            result = raster_scan(
+                loop,
+                sample,
+                settings,
+                static,
+                on_line=on_line,
+                should_stop=lambda: self.cancel.is_set() or self.stopping.is_set(),
+            )
+            for key, value in result.counters.items():
+                self.health.count(key, value)
+            if out_dir:
+                save_png(result, Path(out_dir) / "scan.png")
+                save_gwy(result, Path(out_dir) / "scan.gwy")
+            state = msg.ScanStatus.CANCELLED if result.cancelled else msg.ScanStatus.DONE
+            text = result.summary() + "".join(f"; {e}" for e in result.events[:3])
+            if result.cancelled:
+                text += f"; retracted to z = {result.retracted_z_m * 1e9:.0f} nm"
+            self._status(scan_id, state, result.lines_done, settings, sample.name, text, result)
+            self.get_logger().info(f"scan {scan_id}: {text}")
+        except Exception as error:  # a fault in the scan: reported, the node goes on
+            self.health.fault(f"scan {scan_id}", error)
+            self._status(
+                scan_id,
+                msg.ScanStatus.FAILED,
+                0,
+                settings,
+                sample.name,
+                f"{type(error).__name__}: {error}",
+            )
+        finally:
+            with self.lock:
+                self.state = "idle"
+
+    def _line(self, scan_id: int, line: LineResult, settings: ScanSettings, sample: Any) -> None:
+        self.lines.publish(
+            msg.ScanLine(
+                header=std_msgs.Header(stamp=now(self), frame_id=self.get_fully_qualified_name()),
+                scan_id=scan_id,
+                line=line.index,
+                lines=settings.lines,
+                width_m=float(sample.size_m[0]),
+                height_trace=line.height_trace.tolist(),
+                height_retrace=line.height_retrace.tolist(),
+                error_trace=line.error_trace.tolist(),
+                error_retrace=line.error_retrace.tolist(),
+                contact_lost=int(line.contact_lost),
+                command_limited=int(line.command_limited),
+            )
+        )
+
+    def _image(self, image: np.ndarray, sample: Any) -> None:
+        if self.image is None:
+            return
+        rows, cols = image.shape
+        self.image.publish(
+            sensor_msgs.Image(
+                header=std_msgs.Header(stamp=now(self), frame_id=self.get_fully_qualified_name()),
+                height=rows,
+                width=cols,
+                encoding="32FC1",
+                is_bigendian=0,
+                step=4 * cols,
+                data=image.astype("<f4").tobytes(),
+            )
+        )
+
+    def _status(
+        self,
+        scan_id: int,
+        state: int,
+        done: int,
+        settings: ScanSettings,
+        sample: str,
+        text: str,
+        result: Any = None,
+    ) -> None:
+        self.status.publish(
+            msg.ScanStatus(
+                header=std_msgs.Header(stamp=now(self), frame_id=self.get_fully_qualified_name()),
+                scan_id=scan_id,
+                state=state,
+                lines_done=done,
+                lines=settings.lines,
+                line_rate_hz=float(result.line_rate_hz if result else settings.line_rate_hz),
+                sample=sample,
+                message=text,
+                tracking_rms_m=float(result.tracking_rms_m) if result else math.nan,
+                tracking_max_m=float(result.tracking_max_m) if result else math.nan,
+                retracted_z_m=float(result.retracted_z_m) if result else math.nan,
+            )
+        )
+
+    def on_abort_scan(self, request: Any, response: Any) -> Any:
+        with self.lock:
+            running = self.state == "scanning"
+            wanted = int(request.scan_id)
+            if not running or (wanted and wanted != self.scan_id):
+                response.success = False
+                response.message = (
+                    f"scan {wanted} is not running" if wanted else "no scan is running"
+                )
+                return response
+            self.cancel.set()
+            thread = self.scan_thread
+        if thread is not None:
+            thread.join(timeout=30.0)
+        response.success = True
+        response.message = f"scan {self.scan_id} cancelled; the tube was retracted"
+        return response
+
+    def on_stop(self) -> None:
+        self.cancel.set()
+        thread = self.scan_thread
+        if thread is not None and thread.is_alive():
+            thread.join(timeout=30.0)  # the scan retracts the tube before it ends
+
+    def publish_health(self) -> None:
+        loop = self.loop
+        if loop is not None:
+            for key, value in loop.counters.as_dict().items():
+                self.health.values[key] = value
+            self.health.values["integrator_v"] = round(loop.integrator_v, 3)
+        self.health.values["state"] = self.state
+        self.health.values["controller"] = (
+            self.design.controller.describe() if self.design else "none"
+        )
+        self.health.values["gains_source"] = self.gains_source
+        self.health.publish()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of the ``z_controller`` executable."""
+    return main_for(ZControllerNode, args)
