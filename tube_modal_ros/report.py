@@ -188,7 +188,7 @@ def write_report(scanner: Scanner, out_dir: Path, *, n_modes: int = 30) -> dict[
         "## Figures of merit",
         "",
         "| drive | static gain (nm/V) | mode peaks 1-3 (dB) | phase lag at 30 kHz (deg) |"
-        " integral bandwidth (kHz) |",
+        " ideal integral bandwidth (kHz) |",
         "|---|---|---|---|---|",
     ]
     for m in merits:
@@ -198,6 +198,11 @@ def write_report(scanner: Scanner, out_dir: Path, *, n_modes: int = 30) -> dict[
             f"{m.phase_lag_deg:.1f} | {m.bandwidth_hz / 1e3:.2f} |"
         )
     lines += [
+        "",
+        "The ideal integral bandwidth is an upper bound of the nominal model alone: no sensor, "
+        "amplifier, hold or computation delay, and a notch exactly on the model's mode-1 "
+        "poles. The loop closed on the bench reaches 0.1-4 kHz; `tube-modal loop-report` "
+        "measures it (docs/zloop.md).",
         "",
         "The integral controller carries a notch on mode 1 and is tuned for a 6 dB gain margin.",
         "",

@@ -8,31 +8,50 @@ from typing import Any
 
 import numpy as np
 import pytest
+from suite_nodes import call_service, five_nodes
 
 from tube_modal_ros.config import default_config
+from tube_modal_ros.messages.bags import scan_from_bag
+from tube_modal_ros.nodes.bag_recorder import BagRecorderNode
 from tube_modal_ros.nodes.z_controller import ZControllerNode
 from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.interfaces import msg, sensor_msgs, srv
-
-from suite_nodes import call_service, five_nodes
 
 NS = "zc"
 
 
 @pytest.fixture(scope="module")
-def suite() -> Iterator[dict[str, Any]]:
+def suite(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     from tube_modal_ros.runtime.testing import TestGraph
 
-    args = ["--ros-args", "--params-file", str(default_config("pt130"))]
+    bag = tmp_path_factory.mktemp("zc") / "bag"
+    args = [
+        "--ros-args",
+        "--params-file",
+        str(default_config("pt130")),
+        "-p",
+        f"bag.path:={bag}",
+        "-p",
+        "bag.topics:=[scan_line, scan_status]",
+    ]
     with TestGraph(threads=4, args=args) as graph:
         nodes = five_nodes(graph, NS)
         z = graph.add(ZControllerNode(context=graph.context, namespace=NS))
+        recorder = graph.add(BagRecorderNode(context=graph.context, namespace=NS))
         client = graph.node("zc_client", namespace=NS)
         seen: dict[str, list[Any]] = {"lines": [], "status": [], "image": []}
         client.create_subscription(msg.ScanLine, "scan_line", seen["lines"].append, 50)
         client.create_subscription(msg.ScanStatus, "scan_status", seen["status"].append, 50)
         client.create_subscription(sensor_msgs.Image, "scan_image", seen["image"].append, 5)
-        yield {"graph": graph, "z": z, "client": client, "seen": seen, **nodes}
+        yield {
+            "graph": graph,
+            "z": z,
+            "client": client,
+            "seen": seen,
+            "recorder": recorder,
+            "bag": bag,
+            **nodes,
+        }
 
 
 def _call(suite: dict[str, Any], srv_type: Any, name: str, request: Any) -> Any:
@@ -104,6 +123,13 @@ def test_design_from_the_measurement_then_scan(suite: dict[str, Any]) -> None:
     assert np.allclose(pixels[4], np.asarray(lines[4].height_trace, dtype=np.float32))
     heights = np.asarray([m.height_trace for m in lines])
     assert np.ptp(heights) == pytest.approx(20e-9, rel=0.3)  # the grating's step shows
+    counts = suite["recorder"].recorder.counts
+    assert graph.spin_until(lambda: counts[f"/{NS}/scan_line"] >= 5, 10.0)
+    suite["recorder"].destroy_node()  # closes the bag
+    recorded = scan_from_bag(suite["bag"], scan.scan_id)
+    assert recorded.lines_recorded == 5 and recorded.status.state == msg.ScanStatus.DONE
+    assert np.array_equal(recorded.height_trace, heights)
+    assert np.array_equal(recorded.error_retrace[2], np.asarray(lines[2].error_retrace))
 
 
 def test_cancel_retracts_and_the_node_goes_on(suite: dict[str, Any]) -> None:

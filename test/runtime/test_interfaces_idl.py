@@ -66,7 +66,7 @@ def test_rosidl_tool_chain_is_installed() -> None:
 
 def test_every_interface_file_converts_and_parses() -> None:
     files = _files()
-    assert len(files) == 11
+    assert len(files) == 16
     result = subprocess.run(
         [SYSTEM_PYTHON, "-c", SCRIPT, str(ROOT), *files],
         capture_output=True,

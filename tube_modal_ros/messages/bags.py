@@ -49,6 +49,7 @@ __all__ = [
     "bag_topics",
     "deserialize",
     "read_messages",
+    "scan_from_bag",
     "sweep_from_bag",
 ]
 
@@ -61,6 +62,8 @@ DEFAULT_TOPICS: Mapping[str, str] = {
     "frequency_response": f"{PACKAGE}/msg/FrequencyResponse",
     "section_gains": f"{PACKAGE}/msg/SectionGains",
     "sweep_status": f"{PACKAGE}/msg/SweepStatus",
+    "scan_line": f"{PACKAGE}/msg/ScanLine",
+    "scan_status": f"{PACKAGE}/msg/ScanStatus",
 }
 # The message class of each type the suite records and plays back, by ROS type name.
 RECORDED_TYPES: Mapping[str, Any] = {
@@ -527,3 +530,44 @@ def _excitation(layout: Any, drive: Array, sample_rate_hz: float) -> Excitation:
     return rebuild(
         int(layout.cycle_samples), int(layout.transient_periods), drive, sample_rate_hz, name
     )
+
+
+@dataclass(frozen=True)
+class RecordedScan:
+    """A raster scan as recorded: its lines stacked into images (NaN where no line came)."""
+
+    scan_id: int
+    height_trace: Any
+    height_retrace: Any
+    error_trace: Any
+    error_retrace: Any
+    lines_recorded: int
+    status: Any  # the last ScanStatus of the scan, or None
+
+
+def scan_from_bag(path: str | Path, scan_id: int | None = None) -> RecordedScan:
+    """The images of the last scan (or ``scan_id``) recorded in a bag.
+
+    Raises
+    ------
+    BagError
+        The bag holds no line of that scan.
+    """
+    lines = [m for topic, _, _, m in read_messages(path) if topic.endswith("/scan_line")]
+    statuses = [m for topic, _, _, m in read_messages(path) if topic.endswith("/scan_status")]
+    chosen = scan_id if scan_id is not None else max((int(m.scan_id) for m in lines), default=0)
+    mine = [m for m in lines if int(m.scan_id) == chosen]
+    if not mine:
+        which = f" {scan_id}" if scan_id is not None else ""
+        message = f"bag {path} holds no line of scan{which}"
+        raise BagError(message)
+    rows, cols = int(mine[0].lines), len(mine[0].height_trace)
+    images = {
+        name: np.full((rows, cols), np.nan)
+        for name in ("height_trace", "height_retrace", "error_trace", "error_retrace")
+    }
+    for m in mine:
+        for name, image in images.items():
+            image[int(m.line)] = np.asarray(getattr(m, name), dtype=float)
+    status = next((s for s in reversed(statuses) if int(s.scan_id) == chosen), None)
+    return RecordedScan(chosen, **images, lines_recorded=len(mine), status=status)

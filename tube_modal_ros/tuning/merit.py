@@ -5,6 +5,11 @@ for a 6 dB gain margin (python-control ``stability_margins`` on k = 1, then k = 
 and the bandwidth is the first frequency where the closed loop T = kG/s / (1 + kG/s)
 falls below -3 dB. Lightly damped modes above crossover limit k; modal
 actuation and load balancing remove or cancel them and so raise the bandwidth.
+
+This is an ideal figure of the nominal model alone (no sensor, amplifier, hold or
+computation delay; a notch exactly on the model's own mode-1 poles): an upper bound that no
+loop on the bench reaches. The loop as closed and measured on the bench is
+:mod:`..zloop` (``tube-modal loop``, ``tube-modal loop-report``).
 """
 
 from __future__ import annotations

@@ -63,7 +63,7 @@ def _tdf2(b: np.ndarray, a: np.ndarray, state: np.ndarray, x: float) -> float:
     return y
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def _tube(
     u: float,
     gains: np.ndarray,
@@ -78,16 +78,13 @@ def _tube(
     modal_gain: np.ndarray,
     direct: np.ndarray,
     modal_state: np.ndarray,
-    force: np.ndarray,
     counters: np.ndarray,
 ) -> float:
     """One sample of the amplifier channels and the plant: the tip displacement."""
     step, v_lo, v_hi = amp_limits[0], amp_limits[1], amp_limits[2]
-    modes = lam.shape[0]
-    for i in range(modes):
-        force[i] = 0.0
+    channels = gains.shape[0]
     y = 0.0
-    for c in range(gains.shape[0]):
+    for c in range(channels):
         linear = _tdf2(amp_b[c], amp_a[c], amp_state[c], u * gains[c])
         v = amp_out[c]
         change = linear - v
@@ -107,12 +104,13 @@ def _tube(
             counters[2] += 1
         amp_out[c] = v
         y += direct[c] * v
-        for i in range(modes):
-            force[i] += modal_gain[i, c] * v
-    for i in range(modes):
+    for i in range(lam.shape[0]):
+        f = 0.0
+        for c in range(channels):
+            f += modal_gain[i, c] * amp_out[c]
         w = modal_state[i]
         y += 2.0 * (residues[i].real * w.real - residues[i].imag * w.imag)
-        modal_state[i] = lam[i] * w + beta[i] * force[i]
+        modal_state[i] = lam[i] * w + beta[i] * f
     return y
 
 
@@ -150,12 +148,10 @@ def run_block(
     counters: np.ndarray,
 ) -> None:
     n = reference.shape[0]
-    modes = lam.shape[0]
     ki_t, kp, cmd_lo, cmd_hi = control[0], control[1], control[2], control[3]
     contact = control[4] > 0.5
     s_range, s_res = sensor_limits[0], sensor_limits[1]
     depth = delay_line.shape[0]
-    force = np.empty(modes, dtype=np.complex128)
     for k in range(n):
         pos = delay_pos[0]
         y_used = delay_line[pos]
@@ -192,7 +188,6 @@ def run_block(
             modal_gain,
             direct,
             modal_state,
-            force,
             counters,
         )
         fed = y + topography[k]

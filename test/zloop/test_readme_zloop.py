@@ -1,0 +1,77 @@
+"""The README's z-loop lines, verbatim, as a user types them (in a scratch folder)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent.parent
+
+
+def _lines() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## The z loop", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    return [line for line in block.splitlines() if line.strip()]
+
+
+def _run(line: str, cwd: Path, timeout: float) -> subprocess.CompletedProcess[str]:
+    scripts = str(Path(sys.executable).parent)
+    env = {**os.environ, "PATH": scripts + os.pathsep + os.environ.get("PATH", "")}
+    return subprocess.run(
+        ["bash", "-c", line],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+def test_the_readme_z_loop_lines_are_these() -> None:
+    assert _lines() == [
+        "tube-modal loop --structure I+notch --drive stroke",
+        "tube-modal scan --sample grating --pixels 64 --lines 8 --line-rate 10 --out scan_out",
+        "tube-modal loop-report --out docs",
+    ]
+
+
+@pytest.mark.slow
+def test_loop_and_scan_lines_run(tmp_path: Path) -> None:
+    loop, scan, _ = _lines()
+    done = _run(loop, tmp_path, 600)
+    assert done.returncode == 0, done.stderr
+    assert "measured: crossover" in done.stdout and "GM" in done.stdout
+    done = _run(scan, tmp_path, 600)
+    assert done.returncode == 0, done.stderr
+    assert "step height in the image" in done.stdout
+    assert (tmp_path / "scan_out" / "scan.png").is_file()
+    assert (tmp_path / "scan_out" / "scan.gwy").is_file()
+    bad = _run("tube-modal scan --sample grating:depth=2", tmp_path, 120)
+    assert bad.returncode == 2 and "grating has no setting 'depth'" in bad.stderr
+    assert "Traceback" not in bad.stderr
+
+
+@pytest.mark.slow
+def test_the_loop_report_line_writes_the_page_and_its_images(tmp_path: Path) -> None:
+    *_, report = _lines()
+    done = _run(report, tmp_path, 1200)
+    assert done.returncode == 0, done.stderr
+    page = (tmp_path / "docs" / "zloop.md").read_text()
+    assert page.startswith("# The z loop, closed on the bench")
+    for heading in (
+        "## Bandwidth and robustness",
+        "## Tracking a grating against line rate",
+        "## Images",
+    ):
+        assert heading in page
+    images = sorted(p.name for p in (tmp_path / "docs" / "zloop").glob("*.png"))
+    assert len(images) == 4
+    for name in images:
+        assert f"(zloop/{name})" in page
+    shutil.rmtree(tmp_path / "docs")
