@@ -3,8 +3,8 @@
 Baseline, measured in the same run: the same sample loop (``zloop.kernel.run_block`` and
 its helpers) run by the Python interpreter instead of compiled (their ``py_func``), on a
 shorter signal, scaled to simulated seconds per wall second. Also the open-loop bench
-(block algorithm, no feedback possible) for scale. Targets: the closed loop at least 2 x real time; the image in under a
-minute of wall time.
+(block algorithm, no feedback possible) for scale. Targets: the closed loop at least 2 x
+real time; the image in under a minute of wall time.
 
     python bench/bench_zloop.py
 """
