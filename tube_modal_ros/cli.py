@@ -296,7 +296,9 @@ def _demo(args: argparse.Namespace) -> int:
         f"starting the five nodes ({'one process each' if args.processes else 'one process'},"
         f" DDS domain {domain}) for {scanner.name}"
     )
-    with Suite(params, domain_id=domain, processes=args.processes, record=out / "bags") as suite:
+    with Suite(
+        params, domain_id=domain, processes=args.processes, record=out / "bags", zloop=True
+    ) as suite:
         client = SuiteClient(domain_id=domain, context=None)
         if not args.json:
             client.on_progress = _progress
@@ -305,6 +307,7 @@ def _demo(args: argparse.Namespace) -> int:
             reply = client.call(
                 "retune", srv.Retune.Request(suppress_modes=[2], positive=True), 600.0
             )
+            zloop = _demo_zloop(client, out, say) if reply.success else {}
         finally:
             client.close()
         del suite
@@ -381,6 +384,7 @@ def _demo(args: argparse.Namespace) -> int:
         "out": str(out),
         "figures": figures["figures"],
         "bags": sorted(str(p) for p in (out / "bags").glob("sweep_*")),
+        "zloop": zloop,
     }
     (out / "demo.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     if args.json:
@@ -423,8 +427,57 @@ def _demo(args: argparse.Namespace) -> int:
             f"{true_after:+.1f} dB above static ({true_after - true_before:+.1f} dB)"
         )
     print(disk_lines[-1])
+    for line in zloop.get("lines", []):
+        print(line)
     print(f"figures and summary in {out}/ (summary.md, demo.json)")
     return 0 if reply.success else 1
+
+
+def _demo_zloop(client: Any, out: Path, say: Callable[..., None]) -> dict[str, Any]:
+    """The z loop on the retuned suite: design_z_loop from the retune's per-section sweep
+    with the retuned gains in force, then a grating scan (images into ``out/scan``)."""
+    from .runtime.interfaces import srv
+
+    say("z loop: design_z_loop for the retuned gains, then a grating scan")
+    design = client.call(
+        "design_z_loop", srv.DesignZLoop.Request(structure="I+notch", apply=True), 600.0
+    )
+    if not design.success:
+        return {
+            "design_success": False,
+            "message": design.message,
+            "lines": [f"z loop: design refused: {design.message}"],
+        }
+    scan = client.scan(
+        srv.RunScan.Request(
+            sample="grating", pixels=128, lines=32, line_rate_hz=10.0, out_dir=str(out / "scan")
+        )
+    )
+    lines = [
+        f"z loop ({design.controller}): crossover {design.crossover_hz / 1e3:.2f} kHz designed, "
+        f"{design.measured_crossover_hz / 1e3:.2f} kHz measured on the bench; GM "
+        f"{design.measured_gain_margin_db:.1f} dB, PM {design.measured_phase_margin_deg:.0f} "
+        f"deg, MM {design.measured_modulus_margin:.2f} measured (worst designed with the modes "
+        f"shifted: GM {design.worst_gain_margin_db:.1f} dB, PM "
+        f"{design.worst_phase_margin_deg:.0f} deg); loop gain at mode 2 "
+        f"{design.measured_mode2_loop_gain_db:.1f} dB",
+        f"scan: {scan.message}",
+        f"images in {out / 'scan'}/ (scan.png, scan.gwy)",
+    ]
+    return {
+        "design_success": True,
+        "controller": design.controller,
+        "crossover_hz": design.crossover_hz,
+        "measured_crossover_hz": design.measured_crossover_hz,
+        "measured_gain_margin_db": design.measured_gain_margin_db,
+        "measured_phase_margin_deg": design.measured_phase_margin_deg,
+        "measured_modulus_margin": design.measured_modulus_margin,
+        "measured_mode2_loop_gain_db": design.measured_mode2_loop_gain_db,
+        "scan_state": int(scan.state),
+        "scan_message": scan.message,
+        "tracking_rms_m": scan.tracking_rms_m,
+        "lines": lines,
+    }
 
 
 def _band_report(reply: Any) -> dict[str, Any]:

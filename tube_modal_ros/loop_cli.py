@@ -258,6 +258,12 @@ def rates_table(rows: Sequence[tuple[str, str, float, Any]]) -> list[str]:
 REPORT_RATES = (1.0, 3.0, 10.0, 30.0, 100.0)
 REPORT_STRUCTURES = ("I", "I+notch", "IRC")
 WITHIN = 0.05  # tracking error rms, fraction of the step, for "the fastest line rate"
+STRESS = (
+    ("as it is", 1.0, 1.0),
+    ("damping x0.25", 1.0, 0.25),
+    ("frequency -3 %", 0.97, 1.0),
+    ("frequency +3 %", 1.03, 1.0),
+)
 
 
 def _fastest(rows: Sequence[tuple[float, Any]]) -> float:
@@ -285,7 +291,7 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
     """Measure everything docs/zloop.md shows and write it (with its images)."""
     from .config import default_config
     from .zloop.loop import ZLoop
-    from .zloop.measure import step_response
+    from .zloop.measure import closed_loop_sweep, modified_bench, step_response
     from .zloop.scan import Grating, ScanSettings, raster_scan, save_png
     from .zloop.study import loop_table, table_lines
 
@@ -362,6 +368,25 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
             f"| {drive} | {structure} | "
             f"{'below 1' if not math.isfinite(best) else f'{best:.3g}'} |"
         )
+    progress("mode 2 under stress")
+    stress = [
+        "| drive | controller | mode 2 on the bench | GM dB | PM deg | MM | "
+        "loop gain at mode 2 dB |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    mode2 = setup.measurement.fit.modes[1].natural_frequency_hz
+    for (drive, structure), design in designs.items():
+        if structure == "I":
+            continue
+        for label, frequency, damping in STRESS:
+            moved = modified_bench(setup.bench, 2, frequency=frequency, damping=damping)
+            loop = ZLoop(moved, setup.drives[drive], design.controller)
+            loop.run(samples=50_000)
+            f = closed_loop_sweep(loop, mode2_hz=mode2 * frequency).figures
+            stress.append(
+                f"| {drive} | {structure} | {label} | {f.gain_margin_db:.1f} | "
+                f"{f.phase_margin_deg:.0f} | {f.modulus_margin:.2f} | {f.mode2_loop_gain_db:.1f} |"
+            )
     progress("images")
     pictures: list[str] = []
     for drive in compared:
@@ -424,6 +449,13 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
         "Ringing after a 20 nm topography step:",
         "",
         *steps,
+        "",
+        "## Mode 2 under stress",
+        "",
+        "The designs above, kept, on benches whose mode 2 has changed (a quarter of its "
+        "damping, or moved 3 %), the other modes as they were:",
+        "",
+        *stress,
         "",
         "## Images",
         "",

@@ -103,6 +103,8 @@ class Suite:
         One ``tube-modal run`` child process per node instead of this process.
     record
         Also run a ``bag_recorder`` writing one bag per sweep into this folder.
+    zloop
+        Also run the ``z_controller`` (its bench from the same parameter file).
     """
 
     def __init__(
@@ -113,8 +115,10 @@ class Suite:
         domain_id: int = 0,
         processes: bool = False,
         record: str | Path | None = None,
+        zloop: bool = False,
     ) -> None:
         self.params_file = str(params_file)
+        self.zloop = zloop
         self.namespace = namespace
         self.domain_id = domain_id
         self.processes = processes
@@ -129,21 +133,28 @@ class Suite:
             return []
         return ["-p", f"bag.path:={self.record}", "-p", "bag.per_sweep:=true"]
 
+    def _bench(self) -> list[str]:
+        return ["-p", f"bench.params_file:={self.params_file}"] if self.zloop else []
+
     def start(self) -> Suite:
         """Start every node."""
         chosen = dict(NODES)
         if self.record is not None:
             chosen["bag_recorder"] = RUNNABLE["bag_recorder"]
+        if self.zloop:
+            chosen["z_controller"] = RUNNABLE["z_controller"]
         if self.processes:
             env = {"OPENBLAS_NUM_THREADS": "1", **os.environ, "ROS_DOMAIN_ID": str(self.domain_id)}
             for name in chosen:
                 extra = self._recording() if name == "bag_recorder" else []
+                extra = self._bench() if name == "z_controller" else extra
                 command = run_command(name, self.params_file, self.namespace, *extra)
                 self.children.append(subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL))
             return self
         self.context = api.Context()
         self.context.init(
-            ros_arguments(self.params_file, None) + self._recording(), domain_id=self.domain_id
+            ros_arguments(self.params_file, None) + self._recording() + self._bench(),
+            domain_id=self.domain_id,
         )
         for name, (module, cls) in chosen.items():
             node_class = getattr(importlib.import_module(module), cls)
@@ -215,7 +226,18 @@ class SuiteClient:
                 srv.OptimizeGains, "optimize_gains", callback_group=group
             ),
             "set_gains": self.node.create_client(srv.SetGains, "set_gains", callback_group=group),
+            "design_z_loop": self.node.create_client(
+                srv.DesignZLoop, "design_z_loop", callback_group=group
+            ),
+            "run_scan": self.node.create_client(srv.RunScan, "run_scan", callback_group=group),
+            "abort_scan": self.node.create_client(
+                srv.AbortScan, "abort_scan", callback_group=group
+            ),
         }
+        self.scans: dict[int, Any] = {}
+        self.node.create_subscription(
+            msg.ScanStatus, "scan_status", self._scan_status, 50, callback_group=group
+        )
         self._spinner = _Spinner(context, threads=2)
         self._spinner.executor.add_node(self.node)
         self._spinner.start()
@@ -224,6 +246,29 @@ class SuiteClient:
         with self._lock:
             self.responses[message.sweep_id] = message
             self._lock.notify_all()
+
+    def _scan_status(self, message: Any) -> None:
+        with self._lock:
+            self.scans[message.scan_id] = message
+            self._lock.notify_all()
+
+    def scan(self, request: Any, timeout_sec: float = 600.0) -> Any:
+        """Start a scan and wait for its last status (DONE, FAILED or CANCELLED)."""
+        reply = self.call("run_scan", request, 30.0)
+        if not reply.success:
+            message = f"run_scan refused: {reply.message}"
+            raise InterfaceError(message)
+        deadline = time.monotonic() + timeout_sec
+        with self._lock:
+            while True:
+                status = self.scans.get(reply.scan_id)
+                if status is not None and status.state in (2, 3, 4):
+                    return status
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    message = f"scan {reply.scan_id} did not end within {timeout_sec} s"
+                    raise InterfaceError(message)
+                self._lock.wait(min(remaining, 0.5))
 
     def _status(self, message: Any) -> None:
         with self._lock:

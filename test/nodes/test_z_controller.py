@@ -168,3 +168,29 @@ def test_parameters_are_checked(suite: dict[str, Any]) -> None:
     assert not result.successful
     result = z.set_parameters([api.Parameter("design.gain_margin_db", value=8.0)])[0]
     assert result.successful and z.bounds.gain_margin_db == 8.0
+
+
+def test_a_node_stopped_mid_scan_leaves_the_tube_retracted(suite: dict[str, Any]) -> None:
+    """Last in this module: the node is asked to stop (as SIGINT/SIGTERM do) while a scan
+    runs; the scan ends CANCELLED with the tube at its retracted end."""
+    z = suite["z"]
+    if z.loop is None:
+        pytest.skip("needs the design of the test before")
+    scan = _call(
+        suite,
+        srv.RunScan,
+        "run_scan",
+        srv.RunScan.Request(sample="terraces", pixels=32, lines=400, line_rate_hz=5.0),
+    )
+    assert scan.success, scan.message
+    graph = suite["graph"]
+    assert graph.spin_until(
+        lambda: any(m.scan_id == scan.scan_id for m in suite["seen"]["lines"]), 60.0
+    )
+    z.stop()
+    final = _final(suite, scan.scan_id)
+    assert final.state == msg.ScanStatus.CANCELLED
+    low, _ = z.loop.command_range_v
+    static = float((z.gains @ z.bench.frequency_response([100.0])[0]).real[0])
+    assert final.retracted_z_m == pytest.approx(static * low, rel=0.05)
+    assert not z.scan_thread.is_alive()

@@ -6,7 +6,8 @@ plant_sim, amplifier and sensor parameters the suite's nodes run; default the pa
 ``config/pt130.yaml``). The graph configures and supervises it:
 
 - subscribes the latched ``section_gains`` (the gains in force) and ``frequency_response``
-  (the last per-section measurement of frf_identifier);
+  (it keeps the last per-section measurement of frf_identifier: the sections' responses do
+  not depend on the gains, which the design combines them with);
 - ``design_z_loop``: a controller of the asked structure for the measured plant with those
   gains, at the ``design.*`` margins; measured on the bench by closed-loop sweeps; applied
   on request. A controller that meets no margin is refused with the margins it reached;
@@ -123,7 +124,8 @@ class ZControllerNode(SuiteNode):
         self.bench = _bench(str(params_file))
         self.gains = np.ones(self.bench.n_inputs)
         self.gains_source = "default"
-        self.response: Any = None
+        self.response: Any = None  # the last per-section measurement
+        self.response_sweep = 0
         self.design: Design | None = None
         self.design_gains: np.ndarray | None = None
         self.loop: ZLoop | None = None
@@ -177,7 +179,10 @@ class ZControllerNode(SuiteNode):
         self.gains_source = str(message.source)
 
     def on_response(self, message: Any) -> None:
-        self.response = frequency_response_from_msg(message)
+        response = frequency_response_from_msg(message)
+        if response.h.shape[1] == self.gains.size:  # per section: what a design needs
+            self.response = response
+            self.response_sweep = int(message.sweep_id)
 
     # design ------------------------------------------------------------------------------
     def on_design(self, request: Any, response: Any) -> Any:
@@ -232,12 +237,6 @@ class ZControllerNode(SuiteNode):
             message = "no per-section measurement yet: run a per-section sweep (run_sweep) first"
             raise TuningError(message)
         response = self.response
-        if response.h.shape[1] != self.gains.size:
-            message = (
-                f"the last measurement has {response.h.shape[1]} input(s), the amplifier "
-                f"{self.gains.size} channels: run a per-section sweep"
-            )
-            raise TuningError(message)
         from ..identification.fit import modal_fit
 
         fit = modal_fit(response, 2, orders=LOOP_FIT_ORDERS)

@@ -130,6 +130,7 @@ class Design:
     worst_variant: str
     bounds: DesignBounds
     candidates: int
+    binding: str = ""  # what sets the gain: the mode or region where the tightest margin is
 
     def lines(self) -> list[str]:
         """Human-readable report."""
@@ -140,7 +141,7 @@ class Design:
             f"kHz, -6 dB {n.minus6_hz / 1e3:.2f} kHz, peaking {n.peaking_db:.1f} dB; "
             f"{n.margins_text()}",
             f"with modes shifted +-{self.bounds.shift:.0%}: {w.margins_text()} "
-            f"(worst: {self.worst_variant})",
+            f"(worst: {self.worst_variant}); bound by {self.binding}",
         ]
 
 
@@ -191,6 +192,39 @@ def evaluate(
         if s < score:
             score, label = s, name
     return nominal, worst, label
+
+
+def binding(
+    controller: Controller, variants: PlantVariants, bounds: DesignBounds, label: str
+) -> str:
+    """Where the tightest margin of the ``label`` variant lies: a fitted mode (within 3 %)
+    or the crossover region (the loop's own phase lag)."""
+    plants = dict(zip(variants.labels, variants.shifted, strict=True))
+    plant = plants.get(label, variants.nominal)
+    loop, _ = _closed(controller, variants, plant, 1.0)
+    f = variants.frequency_hz
+    figures = loop_figures(f, loop, loop / (1 + loop))
+    tight = {
+        "gain margin": figures.gain_margin_db / bounds.gain_margin_db,
+        "phase margin": figures.phase_margin_deg / bounds.phase_margin_deg,
+        "modulus margin": figures.modulus_margin / bounds.modulus_margin,
+    }
+    which = min(tight, key=lambda k: tight[k])
+    if which == "phase margin":
+        where = figures.crossover_hz
+    elif which == "gain margin":
+        im = loop.imag
+        cross = np.nonzero((np.signbit(im[:-1]) != np.signbit(im[1:])) & (loop.real[:-1] < 0))[0]
+        where = float(f[cross[np.argmax(np.abs(loop[cross]))]]) if cross.size else math.nan
+    else:
+        where = float(f[np.argmin(np.abs(1 + loop))])
+    if not math.isfinite(where):
+        return which
+    modes = variants.modes_hz
+    k = int(np.argmin(np.abs(modes / where - 1))) if modes.size else -1
+    if k >= 0 and abs(modes[k] / where - 1) < 0.03:
+        return f"{which} at mode {k + 1} ({modes[k] / 1e3:.1f} kHz)"
+    return f"{which} at {where / 1e3:.2f} kHz (the loop's own phase lag)"
 
 
 def _score(figures: LoopFigures, bounds: DesignBounds) -> float:
@@ -397,7 +431,9 @@ def design_controller(
         raise TuningError(message)
     best = max(found, key=lambda c: _crossover(c, variants))
     nominal, worst, label = evaluate(best, variants, bounds)
-    return Design(best, nominal, worst, label, bounds, tried)
+    return Design(
+        best, nominal, worst, label, bounds, tried, binding(best, variants, bounds, label)
+    )
 
 
 def _crossover(controller: Controller, variants: PlantVariants) -> float:
@@ -418,4 +454,6 @@ def check_controller(
             f"{bounds.modulus_margin:g}"
         )
         raise TuningError(message)
-    return Design(controller, nominal, worst, label, bounds, 1)
+    return Design(
+        controller, nominal, worst, label, bounds, 1, binding(controller, variants, bounds, label)
+    )

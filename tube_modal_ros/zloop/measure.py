@@ -165,3 +165,22 @@ def step_response(
         settling = math.inf
     overshoot = float(max(0.0, -error.min()))
     return StepResponse(overshoot, float(settling), band)
+
+
+def modified_bench(
+    bench: Bench, mode: int, *, frequency: float = 1.0, damping: float = 1.0
+) -> Bench:
+    """A bench like ``bench`` with one mode (1-based, in frequency order) moved: its natural
+    frequency times ``frequency`` (static contribution kept) and its damping ratio times
+    ``damping``; the other modes as they are."""
+    model: ModalModel = bench.model
+    order = np.argsort(model.natural_frequency_hz)
+    k = int(order[mode - 1])
+    f = model.natural_frequency_hz.copy()
+    zeta = model.damping_ratio.copy()
+    gain = model.modal_gain.copy()
+    f[k] *= frequency
+    zeta[k] *= damping
+    gain[k] *= frequency**2
+    moved = replace(model, natural_frequency_hz=f, damping_ratio=zeta, modal_gain=gain)
+    return Bench(moved, bench.amplifier.config, bench.sensor.config)

@@ -195,14 +195,14 @@ def table_lines(rows: Sequence[LoopRow]) -> list[str]:
     out = [
         "| drive | controller | crossover kHz (design / measured) | -3 dB kHz | -6 dB kHz | "
         "peaking dB | GM dB | PM deg | MM | worst of +-1 % (GM / PM / MM) | loop gain at "
-        "mode 2 dB | offline -3 dB kHz |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "mode 2 dB | bound by | offline -3 dB kHz |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         offline = _khz(row.offline_hz)
         if row.design is None or row.measured is None:
             out.append(
-                f"| {row.drive} | {row.structure} | refused: {row.refused} | | | | | | | | | "
+                f"| {row.drive} | {row.structure} | refused: {row.refused} | | | | | | | | | | "
                 f"{offline} |"
             )
             continue
@@ -212,6 +212,7 @@ def table_lines(rows: Sequence[LoopRow]) -> list[str]:
             f"| {row.drive} | {row.structure} | {_khz(d.crossover_hz)} / {_khz(m.crossover_hz)}"
             f" | {_khz(m.minus3_hz)} | {_khz(m.minus6_hz)} | {m.peaking_db:.1f} | "
             f"{_db(m.gain_margin_db)} | {m.phase_margin_deg:.0f} | {m.modulus_margin:.2f} | "
-            f"{_db(gm)} / {pm:.0f} / {mm:.2f} | {m.mode2_loop_gain_db:.1f} | {offline} |"
+            f"{_db(gm)} / {pm:.0f} / {mm:.2f} | {m.mode2_loop_gain_db:.1f} | "
+            f"{row.design.binding} | {offline} |"
         )
     return out
