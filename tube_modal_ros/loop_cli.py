@@ -287,6 +287,49 @@ def _fastest(rows: Sequence[tuple[float, Any]]) -> float:
     return best
 
 
+def _findings(rows: Sequence[Any], stress: Sequence[tuple[str, str, str, Any]]) -> list[str]:
+    """What the default bench's table says, in sentences with its own numbers."""
+    by = {(r.drive, r.structure): r for r in rows if r.measured is not None}
+    lines: list[str] = []
+    if ("uniform", "I") in by and ("uniform", "I+notch") in by:
+        bare, notch = by[("uniform", "I")], by[("uniform", "I+notch")]
+        lines.append(
+            f"- Mode 1 bounds a bare integrator: crossover "
+            f"{bare.measured.crossover_hz / 1e3:.2f} kHz ({bare.design.binding}). A notch on "
+            f"it gives {notch.measured.crossover_hz / 1e3:.2f} kHz, still bound by mode 1 "
+            "moved 1 % (the notch must be wide to hold that shift)."
+        )
+    if ("uniform", "IRC") in by:
+        irc = by[("uniform", "IRC")]
+        lines.append(
+            f"- Integral resonant control damps mode 1 instead: "
+            f"{irc.measured.crossover_hz / 1e3:.2f} kHz with a gain margin of "
+            f"{irc.measured.gain_margin_db:.1f} dB, bound by {irc.design.binding}."
+        )
+    for structure in ("I+notch", "IRC"):
+        u, m = by.get(("uniform", structure)), by.get(("modal (stroke)", structure))
+        if u is None or m is None:
+            continue
+        lines.append(
+            f"- {structure}: the stroke-retuned gains change the crossover "
+            f"{u.measured.crossover_hz / 1e3:.2f} -> {m.measured.crossover_hz / 1e3:.2f} kHz "
+            f"and the loop gain at mode 2 {u.measured.mode2_loop_gain_db:.1f} -> "
+            f"{m.measured.mode2_loop_gain_db:.1f} dB."
+        )
+    weak = {(d, s): f for d, s, label, f in stress if label == "damping x0.25"}
+    u, m = weak.get(("uniform", "I+notch")), weak.get(("modal (stroke)", "I+notch"))
+    if u is not None and m is not None:
+        lines.append(
+            f"- Where mode 2 becomes the limit: with a quarter of its damping, the notched loop "
+            f"with uniform drive has {u.mode2_loop_gain_db:+.1f} dB of loop gain at mode 2 (a "
+            f"second crossover there, phase margin {u.phase_margin_deg:.0f} deg), the retuned "
+            f"drive {m.mode2_loop_gain_db:+.1f} dB. On this bench the drive buys robustness at "
+            "mode 2 more than bandwidth: mode 1 and the loop's own phase lag (sensor, "
+            "amplifier, hold, one sample of computation) set the crossover."
+        )
+    return lines
+
+
 def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
     """Measure everything docs/zloop.md shows and write it (with its images)."""
     from .config import default_config
@@ -309,9 +352,11 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
         ),
     )
     default_setup: LoopBench | None = None
+    default_rows: list[Any] = []
     for title, params, sensor in setups:
         progress(f"closed-loop table: {title}")
         setup = load_bench(params, sensor)
+        first = default_setup is None
         if default_setup is None:
             default_setup = setup
         rows = loop_table(
@@ -321,6 +366,8 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
             structures=REPORT_STRUCTURES,
             nominal_model=setup.nominal,
         )
+        if first:
+            default_rows = rows
         gains = "; ".join(f"{k} {np.round(v, 2).tolist()}" for k, v in setup.drives.items())
         missing = [d for d in DRIVES if d not in setup.drives]
         note = (
@@ -375,6 +422,7 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
         "|---|---|---|---|---|---|---|",
     ]
     mode2 = setup.measurement.fit.modes[1].natural_frequency_hz
+    stress_rows: list[tuple[str, str, str, Any]] = []
     for (drive, structure), design in designs.items():
         if structure == "I":
             continue
@@ -383,6 +431,7 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
             loop = ZLoop(moved, setup.drives[drive], design.controller)
             loop.run(samples=50_000)
             f = closed_loop_sweep(loop, mode2_hz=mode2 * frequency).figures
+            stress_rows.append((drive, structure, label, f))
             stress.append(
                 f"| {drive} | {structure} | {label} | {f.gain_margin_db:.1f} | "
                 f"{f.phase_margin_deg:.0f} | {f.modulus_margin:.2f} | {f.mode2_loop_gain_db:.1f} |"
@@ -419,9 +468,15 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
         "fitted mode moved +-1 % together and one by one, one sample of computation delay), "
         "then measured on the bench by closed-loop sweeps, and again on benches with every "
         "mode moved -1 % and +1 %. Definitions: crossover where |L| falls through 1; -3 and "
-        "-6 dB of the closed loop reference -> measured z; peaking its largest gain; GM, PM, "
+        "-6 dB of the closed loop reference -> measured z; rejection: up to where a topography "
+        "(a disturbance at the measured output) reaches the error 3 dB down or more; "
+        "peaking the closed loop's largest gain; GM, PM, "
         "MM of the loop gain measured at the plant input; loop gain at mode 2 from the "
         "measured L. Lateral motion is ideal.",
+        "",
+        "## Findings",
+        "",
+        *_findings(default_rows, stress_rows),
         "",
         "## Bandwidth and robustness",
         "",

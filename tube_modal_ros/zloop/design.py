@@ -315,7 +315,7 @@ def _base(
 
 NOTCH_WIDTHS = (0.02, 0.05, 0.1, 0.2, 0.4)
 NOTCH_DEPTHS_DB = (20.0, 40.0, 60.0)
-PI_ZEROS = (2.0, 5.0, 20.0)  # PI zero over the I design's crossover
+PI_ZEROS = (20.0, 100.0, 400.0)  # PI zero over the I design's crossover
 IRC_FEEDTHROUGH = (2.5, 3.0, 4.0, 6.0)  # |D| over |P(0)|
 IRC_POLE = (0.01, 0.03, 0.1, 0.3)  # Gamma |D| over the first mode's rad/s
 

@@ -7,7 +7,10 @@ these levels, checked: a sweep that drove any limit is refused):
   measured displacement) and ``E / R`` (reference to error);
 - the plant input: a multisine ``w`` added to the command gives the loop gain broken at the
   plant input, ``L = -U_c / U`` with ``U`` the command and ``U_c = U - W`` the controller's
-  own part (exact for any loop, noise averaged over periods).
+  own part (exact for any loop, noise averaged over periods);
+- the topography: a multisine under the tip (a disturbance at the measured output) gives
+  disturbance -> error, whose magnitude stays below -3 dB up to ``rejection_hz``: the
+  band in which the loop follows a surface.
 
 The figures (:mod:`.figures`) are taken on the measured lines, each with the same
 definitions as the design's, so the two can be set side by side.
@@ -48,6 +51,8 @@ class ClosedLoopSweep:
     loop_gain: Complex  # broken at the plant input
     figures: LoopFigures
     noise: Array  # standard deviation of the loop-gain estimate per line
+    disturbance: Complex  # topography (a disturbance at the measured output) -> error
+    rejection_hz: float  # lowest frequency where |disturbance -> error| rises above -3 dB
 
 
 def _spectrum(
@@ -99,6 +104,7 @@ def closed_loop_sweep(
     out_r = loop.run(reference=reference_rms_m * signal)
     w = injection_rms_v * signal
     out_w = loop.run(injection=w)
+    out_h = loop.run(topography=reference_rms_m * signal)
     after = loop.counters.as_dict()
     limited = {
         k: after[k] - before[k]
@@ -117,10 +123,15 @@ def closed_loop_sweep(
     u, u_std = _spectrum(out_w[:, 2], period, transient_periods, bins)
     wf, _ = _spectrum(w, period, transient_periods, bins)
     tracking = y / r
+    eh, _ = _spectrum(out_h[:, 1], period, transient_periods, bins)
+    disturbance = eh / r
+    magnitude = np.abs(disturbance)
+    above = np.nonzero(magnitude > 10 ** (-3 / 20))[0]
+    rejection = float(f[above[0]]) if above.size else math.inf
     gain = -(u - wf) / u
     noise = np.abs(wf) * u_std / np.abs(u) ** 2
     figures = loop_figures(f, gain, tracking, mode2_hz=mode2_hz, noise=noise)
-    return ClosedLoopSweep(f, tracking, e / r, gain, figures, noise)
+    return ClosedLoopSweep(f, tracking, e / r, gain, figures, noise, disturbance, rejection)
 
 
 def shifted_bench(bench: Bench, factor: float) -> Bench:

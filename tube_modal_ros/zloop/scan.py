@@ -474,7 +474,10 @@ def save_png(result: ScanResult, path: str | Path, *, title: str = "") -> Path:
         ("error, trace", result.error_trace, "nm"),
         ("error, retrace", result.error_retrace, "nm"),
     )
-    for ax, (name, image, unit) in zip(axes, panels, strict=True):
+    for ax, (name, data, unit) in zip(axes, panels, strict=True):
+        image = data
+        if name.startswith("height") and np.isfinite(data).any():
+            image = data - np.nanpercentile(data, 1)  # heights are relative: floor at 0
         shown = ax.imshow(
             image * 1e9,
             origin="lower",

@@ -33,7 +33,7 @@ from .controller import STRUCTURES
 from .design import Design, DesignBounds, design_controller, plant_variants
 from .figures import LoopFigures
 from .loop import ZLoop
-from .measure import closed_loop_sweep, shifted_bench
+from .measure import ClosedLoopSweep, closed_loop_sweep, shifted_bench
 
 __all__ = ["LoopRow", "Measurement", "identify", "loop_table", "retuned_drives", "table_lines"]
 
@@ -111,6 +111,7 @@ class LoopRow:
     measured: LoopFigures | None
     shifted: tuple[LoopFigures, ...]  # measured with every mode -1 % and +1 %
     offline_hz: float
+    rejection_hz: float = math.nan  # measured: topography -> error stays below -3 dB up to
 
     def worst_shifted(self) -> tuple[float, float, float]:
         """Smallest GM, PM, MM measured with the modes shifted."""
@@ -122,11 +123,11 @@ class LoopRow:
         )
 
 
-def _measure(bench: Bench, gains: Array, design: Design, mode2_hz: float) -> LoopFigures:
+def _measure(bench: Bench, gains: Array, design: Design, mode2_hz: float) -> ClosedLoopSweep:
     bench.reset()
     loop = ZLoop(bench, gains, design.controller)
     loop.run(samples=int(0.05 * bench.sample_rate_hz))  # settle
-    return closed_loop_sweep(loop, mode2_hz=mode2_hz).figures
+    return closed_loop_sweep(loop, mode2_hz=mode2_hz)
 
 
 def loop_table(
@@ -175,9 +176,13 @@ def loop_table(
             except TuningError as error:
                 rows.append(LoopRow(name, structure, None, str(error), None, (), offline))
                 continue
-            measured = _measure(bench, g, design, mode2)
-            others = tuple(_measure(b, g, design, mode2) for b in moved)
-            rows.append(LoopRow(name, structure, design, "", measured, others, offline))
+            sweep = _measure(bench, g, design, mode2)
+            others = tuple(_measure(b, g, design, mode2).figures for b in moved)
+            rows.append(
+                LoopRow(
+                    name, structure, design, "", sweep.figures, others, offline, sweep.rejection_hz
+                )
+            )
     bench.reset()
     return rows
 
@@ -194,15 +199,15 @@ def table_lines(rows: Sequence[LoopRow]) -> list[str]:
     """The table as Markdown."""
     out = [
         "| drive | controller | crossover kHz (design / measured) | -3 dB kHz | -6 dB kHz | "
-        "peaking dB | GM dB | PM deg | MM | worst of +-1 % (GM / PM / MM) | loop gain at "
-        "mode 2 dB | bound by | offline -3 dB kHz |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "rejection kHz | peaking dB | GM dB | PM deg | MM | worst of +-1 % (GM / PM / MM) | "
+        "loop gain at mode 2 dB | bound by | offline -3 dB kHz |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         offline = _khz(row.offline_hz)
         if row.design is None or row.measured is None:
             out.append(
-                f"| {row.drive} | {row.structure} | refused: {row.refused} | | | | | | | | | | "
+                f"| {row.drive} | {row.structure} | refused: {row.refused} | | | | | | | | | | | "
                 f"{offline} |"
             )
             continue
@@ -210,7 +215,8 @@ def table_lines(rows: Sequence[LoopRow]) -> list[str]:
         gm, pm, mm = row.worst_shifted()
         out.append(
             f"| {row.drive} | {row.structure} | {_khz(d.crossover_hz)} / {_khz(m.crossover_hz)}"
-            f" | {_khz(m.minus3_hz)} | {_khz(m.minus6_hz)} | {m.peaking_db:.1f} | "
+            f" | {_khz(m.minus3_hz)} | {_khz(m.minus6_hz)} | {_khz(row.rejection_hz)} | "
+            f"{m.peaking_db:.1f} | "
             f"{_db(m.gain_margin_db)} | {m.phase_margin_deg:.0f} | {m.modulus_margin:.2f} | "
             f"{_db(gm)} / {pm:.0f} / {mm:.2f} | {m.mode2_loop_gain_db:.1f} | "
             f"{row.design.binding} | {offline} |"
