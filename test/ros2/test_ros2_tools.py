@@ -408,3 +408,54 @@ def test_get_type_description_answers_as_rclpy(ros2: Ros2Session) -> None:
     assert "Type not currently in use by this node" in unknown, unknown
     got = ros2.run("ros2 param get --no-daemon /dds/amplifier start_type_description_service")
     assert "Boolean value is: True" in got.stdout, got.stdout
+
+
+def test_z_controller_designs_and_scans_under_ros2(ros2: Ros2Session) -> None:
+    """``ros2 run tube_modal_ros z_controller`` (rclpy) beside the launched suite: refusals
+    first, then a per-section sweep, ``design_z_loop`` and ``run_scan`` through the real
+    ``ros2 service call``, and the scan's end on ``scan_status``."""
+    launch = ros2.spawn("exec ros2 launch tube_modal_ros suite.launch.py")
+    ros2.spawn(_ros2_run("z_controller", "pt130", "tube"))
+    _nodes(ros2, [f"/tube/{n}" for n in (*NODES, "z_controller")])
+    design = (
+        "ros2 service call /tube/design_z_loop tube_modal_ros/srv/DesignZLoop "
+        '"{structure: I+notch, apply: true}"'
+    )
+    scan = (
+        "ros2 service call /tube/run_scan tube_modal_ros/srv/RunScan "
+        '"{sample: grating, pixels: 32, lines: 40, line_rate_hz: 20.0}"'
+    )
+    refused = ros2.run(scan, timeout=60)
+    assert "call design_z_loop with apply: true first" in refused.stdout, refused.stdout
+    ros2.until(
+        "ros2 param get --no-daemon /tube/z_controller design.gain_margin_db",
+        r"Double value is: 6\.0",
+    )
+    sweep = ros2.run(
+        'ros2 service call /tube/run_sweep tube_modal_ros/srv/RunSweep "{per_section: true}"',
+        timeout=120,
+    )
+    assert "success=True" in sweep.stdout, sweep.stdout
+    sweep_id = re.search(r"sweep_id=(\d+)", sweep.stdout)
+    assert sweep_id is not None
+    ros2.until(
+        "ros2 topic echo --once --no-daemon --qos-durability transient_local "
+        "--qos-reliability reliable /tube/frequency_response --field sweep_id",
+        rf"^{sweep_id[1]}$",
+        180,
+    )
+    designed = ros2.until(design, r"success=True", 300)
+    assert "measured_crossover_hz=" in designed and "notch" in designed
+    status = ros2.spawn("exec ros2 topic echo --no-daemon /tube/scan_status --field message")
+    ros2.until("ros2 topic info --no-daemon /tube/scan_status", r"Subscription count: [1-9]")
+    started = ros2.run(scan, timeout=60)
+    assert "success=True" in started.stdout, started.stdout
+    ros2.until(  # the scan has ended once there is nothing to abort
+        "ros2 service call /tube/abort_scan tube_modal_ros/srv/AbortScan",
+        "no scan is running",
+        180,
+    )
+    text = Ros2Session.stop(status, timeout=10)
+    assert "tracking error rms" in text, text[-2000:]
+    ros2.check_alive()
+    Ros2Session.stop(launch, timeout=30)
