@@ -255,7 +255,7 @@ def rates_table(rows: Sequence[tuple[str, str, float, Any]]) -> list[str]:
     return out
 
 
-REPORT_RATES = (1.0, 3.0, 10.0, 30.0, 100.0)
+REPORT_RATES = (2.0, 5.0, 10.0, 30.0, 100.0)
 REPORT_STRUCTURES = ("I", "I+notch", "IRC")
 WITHIN = 0.05  # tracking error rms, fraction of the step, for "the fastest line rate"
 STRESS = (
@@ -342,34 +342,51 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
     images.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
     sections: list[str] = []
+    # (title, parameter file, sensor bandwidth, drives, structures): the bare integrator is
+    # bound by mode 1 on every bench, so the other benches show the two that are not
     setups = (
-        ("pt130 (config/pt130.yaml): the demo's bench, 100 kHz sensor", None, None),
-        ("pt130 with a 400 kHz sensor (less lag in the loop)", None, 400e3),
+        (
+            "pt130 (config/pt130.yaml): the demo's bench, 100 kHz sensor",
+            None,
+            None,
+            DRIVES,
+            REPORT_STRUCTURES,
+        ),
+        (
+            "pt130 with a 400 kHz sensor (less lag in the loop)",
+            None,
+            400e3,
+            ("uniform", "modal (stroke)"),
+            ("I+notch", "IRC"),
+        ),
         (
             "thick disk (config/pt130_thick_disk.yaml): load balancing",
             str(default_config("pt130_thick_disk")),
             None,
+            DRIVES,
+            ("I+notch", "IRC"),
         ),
     )
     default_setup: LoopBench | None = None
     default_rows: list[Any] = []
-    for title, params, sensor in setups:
+    for title, params, sensor, drives, structures in setups:
         progress(f"closed-loop table: {title}")
         setup = load_bench(params, sensor)
         first = default_setup is None
         if default_setup is None:
             default_setup = setup
+        chosen = {d: g for d, g in setup.drives.items() if d in drives}
         rows = loop_table(
             setup.bench,
             setup.measurement,
-            setup.drives,
-            structures=REPORT_STRUCTURES,
+            chosen,
+            structures=structures,
             nominal_model=setup.nominal,
         )
         if first:
             default_rows = rows
-        gains = "; ".join(f"{k} {np.round(v, 2).tolist()}" for k, v in setup.drives.items())
-        missing = [d for d in DRIVES if d not in setup.drives]
+        gains = "; ".join(f"{k} {np.round(v, 2).tolist()}" for k, v in chosen.items())
+        missing = [d for d in drives if d not in setup.drives]
         note = (
             f" No {', '.join(missing)} gains: the stroke retune found none that suppress mode "
             "2 by 20 dB or more with the other modes 1 dB below its old peak."
@@ -406,7 +423,7 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
             setup.bench.reset()
             loop = ZLoop(setup.bench, setup.drives[drive], design.controller, contact=True)
             r = raster_scan(
-                loop, grating, ScanSettings(pixels=256, lines=4, line_rate_hz=rate), static[drive]
+                loop, grating, ScanSettings(pixels=256, lines=2, line_rate_hz=rate), static[drive]
             )
             rate_rows.append((drive, structure, rate, r))
             results.append((rate, r))
@@ -424,7 +441,7 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
     mode2 = setup.measurement.fit.modes[1].natural_frequency_hz
     stress_rows: list[tuple[str, str, str, Any]] = []
     for (drive, structure), design in designs.items():
-        if structure == "I":
+        if structure != "I+notch":  # the notched loop is the one mode 2 can reach
             continue
         for label, frequency, damping in STRESS:
             moved = modified_bench(setup.bench, 2, frequency=frequency, damping=damping)
@@ -439,12 +456,12 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
     progress("images")
     pictures: list[str] = []
     for drive in compared:
-        for rate in (2.0, 100.0):
+        for rate in (5.0, 100.0):
             setup.bench.reset()
             design = designs[(drive, "I+notch")]
             loop = ZLoop(setup.bench, setup.drives[drive], design.controller, contact=True)
             r = raster_scan(
-                loop, grating, ScanSettings(pixels=256, lines=32, line_rate_hz=rate), static[drive]
+                loop, grating, ScanSettings(pixels=256, lines=16, line_rate_hz=rate), static[drive]
             )
             name = f"grating_{drive.split()[0]}_{rate:g}.png"
             save_png(

@@ -18,6 +18,7 @@ from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.interfaces import msg, sensor_msgs, srv
 
 NS = "zc"
+pytestmark = pytest.mark.xdist_group("z_controller")  # one graph, tests in order
 
 
 @pytest.fixture(scope="module")

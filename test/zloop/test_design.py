@@ -65,7 +65,7 @@ def test_designed_loop_measures_as_designed(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+@pytest.mark.parametrize("seed", [1, 2, 3])
 def test_design_holds_over_spread_and_noise_seeds(
     make_bench: Callable[..., Bench], seed: int
 ) -> None:

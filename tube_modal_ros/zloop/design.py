@@ -84,7 +84,7 @@ class PlantVariants:
 def _grid(band_hz: tuple[float, float]) -> Array:
     low, high = band_hz
     start = low / 20
-    return np.geomspace(start, high, int(math.log(high / start) / 0.001) + 1)
+    return np.geomspace(start, high, int(math.log(high / start) / GRID_STEP) + 1)
 
 
 def plant_variants(
@@ -313,6 +313,7 @@ def _base(
     )
 
 
+GRID_STEP = 0.001  # relative step of the design grid (10 points across the lightest mode)
 NOTCH_WIDTHS = (0.02, 0.05, 0.1, 0.2, 0.4)
 NOTCH_DEPTHS_DB = (20.0, 40.0, 60.0)
 PI_ZEROS = (20.0, 100.0, 400.0)  # PI zero over the I design's crossover
