@@ -430,7 +430,7 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
         best = _fastest(results)
         fastest.append(
             f"| {drive} | {structure} | "
-            f"{'below 1' if not math.isfinite(best) else f'{best:.3g}'} |"
+            f"{f'below {REPORT_RATES[0]:g}' if not math.isfinite(best) else f'{best:.3g}'} |"
         )
     progress("mode 2 under stress")
     stress = [
