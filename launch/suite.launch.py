@@ -1,11 +1,12 @@
 """The suite's five nodes, as ROS 2 launches them.
 
     ros2 launch tube_modal_ros suite.launch.py [namespace:=tube] [params_file:=FILE]
-                                               [record:=true] [bag:=PATH]
+                                               [record:=true] [bag:=PATH] [zloop:=true]
 
 ``params_file`` defaults to the installed ``config/pt130.yaml`` (the realistic bench); with
 ``record:=true`` a ``bag_recorder`` records the sweep topics into ``bag`` (default: a
-``bags/session_<time>`` folder in the working directory). Ctrl-C stops every node.
+``bags/session_<time>`` folder in the working directory); with ``zloop:=true`` the
+``z_controller`` runs too, its bench from the same file. Ctrl-C stops every node.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ def generate_launch_description() -> LaunchDescription:
     params = LaunchConfiguration("params_file")
     record = LaunchConfiguration("record")
     bag = LaunchConfiguration("bag")
+    zloop = LaunchConfiguration("zloop")
     actions = [
         DeclareLaunchArgument("namespace", default_value="tube", description="node namespace"),
         DeclareLaunchArgument(
@@ -40,6 +42,9 @@ def generate_launch_description() -> LaunchDescription:
             "record", default_value="false", description="also record the sweep topics"
         ),
         DeclareLaunchArgument("bag", default_value="", description="bag path ('' for a new one)"),
+        DeclareLaunchArgument(
+            "zloop", default_value="false", description="also run the z_controller"
+        ),
     ]
     for name in NODES:
         actions.append(
@@ -69,4 +74,15 @@ def generate_launch_description() -> LaunchDescription:
                 ),
             )
         )
+    actions.append(
+        Node(
+            package="tube_modal_ros",
+            executable="z_controller",
+            name="z_controller",
+            namespace=namespace,
+            parameters=[params, {"bench.params_file": params}],
+            output="screen",
+            condition=IfCondition(zloop),
+        )
+    )
     return LaunchDescription(actions)

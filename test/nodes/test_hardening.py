@@ -602,3 +602,33 @@ def test_a_retune_that_fails_its_verification_restores_the_gains() -> None:
         assert all(0 < s < 1 for s in reply.peak_before_std_db + reply.peak_after_std_db)
         np.testing.assert_array_equal(nodes["amplifier"].device.gains, before)
         assert nodes["gain_optimizer"].health.counts.get("retunes_undone") == 1
+
+
+def test_a_diagnostic_warning_passes_but_its_record_stays(graph) -> None:  # type: ignore[no-untyped-def]
+    """A refused block warns (level 1) for the hold time, then the level is OK again with
+    the count and the last error kept in the status."""
+    from tube_modal_ros.nodes.sensor import SensorNode
+    from tube_modal_ros.runtime.interfaces import diagnostic_msgs
+
+    node = graph.add(SensorNode(context=graph.context, namespace="warn"))
+    seen: list = []
+    probe = graph.node("probe", "warn")
+    probe.create_subscription(diagnostic_msgs.DiagnosticArray, "/diagnostics", seen.append, 10)
+    node.health.reject("block 0", ValueError("NaN in channel 1"))
+
+    def status() -> object:
+        mine = [s for m in seen for s in m.status if s.name.startswith("/warn/sensor")]
+        return mine[-1] if mine else None
+
+    node.health.publish()
+    assert graph.spin_until(lambda: status() is not None, 10.0)
+    assert status().level in (1, b"\x01")
+    node.health.warn_hold_s = 0.0
+    seen.clear()
+    node.health.publish()
+    assert graph.spin_until(lambda: status() is not None, 10.0)
+    final = status()
+    assert final.level in (0, b"\x00")
+    assert "ok; last error" in final.message and "NaN in channel 1" in final.message
+    values = {v.key: v.value for v in final.values}
+    assert values["rejected_blocks"] == "1"

@@ -411,11 +411,11 @@ def test_get_type_description_answers_as_rclpy(ros2: Ros2Session) -> None:
 
 
 def test_z_controller_designs_and_scans_under_ros2(ros2: Ros2Session) -> None:
-    """``ros2 run tube_modal_ros z_controller`` (rclpy) beside the launched suite: refusals
-    first, then a per-section sweep, ``design_z_loop`` and ``run_scan`` through the real
-    ``ros2 service call``, and the scan's end on ``scan_status``."""
-    launch = ros2.spawn("exec ros2 launch tube_modal_ros suite.launch.py")
-    ros2.spawn(_ros2_run("z_controller", "pt130", "tube"))
+    """``ros2 launch tube_modal_ros suite.launch.py zloop:=true``: the z_controller (rclpy)
+    with the suite, its bench from the launch's parameter file; refusals first, then a
+    per-section sweep, ``design_z_loop`` and ``run_scan`` through the real ``ros2 service
+    call``, the scan's end on ``scan_status``, and Ctrl-C ends it cleanly."""
+    launch = ros2.spawn("exec ros2 launch tube_modal_ros suite.launch.py zloop:=true")
     _nodes(ros2, [f"/tube/{n}" for n in (*NODES, "z_controller")])
     design = (
         "ros2 service call /tube/design_z_loop tube_modal_ros/srv/DesignZLoop "
@@ -458,4 +458,6 @@ def test_z_controller_designs_and_scans_under_ros2(ros2: Ros2Session) -> None:
     text = Ros2Session.stop(status, timeout=10)
     assert "tracking error rms" in text, text[-2000:]
     ros2.check_alive()
-    Ros2Session.stop(launch, timeout=30)
+    out = Ros2Session.stop(launch, timeout=30)
+    assert launch.returncode == 0, out[-3000:]
+    assert re.search(r"\[z_controller-\d+\]: process has finished cleanly", out), out[-3000:]

@@ -12,6 +12,7 @@ from tube_modal_ros.devices.bench import Bench
 from tube_modal_ros.errors import TuningError
 from tube_modal_ros.zloop.controller import Controller
 from tube_modal_ros.zloop.design import (
+    Design,
     DesignBounds,
     check_controller,
     design_controller,
@@ -45,12 +46,21 @@ def _agree(design, measured) -> None:  # type: ignore[no-untyped-def]
     assert measured.modulus_margin == pytest.approx(d.modulus_margin, abs=MM)
 
 
+@pytest.fixture(scope="module")
+def designs(measurement: Measurement) -> dict[str, Design]:
+    """The three structures designed for uniform drive from the bench's measurement."""
+    return {
+        s: design_controller(measurement.fit, np.ones(5), measurement.band_hz, s)
+        for s in ("I", "I+notch", "IRC")
+    }
+
+
 @pytest.mark.parametrize("structure", ["I", "I+notch", "IRC"])
 def test_designed_loop_measures_as_designed(
-    bench: Bench, measurement: Measurement, structure: str
+    bench: Bench, designs: dict[str, Design], structure: str
 ) -> None:
     gains = np.ones(5)
-    design = design_controller(measurement.fit, gains, measurement.band_hz, structure)
+    design = designs[structure]
     bounds = design.bounds
     assert design.worst.meets(
         bounds.gain_margin_db, bounds.phase_margin_deg, bounds.modulus_margin
@@ -79,26 +89,26 @@ def test_design_holds_over_spread_and_noise_seeds(
         _agree(design, _measured(bench, gains, design.controller))
 
 
-def test_notch_and_damping_beat_the_bare_integrator(measurement: Measurement) -> None:
+def test_notch_and_damping_beat_the_bare_integrator(
+    measurement: Measurement, designs: dict[str, Design]
+) -> None:
     """Mode 1 limits a bare integrator to about 0.5 f1 / Q; a notch on it or damping it
     raises the crossover many times over."""
-    gains = np.ones(5)
-    designs = {
-        s: design_controller(measurement.fit, gains, measurement.band_hz, s)
-        for s in ("I", "I+notch", "IRC")
-    }
     mode1 = measurement.fit.modes[0]
     q = 1 / (2 * mode1.damping_ratio)
     bare = designs["I"].nominal.crossover_hz
     assert bare == pytest.approx(mode1.natural_frequency_hz / (2 * q), rel=0.5)
     assert designs["I+notch"].nominal.crossover_hz > 10 * bare
     assert designs["IRC"].nominal.crossover_hz > 10 * bare
+    assert "mode 1" in designs["I"].binding and "mode 1" in designs["I+notch"].binding
 
 
-def test_a_controller_past_its_margins_is_refused_with_them(measurement: Measurement) -> None:
+def test_a_controller_past_its_margins_is_refused_with_them(
+    measurement: Measurement, designs: dict[str, Design]
+) -> None:
     gains = np.ones(5)
     bounds = DesignBounds()
-    design = design_controller(measurement.fit, gains, measurement.band_hz, "I")
+    design = designs["I"]
     variants = plant_variants(measurement.fit, gains, measurement.band_hz, bounds.shift)
     check_controller(design.controller, variants, bounds)  # the design itself passes
     with pytest.raises(TuningError, match=r"controller refused: GM -?\d+\.\d dB, PM"):

@@ -3,7 +3,9 @@
 :class:`SuiteNode` is the base of every node under both runtimes. It wraps each
 subscription, timer and service callback so that an exception never leaves the callback:
 it is logged with the node's logger, counted in ``/diagnostics`` (``callback_errors``,
-``last_error``) and, for a service, answered with ``success: false``. Logging uses the
+``last_error``) and, for a service, answered with ``success: false``; the node's
+``/diagnostics`` level is WARN for ``WARN_HOLD_S`` after such an event, then OK again with
+the counts and the last error kept. Logging uses the
 node's logger with one message string, as rclpy's ``RcutilsLogger`` takes it.
 """
 
@@ -30,6 +32,8 @@ from ..runtime import api
 from ..runtime.interfaces import diagnostic_msgs
 from ..runtime.memory import keep_freed_blocks
 
+# How long a refused input or a fault keeps a node's /diagnostics level at WARN, in s.
+WARN_HOLD_S = 60.0
 # What a node's construction may raise for a bad parameter value: reported, exit status 2.
 START_ERRORS: tuple[type[Exception], ...] = (TubeModalError, *api.PARAMETER_ERRORS)
 
@@ -156,6 +160,8 @@ class Health:
         self.counts: dict[str, int] = {}
         self.values: dict[str, Any] = {}
         self.last_error = ""
+        self.warned_at: float | None = None  # monotonic time of the last refusal or fault
+        self.warn_hold_s = WARN_HOLD_S
         self.duplicate_warned = False
         self._lock = threading.Lock()
         self.publisher = node.create_publisher(diagnostic_msgs.DiagnosticArray, "/diagnostics", 10)
@@ -169,12 +175,14 @@ class Health:
         """Count and log a refused input; the node goes on."""
         self.count("rejected_blocks")
         self.last_error = f"{what}: {error}"
+        self.warned_at = time.monotonic()
         self.node.get_logger().warning(f"rejected {what}: {error}")
 
     def fault(self, what: str, error: BaseException) -> None:
         """Count and log an unexpected error in a callback; the node goes on."""
         self.count("callback_errors")
         self.last_error = f"{what}: {type(error).__name__}: {error}"
+        self.warned_at = time.monotonic()
         logger = self.node.get_logger()
         logger.error(f"{what} failed: {type(error).__name__}: {error}")
         logger.debug(traceback.format_exc())
@@ -205,17 +213,19 @@ class Health:
             if getattr(publisher, "blocked_writes", 0):
                 short = publisher.topic_name.rsplit("/", 1)[-1]
                 values[f"waited_for_readers_s.{short}"] = round(publisher.blocked_s, 3)
+        # A refusal or fault warns for warn_hold_s, then the level is OK again (the counts
+        # and last_error stay); a failed write and a duplicate name warn while they last.
+        since = None if self.warned_at is None else time.monotonic() - self.warned_at
+        recent = since is not None and since < self.warn_hold_s
         if self.counts.get("write_failures"):
             level = 2
-        elif (
-            self.counts.get("rejected_blocks")
-            or self.counts.get("callback_errors")
-            or values["duplicate_name"]
-        ):
+        elif recent or values["duplicate_name"]:
             level = 1
         else:
             level = 0
         text = self.last_error or "ok"
+        if level == 0 and self.last_error and since is not None:
+            text = f"ok; last error {since:.0f} s ago: {self.last_error}"
         self.publisher.publish(
             diagnostics(
                 # the node's full name: two suites on one domain report apart

@@ -316,6 +316,8 @@ def _base(
 GRID_STEP = 0.001  # relative step of the design grid (10 points across the lightest mode)
 NOTCH_WIDTHS = (0.02, 0.05, 0.1, 0.2, 0.4)
 NOTCH_DEPTHS_DB = (20.0, 40.0, 60.0)
+# a notch after the first (on a mode above the crossover, where phase matters less): a few
+LATER_NOTCHES = ((0.02, 40.0), (0.05, 40.0), (0.1, 40.0))
 PI_ZEROS = (20.0, 100.0, 400.0)  # PI zero over the I design's crossover
 IRC_FEEDTHROUGH = (2.5, 3.0, 4.0, 6.0)  # |D| over |P(0)|
 IRC_POLE = (0.01, 0.03, 0.1, 0.3)  # Gamma |D| over the first mode's rad/s
@@ -399,13 +401,17 @@ def design_controller(
             if mode is None:
                 break
             options = []
-            for width in NOTCH_WIDTHS:
-                for depth in NOTCH_DEPTHS_DB:
-                    shape = replace(base, notches=(*notches, Notch(mode, width, depth)))
-                    tried += 1
-                    got = _largest_gain(shape, variants, bounds)
-                    if got is not None:
-                        options.append(got)
+            shapes = (
+                [(w, d) for w in NOTCH_WIDTHS for d in NOTCH_DEPTHS_DB]
+                if not notches
+                else list(LATER_NOTCHES)
+            )
+            for width, depth in shapes:
+                shape = replace(base, notches=(*notches, Notch(mode, width, depth)))
+                tried += 1
+                got = _largest_gain(shape, variants, bounds)
+                if got is not None:
+                    options.append(got)
             if not options:
                 break
             better = max(options, key=lambda c: _crossover(c, variants))
