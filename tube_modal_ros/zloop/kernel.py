@@ -39,7 +39,7 @@ COUNTERS = (
 )
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _sos(sos: np.ndarray, state: np.ndarray, x: float) -> float:
     """Cascade of biquads (b0, b1, b2, a1, a2), transposed direct form II."""
     for i in range(sos.shape[0]):
@@ -50,7 +50,7 @@ def _sos(sos: np.ndarray, state: np.ndarray, x: float) -> float:
     return x
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _tdf2(b: np.ndarray, a: np.ndarray, state: np.ndarray, x: float) -> float:
     """One sample of lfilter(b, a) (a[0] == 1), state as scipy keeps it."""
     order = state.shape[0]
@@ -63,7 +63,7 @@ def _tdf2(b: np.ndarray, a: np.ndarray, state: np.ndarray, x: float) -> float:
     return y
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True, inline="always")
 def _tube(
     u: float,
     gains: np.ndarray,
@@ -114,7 +114,7 @@ def _tube(
     return y
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def run_block(
     reference: np.ndarray,
     topography: np.ndarray,
