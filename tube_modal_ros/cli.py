@@ -264,8 +264,8 @@ def _retune(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .config import default_config, load_parameter_file, parameters_for_node
-    from .devices.bench import truth_from_parameters
+    from .config import default_config
+    from .devices.bench import truth_from_file
     from .identification.fit import modal_fit
     from .physics.models import modal_model
     from .report import disk_comparison, disk_comparison_lines, write_report
@@ -315,10 +315,7 @@ def _demo(args: argparse.Namespace) -> int:
     model = modal_model(scanner, n_modes=30, channels=True)
     # The bench the nodes simulated (the truth), as their parameters describe it: the
     # identification is checked against its exact response, the retune on its true peaks.
-    entries = load_parameter_file(params)
-    truth = truth_from_parameters(
-        *(parameters_for_node(entries, f"/tube/{n}") for n in ("plant_sim", "amplifier", "sensor"))
-    )
+    truth = truth_from_file(params)
     truth_model = truth.model(scanner)
     bench = truth.bench(scanner, truth_model)
     exact = bench.frequency_response(response.frequency_hz)[0]

@@ -35,18 +35,15 @@ class LoopBench:
 def load_bench(params_file: str | None, sensor_bandwidth_hz: float | None = None) -> LoopBench:
     """The bench the suite's nodes would simulate with ``params_file`` (the plant_sim,
     amplifier and sensor parameters), identified as the suite identifies it."""
-    from .config import default_config, load_parameter_file, parameters_for_node
-    from .devices.bench import truth_from_parameters
+    from .config import default_config
+    from .devices.bench import truth_from_file
     from .physics.models import modal_model
     from .physics.scanner import Scanner
     from .zloop.study import identify, retuned_drives
 
     path = params_file or str(default_config("pt130"))
     scanner = Scanner.from_file(path)
-    entries = load_parameter_file(path)
-    truth = truth_from_parameters(
-        *(parameters_for_node(entries, f"/tube/{n}") for n in ("plant_sim", "amplifier", "sensor"))
-    )
+    truth = truth_from_file(path)
     if sensor_bandwidth_hz is not None:
         truth = dataclasses.replace(truth, sensor={"bandwidth_hz": float(sensor_bandwidth_hz)})
     bench = truth.bench(scanner, truth.model(scanner))

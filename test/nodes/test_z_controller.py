@@ -133,30 +133,39 @@ def test_design_from_the_measurement_then_scan(suite: dict[str, Any]) -> None:
     assert np.array_equal(recorded.error_retrace[2], np.asarray(lines[2].error_retrace))
 
 
-def test_cancel_retracts_and_the_node_goes_on(suite: dict[str, Any]) -> None:
-    z = suite["z"]
-    if z.loop is None:
+def _long_scan_under_way(suite: dict[str, Any], sample: str) -> Any:
+    """A 400-line scan of ``sample`` started, once its first line has come."""
+    if suite["z"].loop is None:
         pytest.skip("needs the design of the test before")
     scan = _call(
         suite,
         srv.RunScan,
         "run_scan",
-        srv.RunScan.Request(sample="grating", pixels=32, lines=400, line_rate_hz=5.0),
+        srv.RunScan.Request(sample=sample, pixels=32, lines=400, line_rate_hz=5.0),
     )
     assert scan.success, scan.message
-    graph = suite["graph"]
-    assert graph.spin_until(
+    assert suite["graph"].spin_until(
         lambda: any(m.scan_id == scan.scan_id for m in suite["seen"]["lines"]), 60.0
     )
+    return scan
+
+
+def _retracted_end(z: Any) -> float:
+    """Tip displacement at the low end of the loop's command range (static gain x command)."""
+    low, _ = z.loop.command_range_v
+    return float((z.gains @ z.bench.frequency_response([100.0])[0]).real[0]) * low
+
+
+def test_cancel_retracts_and_the_node_goes_on(suite: dict[str, Any]) -> None:
+    z = suite["z"]
+    scan = _long_scan_under_way(suite, "grating")
     wrong = _call(suite, srv.AbortScan, "abort_scan", srv.AbortScan.Request(scan_id=999))
     assert not wrong.success and "scan 999 is not running" in wrong.message
     reply = _call(suite, srv.AbortScan, "abort_scan", srv.AbortScan.Request())
     assert reply.success, reply.message
     final = _final(suite, scan.scan_id)
     assert final.state == msg.ScanStatus.CANCELLED and 0 < final.lines_done < 400
-    low, _ = z.loop.command_range_v
-    static = float((z.gains @ z.bench.frequency_response([100.0])[0]).real[0])
-    assert final.retracted_z_m == pytest.approx(static * low, rel=0.05)
+    assert final.retracted_z_m == pytest.approx(_retracted_end(z), rel=0.05)
     again = _call(suite, srv.AbortScan, "abort_scan", srv.AbortScan.Request())
     assert not again.success and "no scan is running" in again.message
 
@@ -175,23 +184,9 @@ def test_a_node_stopped_mid_scan_leaves_the_tube_retracted(suite: dict[str, Any]
     """Last in this module: the node is asked to stop (as SIGINT/SIGTERM do) while a scan
     runs; the scan ends CANCELLED with the tube at its retracted end."""
     z = suite["z"]
-    if z.loop is None:
-        pytest.skip("needs the design of the test before")
-    scan = _call(
-        suite,
-        srv.RunScan,
-        "run_scan",
-        srv.RunScan.Request(sample="terraces", pixels=32, lines=400, line_rate_hz=5.0),
-    )
-    assert scan.success, scan.message
-    graph = suite["graph"]
-    assert graph.spin_until(
-        lambda: any(m.scan_id == scan.scan_id for m in suite["seen"]["lines"]), 60.0
-    )
+    scan = _long_scan_under_way(suite, "terraces")
     z.stop()
     final = _final(suite, scan.scan_id)
     assert final.state == msg.ScanStatus.CANCELLED
-    low, _ = z.loop.command_range_v
-    static = float((z.gains @ z.bench.frequency_response([100.0])[0]).real[0])
-    assert final.retracted_z_m == pytest.approx(static * low, rel=0.05)
+    assert final.retracted_z_m == pytest.approx(_retracted_end(z), rel=0.05)
     assert not z.scan_thread.is_alive()

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,7 @@ from .device import Chain
 from .plant import Plant
 from .sensor import Sensor, SensorConfig
 
-__all__ = ["Bench", "BenchRun", "BenchTruth", "truth_from_parameters"]
+__all__ = ["Bench", "BenchRun", "BenchTruth", "truth_from_file", "truth_from_parameters"]
 
 
 @dataclass(frozen=True)
@@ -104,6 +105,17 @@ def truth_from_parameters(
         phase_mismatch_deg=tuple(float(x) for x in channels_mismatch),
         noise_density_m_rthz=float(sensor.get("sensor.noise_density_m_rthz", 1e-12)),
         sensor_seed=int(sensor.get("sensor.seed", 0)),
+    )
+
+
+def truth_from_file(path: str | Path) -> BenchTruth:
+    """The truth that the suite's nodes simulate with the parameter file ``path`` (its
+    plant_sim, amplifier and sensor sections, as a ``/tube`` suite reads them)."""
+    from ..config import load_parameter_file, parameters_for_node
+
+    entries = load_parameter_file(path)
+    return truth_from_parameters(
+        *(parameters_for_node(entries, f"/tube/{n}") for n in ("plant_sim", "amplifier", "sensor"))
     )
 
 

@@ -51,8 +51,7 @@ __all__ = ["ZControllerNode", "main"]
 
 
 def _bench(params_file: str) -> Any:
-    from ..config import load_parameter_file, parameters_for_node
-    from ..devices.bench import truth_from_parameters
+    from ..devices.bench import truth_from_file
     from ..physics.scanner import Scanner
 
     path = Path(params_file)
@@ -60,10 +59,7 @@ def _bench(params_file: str) -> Any:
         message = f"bench.params_file {params_file!r} does not exist"
         raise ConfigError(message)
     scanner = Scanner.from_file(path)
-    entries = load_parameter_file(path)
-    truth = truth_from_parameters(
-        *(parameters_for_node(entries, f"/tube/{n}") for n in ("plant_sim", "amplifier", "sensor"))
-    )
+    truth = truth_from_file(path)
     return truth.bench(scanner, truth.model(scanner))
 
 
