@@ -230,7 +230,10 @@ def _retune(args: argparse.Namespace) -> int:
         client.on_progress = _progress
     try:
         request = srv.Retune.Request(
-            suppress_modes=args.modes, positive=not args.free, duration_s=args.duration
+            suppress_modes=args.modes,
+            positive=not args.free,
+            duration_s=args.duration,
+            objective=args.objective or "",
         )
         reply = client.call("retune", request, args.timeout)
     finally:
@@ -527,6 +530,11 @@ def retune_lines(reply: Any) -> list[str]:
             for m, r in zip(reply.tradeoff_margin_db, reply.tradeoff_static_ratio, strict=True)
         )
         lines.append(f"static gain kept against the margin: {table}")
+    if reply.robust_width > 0:
+        lines.append(
+            f"robust: the response within {100 * reply.robust_width:g} % of the suppressed "
+            f"mode(s) designed {reply.robust_depth_db:g} dB down (for drift of the load)"
+        )
     if len(reply.drift_shift):
         shifts = ", ".join(f"{100 * x:+g}" for x in reply.drift_shift)
         depth = ", ".join(f"{d:.1f}" for d in reply.drift_suppression_db)
@@ -755,6 +763,11 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
     )
     commands.choices["retune"].add_argument(
         "--free", action="store_true", help="allow negative gains"
+    )
+    commands.choices["retune"].add_argument(
+        "--objective",
+        help="how the gains are chosen: stroke, robust or paper (default: the node's "
+        "retune.objective)",
     )
     commands.choices["retune"].add_argument("--timeout", type=float, default=600.0)
     handlers["sweep"] = _sweep

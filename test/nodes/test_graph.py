@@ -79,6 +79,32 @@ def test_retune_suppresses_mode_2(suite) -> None:
     assert np.all(np.asarray(reply.gains) >= 0)
 
 
+def test_a_robust_retune_reports_its_width_and_depth_and_keeps_the_span(suite) -> None:
+    graph, _, client = suite
+    bad = _call(
+        graph, client, srv.Retune, "retune", srv.Retune.Request(objective="wide"), timeout=60
+    )
+    assert not bad.success
+    assert "'wide' must be one of stroke, robust, paper" in bad.message, bad.message
+    reply = _call(
+        graph,
+        client,
+        srv.Retune,
+        "retune",
+        srv.Retune.Request(suppress_modes=[2], positive=False, objective="robust"),
+        timeout=300,
+    )
+    print("robust retune:", reply.message, reply.gains, reply.robust_depth_db)
+    assert reply.success, reply.message
+    assert reply.objective == "robust"
+    assert reply.robust_width == pytest.approx(0.01)
+    assert 20.0 <= reply.robust_depth_db <= 30.0
+    assert "robust: the response within 1.0% of the suppressed mode(s)" in reply.message
+    assert reply.peak_before_db[1] - reply.peak_after_db[1] >= 20
+    assert min(reply.gains) >= -30 / 130 - 1e-9  # the amplifier keeps its span
+    assert max(reply.gains) == pytest.approx(1.0)
+
+
 def test_bad_blocks_are_rejected_and_counted(suite) -> None:
     graph, nodes, client = suite
     pub = client.create_publisher(msg.SignalBlock, "section_voltages", api.SIGNAL)

@@ -23,7 +23,12 @@ from tube_modal_ros.identification.excitation import multisine
 from tube_modal_ros.identification.fit import modal_fit
 from tube_modal_ros.identification.frf import per_line
 from tube_modal_ros.physics.scanner import Scanner, ThinShellWarning
-from tube_modal_ros.tuning.retune import gains_from_measurement, run_retune
+from tube_modal_ros.tuning.retune import (
+    RobustSettings,
+    _robust,
+    gains_from_measurement,
+    run_retune,
+)
 from tube_modal_ros.tuning.stroke import peaks_db, stroke_gains, tradeoff, windows
 
 warnings.simplefilter("ignore", ThinShellWarning)
@@ -158,38 +163,93 @@ def test_a_retune_that_leaves_mode_3_above_the_limit_is_refused_naming_it() -> N
     assert outcome.check.change_db[1] < -20  # mode 2 itself went down: that is not enough
 
 
-@pytest.mark.slow
-def test_drift_of_the_disk_mode_on_the_bench() -> None:
-    """Gains tuned on the nominal bench, applied to benches whose disk is thinner or
-    thicker (its mode moves by about +-0.45 % and +-0.9 %, and its shape with it)."""
-    truth = BenchTruth()
+# Disk thickness changes that move mode 2 by about -1, -0.5, 0, +0.5, +1 %.
+_THICKNESS = (-0.0227, -0.0113, 0.0, 0.0113, 0.0227)
+
+
+@functools.cache
+def _drifted(seed: int) -> list:
+    """(mode 2's frequency, bench) of the seed's bench with its disk thinner or thicker."""
+    truth = BenchTruth(spread_seed=seed, sensor_seed=seed)
     load = SCANNER.load
-    _, response, fit, low = _measured()
-    gains = {
-        "paper": gains_from_measurement(response, (2,)).section_gains,
-        "stroke": stroke_gains(fit, (2,), low, margin_db=1.5).gains,
-    }
-    rows = []
-    for change in (-0.02, -0.01, 0.0, 0.01, 0.02):
+    out = []
+    for change in _THICKNESS:
         scanner = SCANNER.with_load(
             dataclasses.replace(load, thickness_m=load.thickness_m * (1 + change))
         )
         model = truth.model(scanner)
-        bench = truth.bench(scanner, model)
-        f2 = model.natural_frequency_hz[1]
-        uniform = bench.drive_peak(np.ones(5), f2)[0]
-        kept = {name: uniform - bench.drive_peak(g, f2)[0] for name, g in gains.items()}
-        rows.append((f2, kept))
-    nominal = rows[2][0]
-    for f2, kept in rows:
-        print(
-            f"mode 2 {f2 / nominal - 1:+.2%}: "
-            + ", ".join(f"{name} {depth:.1f} dB" for name, depth in kept.items())
+        out.append((float(model.natural_frequency_hz[1]), truth.bench(scanner, model)))
+    return out
+
+
+def _kept(states, gains) -> np.ndarray:
+    """Mode 2's suppression on each drifted bench: dB below its peak with uniform drive."""
+    return np.asarray(
+        [b.drive_peak(np.ones(5), f2)[0] - b.drive_peak(gains, f2)[0] for f2, b in states]
+    )
+
+
+@pytest.mark.slow
+def test_drift_of_the_disk_mode_on_the_bench_nominal_against_robust() -> None:
+    """Gains tuned on the nominal bench, applied to benches whose disk is thinner or
+    thicker: mode 2 moves by up to +-1 % and its shape changes with it (mixing in its
+    neighbours'). Nominal: the stroke objective; robust: the response within +-1 % of mode
+    2 kept down, channels down to -30/130 (what the amplifier allows at full span); over
+    four spread/noise seeds."""
+    lines = []
+    for seed in range(4):
+        _, _, fit, low = _measured(seed)
+        states = _drifted(seed)
+        nominal = stroke_gains(fit, (2,), low, margin_db=1.5)
+        gains, depth = _robust(fit, (2,), low, 1.5, RobustSettings())
+        robust_ratio = float(np.real(fit.frequency_response([low])[0, :, 0]) @ gains)
+        robust_ratio /= float(np.real(fit.frequency_response([low])[0, :, 0]).sum())
+        kept_nominal, kept_robust = _kept(states, nominal.gains), _kept(states, gains)
+        shifts = [f2 / states[2][0] - 1 for f2, _ in states]
+        lines.append(
+            f"seed {seed}: mode 2 moved " + " ".join(f"{x:+.2%}" for x in shifts) + "\n"
+            f"  nominal (x{nominal.static_ratio:.3f}): "
+            + " ".join(f"{d:5.1f}" for d in kept_nominal)
+            + f" dB\n  robust {depth:g} dB (x{robust_ratio:.3f}): "
+            + " ".join(f"{d:5.1f}" for d in kept_robust)
+            + " dB"
         )
-        shift = abs(f2 / nominal - 1)
-        for depth in kept.values():
-            assert depth >= (20.0 if shift < 0.005 else 18.0), (f2, kept)
-    assert rows[2][1]["stroke"] > rows[0][1]["stroke"] + 3  # the shape change costs depth
+        wanted = (0.01, 0.005, 0.0, 0.005, 0.01)
+        assert max(abs(abs(x) - t) for x, t in zip(shifts, wanted, strict=True)) < 0.001
+        assert gains.min() >= -30 / 130 - 1e-9 and gains.max() == pytest.approx(1.0)
+        assert kept_nominal[2] >= 24.0, lines[-1]  # deep where it was tuned
+        assert kept_nominal[[0, 4]].min() <= kept_nominal[2] - 4.0, lines[-1]  # the drift costs
+        assert kept_robust.min() >= kept_nominal.min() + 1.5, lines[-1]  # wider
+        assert kept_robust.min() >= 21.0, lines[-1]
+        assert kept_robust[2] >= kept_nominal[2] - 1.0, lines[-1]
+        assert 0.3 <= robust_ratio < nominal.static_ratio - 0.05, lines[-1]  # paid in stroke
+    print("\n".join(lines))
+
+
+def test_a_robust_retune_on_the_bench_pays_in_stroke_what_it_gains_in_width() -> None:
+    """The robust objective through the whole retune (sweeps, gains, verifying sweep) on the
+    realistic bench; with positive gains only it reaches less depth over the width."""
+    bench, _, _, _ = _measured()
+    outcomes = {}
+    for positive in (False, True):
+        bench.reset()
+        rig = _Rig(bench)
+        outcomes[positive] = run_retune(
+            rig.sweep, rig.apply, (2,), objective="robust", positive=positive, margin_db=1.5
+        )
+    signed, positive_only = outcomes[False], outcomes[True]
+    for outcome in outcomes.values():
+        print(outcome.check.reason, outcome.gains, outcome.robust)
+        assert outcome.check.ok, outcome.check.reason
+        assert outcome.check.change_db[1] <= -20.0
+    assert signed.robust is not None and positive_only.robust is not None
+    assert signed.robust.negative == pytest.approx(30 / 130)
+    assert positive_only.robust.negative == 0.0 and positive_only.gains.min() >= 0.0
+    assert signed.gains.min() >= -30 / 130 - 1e-9
+    assert signed.robust.depth_db > positive_only.robust.depth_db
+    assert signed.check.static_ratio >= 0.3
+    with pytest.raises(TuningError, match="robust width must be in"):
+        RobustSettings(width=0.2)
 
 
 def test_a_bench_that_changes_between_the_sweeps_fails_the_prediction_check() -> None:

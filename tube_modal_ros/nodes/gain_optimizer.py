@@ -29,7 +29,7 @@ from ..physics.models import modal_model
 from ..runtime import api
 from ..runtime.interfaces import msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains, suppression_summary
-from ..tuning.retune import OBJECTIVES, gains_from_measurement, run_retune
+from ..tuning.retune import OBJECTIVES, RobustSettings, gains_from_measurement, run_retune
 from .common import (
     SuiteNode,
     declare,
@@ -114,6 +114,36 @@ class GainOptimizerNode(SuiteNode):
             low=1e-3,
             high=1e5,
             apply=setter(self, "stroke_span_v"),
+        )
+        self.robust_width = declare(
+            self,
+            "retune.robust_width",
+            0.01,
+            "robust objective: how far either side of a suppressed mode its response is kept "
+            "down, relative to the mode's frequency (the drift it survives)",
+            low=1e-4,
+            high=0.05,
+            apply=setter(self, "robust_width"),
+        )
+        self.robust_depth_db = declare(
+            self,
+            "retune.robust_depth_db",
+            30.0,
+            "robust objective: how far that response is kept below the mode's peak with "
+            "uniform drive, in dB (then 1 dB less at a time down to 20 dB where no gains can)",
+            low=20.0,
+            high=60.0,
+            apply=setter(self, "robust_depth_db"),
+        )
+        self.robust_negative_gain = declare(
+            self,
+            "retune.robust_negative_gain",
+            30.0 / 130.0,
+            "robust objective: lowest gain of a channel, as a fraction of the largest, unless "
+            "the request asks for positive gains (30/130: a -30..130 V amplifier keeps its span)",
+            low=0.0,
+            high=1.0,
+            apply=setter(self, "robust_negative_gain"),
         )
         self.trial_s = declare(
             self,
@@ -395,6 +425,11 @@ class GainOptimizerNode(SuiteNode):
                     margin_db=self.margin_db,
                     max_mode1_shift=self.max_mode1_shift,
                     min_static_ratio=self.min_static_ratio,
+                    robust=RobustSettings(
+                        float(self.robust_width),
+                        float(self.robust_depth_db),
+                        float(self.robust_negative_gain),
+                    ),
                 )
             finally:
                 trial.stop()
@@ -431,8 +466,17 @@ class GainOptimizerNode(SuiteNode):
         response.sweep_after = outcome.sweep_after
         self._report(outcome, previous, response)
         response.success = check.ok
+        robust = outcome.robust
+        if robust is not None:
+            response.robust_width = robust.width
+            response.robust_depth_db = robust.depth_db
         if check.ok:
             response.message = check.reason
+            if robust is not None:
+                response.message += (
+                    f"; robust: the response within {robust.width:.1%} of the suppressed "
+                    f"mode(s) designed {robust.depth_db:g} dB down"
+                )
             return response
         self.health.count("retunes_undone")
         response.message = f"verification failed: {check.reason}"

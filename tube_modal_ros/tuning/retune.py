@@ -10,12 +10,15 @@ verifying sweep reads the peak of every mode the per-section fit found in the ba
 and after, and fails when a mode it did not suppress ends above the suppressed modes' peak
 with uniform drive less ``margin_db`` (the problem would only have moved). Its gains come
 from one of :data:`OBJECTIVES`: ``stroke`` (the most static gain that suppresses the modes
-and keeps the others below that level, :mod:`.stroke`) or ``paper`` (the paper's least
-squares, scaled so that the largest gain is 1).
+and keeps the others below that level, :mod:`.stroke`), ``robust`` (the most static gain
+whose whole response within ``robust_width`` of the suppressed modes stays
+``robust_depth_db`` down, so that the suppression survives the load drifting; stroke is what
+it costs) or ``paper`` (the paper's least squares, scaled so that the largest gain is 1).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -28,14 +31,16 @@ from ..errors import TuningError
 from ..identification.fit import ModalFit, modal_fit
 from ..identification.frf import FrequencyResponse
 from .gains import GainResult, TuningCase, paper_problem, solve
-from .stroke import drift_db, peaks_db, stroke_gains, tradeoff, windows
+from .stroke import drift_db, peaks_db, robust_gains, stroke_gains, tradeoff, windows
 
-OBJECTIVES = ("stroke", "paper")
+OBJECTIVES = ("stroke", "robust", "paper")
 DESIGN_ALLOWANCE_DB = 0.5
 """The stroke objective keeps the other modes this much further below the level than the
 check asks, for what the fitted model gets wrong."""
 DRIFT_SHIFTS = (-0.01, -0.005, 0.0, 0.005, 0.01)
 SUPPRESSION_DEPTHS_DB = (40.0, 30.0, 20.0)
+ROBUST_FLOOR_DB = 20.0
+"""The robust objective asks its depth and then 1 dB less at a time, down to this."""
 TRADEOFF_MARGINS_DB = (-6.0, -3.0, 0.0, 1.0, 2.0, 3.0, 6.0)
 
 __all__ = [
@@ -44,6 +49,7 @@ __all__ = [
     "MeasuredPeaks",
     "RetuneCheck",
     "RetuneOutcome",
+    "RobustSettings",
     "check_retune",
     "gains_from_measurement",
     "measured_peaks",
@@ -244,6 +250,31 @@ def gains_from_measurement(
 
 
 @dataclass(frozen=True)
+class RobustSettings:
+    """What the robust objective asks: the response within ``width`` (relative) of each
+    suppressed mode ``depth_db`` below its peak with uniform drive, no gain below
+    ``-negative`` times the largest (30/130: an amplifier of -30..130 V keeps its whole span
+    for a channel driven that far negative)."""
+
+    width: float = 0.01
+    depth_db: float = 30.0
+    negative: float = 30.0 / 130.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.width <= 0.05:
+            message = f"robust width must be in (0, 0.05], got {self.width!r}"
+            raise TuningError(message)
+        if not ROBUST_FLOOR_DB <= self.depth_db <= 60.0:
+            message = (
+                f"robust depth must be in [{ROBUST_FLOOR_DB:g}, 60] dB, got {self.depth_db!r}"
+            )
+            raise TuningError(message)
+        if not 0.0 <= self.negative <= 1.0:
+            message = f"robust negative gain limit must be in [0, 1], got {self.negative!r}"
+            raise TuningError(message)
+
+
+@dataclass(frozen=True)
 class RetuneOutcome:
     """What :func:`run_retune` measured and did."""
 
@@ -258,6 +289,7 @@ class RetuneOutcome:
     tradeoff: tuple[tuple[float, float | None], ...] = ()  # (margin dB, static ratio)
     drift_shifts: Array = field(default_factory=lambda: np.asarray(DRIFT_SHIFTS))
     drift_db: Array = field(default_factory=lambda: np.zeros(0))  # suppression kept, dB
+    robust: RobustSettings | None = None  # with the depth reached, for the robust objective
 
 
 def run_retune(
@@ -270,14 +302,17 @@ def run_retune(
     margin_db: float = 1.0,
     max_mode1_shift: float = 0.005,
     min_static_ratio: float = 0.25,
+    robust: RobustSettings | None = None,
 ) -> RetuneOutcome:
     """The retune sequence: sweep the current drive, sweep each section, optimise, apply,
     sweep the new drive and check every mode of the band (:func:`check_retune`).
 
     ``sweep(per_section)`` runs a sweep and returns (sweep id, response); ``apply(gains)``
     puts gains in force. Errors propagate; undoing ``apply`` when the check fails is the
-    caller's (it knows what was in force).
+    caller's (it knows what was in force). ``robust`` sets the robust objective's width,
+    depth and negative gain limit (with ``positive`` none may be negative).
     """
+    robust = robust or RobustSettings()
     if objective not in OBJECTIVES:
         message = f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}"
         raise TuningError(message)
@@ -302,6 +337,11 @@ def run_retune(
             fit, suppress, low_hz, margin_db + DESIGN_ALLOWANCE_DB, reference, positive
         )
         depths = (depth,)  # the trade-off at the depth the gains reach
+    elif objective == "robust":
+        robust = dataclasses.replace(robust, negative=0.0 if positive else robust.negative)
+        gains, depth = _robust(fit, suppress, low_hz, margin_db + DESIGN_ALLOWANCE_DB, robust)
+        robust = dataclasses.replace(robust, depth_db=depth)
+        depths = (depth,)
     else:
         case = TuningCase("measured", (1,), tuple(suppress), positive)
         result = solve(paper_problem(fit.frequency_response, fit.natural_frequency_hz, case))
@@ -314,6 +354,7 @@ def run_retune(
             TRADEOFF_MARGINS_DB,
             positive=positive,
             depths_db=depths,
+            robust=(robust.width, robust.negative) if objective == "robust" else None,
         )
     )
     drift = drift_db(fit, gains, suppress[0], low_hz, DRIFT_SHIFTS)
@@ -343,6 +384,7 @@ def run_retune(
         tradeoff=table,
         drift_shifts=np.asarray(DRIFT_SHIFTS),
         drift_db=drift,
+        robust=robust if objective == "robust" else None,
     )
 
 
@@ -379,6 +421,38 @@ def _stroke(
         "lower or negative margin lets the other modes end higher)"
     )
     raise TuningError(message) from refusal
+
+
+def _robust(
+    fit: ModalFit,
+    suppress: Sequence[int],
+    low_hz: float,
+    margin_db: float,
+    settings: RobustSettings,
+) -> tuple[Array, float]:
+    """Robust gains at ``settings.depth_db``, or 1 dB less at a time down to
+    :data:`ROBUST_FLOOR_DB`, with the depth reached; the first refusal if none."""
+    first: TuningError | None = None
+    depth = settings.depth_db
+    while depth >= ROBUST_FLOOR_DB - 1e-9:
+        try:
+            found = robust_gains(
+                fit,
+                suppress,
+                low_hz,
+                width=settings.width,
+                depth_db=depth,
+                margin_db=margin_db,
+                negative=settings.negative,
+            )
+        except TuningError as exc:
+            first = first or exc
+            depth -= 1.0
+            continue
+        return found.gains, depth
+    assert first is not None
+    message = f"{first} (tried down to {ROBUST_FLOOR_DB:g} dB)"
+    raise TuningError(message) from first
 
 
 def _band_number(band_hz: Array, frequency_hz: float) -> int:

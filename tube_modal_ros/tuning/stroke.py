@@ -18,6 +18,15 @@ less ``margin_db``. |z| <= t is written as Re(exp(-i theta) z) <= t over 32 angl
 polygon lies within 0.05 dB of the circle). The usable stroke at the amplifier limits is
 proportional to ``s^T g / max g``, so with ``max g <= 1`` the programme maximises it.
 Raising the margin lowers the stroke: :func:`tradeoff` tabulates it.
+
+A load that changes (temperature, glue, wear) moves the suppressed mode and changes its
+shape, and to first order a mode's shape changes by a combination of the other modes'
+shapes. Gains that only null the suppressed modal force leave the mixed-in neighbours
+driven, so the suppression falls off as the load drifts. :func:`robust_gains` trades stroke
+for width: it keeps the drive's whole response within ``width`` of the suppressed mode
+``depth_db`` below the uniform drive's peak, which nulls the mode and the neighbours'
+contribution there together, and lets channels run slightly negative (``negative``, as far
+as the amplifier's asymmetric limits allow without losing span).
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ __all__ = [
     "StrokeGains",
     "drift_db",
     "peaks_db",
+    "robust_gains",
     "shifted",
     "stroke_gains",
     "tradeoff",
@@ -104,6 +114,32 @@ def _below(rows: Complex, bound: Array, angles: int) -> tuple[Array, Array]:
     return a, np.zeros(a.shape[0])
 
 
+def _targets(fit: ModalFit, suppress: Sequence[int]) -> tuple[Array, list]:
+    """The band modes' frequencies and the fitted modes ``suppress`` names."""
+    frequencies = np.asarray([m.natural_frequency_hz for m in fit.all_modes or fit.modes])
+    targets = [fit.modes[k - 1] for k in suppress if 1 <= k <= len(fit.modes)]
+    if len(targets) != len(suppress) or not suppress or min(suppress) < 2:
+        message = f"suppress must name fitted modes >= 2, got {list(suppress)}"
+        raise TuningError(message)
+    return frequencies, targets
+
+
+def _others(
+    fit: ModalFit, skip: Sequence[tuple[float, float]], bound: Array, angles: int
+) -> list[tuple[Array, Array]]:
+    """Rows keeping |H g| <= bound @ g around every band mode but mode 1 and those inside
+    one of the ``skip`` ranges (Hz)."""
+    mode1_hz = fit.modes[0].natural_frequency_hz
+    blocks = []
+    for mode in fit.all_modes or fit.modes:
+        f0 = mode.natural_frequency_hz
+        if f0 == mode1_hz or any(low <= f0 <= high for low, high in skip):
+            continue
+        rows = fit.frequency_response(_around(f0, mode.damping_ratio))[0].T
+        blocks.append(_below(rows, bound, angles))
+    return blocks
+
+
 def stroke_gains(
     fit: ModalFit,
     suppress: Sequence[int],
@@ -119,12 +155,7 @@ def stroke_gains(
     ``depth_db`` against uniform drive) and keep every other band mode but mode 1 at least
     ``margin_db`` below ``reference_db`` (default: the highest suppressed peak with uniform
     drive); a :class:`TuningError` when no gains can."""
-    modes = list(fit.all_modes or fit.modes)
-    frequencies = np.asarray([m.natural_frequency_hz for m in modes])
-    targets = [fit.modes[k - 1] for k in suppress if 1 <= k <= len(fit.modes)]
-    if len(targets) != len(suppress) or min(suppress) < 2:
-        message = f"suppress must name fitted modes >= 2, got {list(suppress)}"
-        raise TuningError(message)
+    frequencies, targets = _targets(fit, suppress)
     n = fit.residues.shape[0]
     uniform = np.ones(n)
     static = _static(fit, low_hz)
@@ -142,14 +173,9 @@ def stroke_gains(
         # the modal force relative to the static gain, down by depth_db against uniform drive
         bound = tau * abs(complex(r @ uniform)) * static / float(static @ uniform)
         blocks.append(_below(r[None, :], bound, angles))
-    suppressed_hz = {m.natural_frequency_hz for m in targets}
-    mode1_hz = fit.modes[0].natural_frequency_hz
-    for mode in modes:
-        f0 = mode.natural_frequency_hz
-        if f0 in suppressed_hz or f0 == mode1_hz:
-            continue
-        rows = fit.frequency_response(_around(f0, mode.damping_ratio))[0].T
-        blocks.append(_below(rows, level * static, angles))
+    blocks += _others(
+        fit, [(f, f) for f in (m.natural_frequency_hz for m in targets)], level * static, angles
+    )
     a_ub = np.concatenate([b[0] for b in blocks])
     b_ub = np.concatenate([b[1] for b in blocks])
     # Rows in m/V and (m/V)(rad/s) are tiny next to the solver's absolute tolerances: each
@@ -179,6 +205,85 @@ def stroke_gains(
         margin_db=float(margin_db),
         level_db=float(reference_db - margin_db),
         peaks_db=peaks_db(fit, gains, low_hz),
+        modes_hz=frequencies,
+    )
+
+
+def robust_gains(
+    fit: ModalFit,
+    suppress: Sequence[int],
+    low_hz: float,
+    *,
+    width: float = 0.01,
+    depth_db: float = 30.0,
+    margin_db: float = 1.0,
+    reference_db: float | None = None,
+    negative: float = 30.0 / 130.0,
+    angles: int = ANGLES,
+) -> StrokeGains:
+    """The gains of the most static gain whose response within ``width`` (relative) of each
+    suppressed mode stays ``depth_db`` below that mode's peak with uniform drive, every
+    other band mode but mode 1 at least ``margin_db`` below ``reference_db`` (as
+    :func:`stroke_gains`), the largest gain 1 and none below ``-negative``; a
+    :class:`TuningError` when no gains can."""
+    if not 0.0 < width <= 0.05:
+        message = f"robust width must be in (0, 0.05] (relative to the mode), got {width!r}"
+        raise TuningError(message)
+    if not 0.0 <= negative <= 1.0:
+        message = f"robust negative gain limit must be in [0, 1], got {negative!r}"
+        raise TuningError(message)
+    frequencies, targets = _targets(fit, suppress)
+    n = fit.residues.shape[0]
+    static = _static(fit, low_hz)
+    before = peaks_db(fit, np.ones(n), low_hz)
+    at = [int(np.argmin(np.abs(frequencies - m.natural_frequency_hz))) for m in targets]
+    if reference_db is None:
+        reference_db = max(float(before[k]) for k in at)
+    level = 10 ** ((reference_db - margin_db) / 20)
+    blocks = []
+    inside: list[tuple[float, float]] = []
+    for mode, k in zip(targets, at, strict=True):
+        f0 = mode.natural_frequency_hz
+        f = np.linspace((1 - width) * f0, (1 + width) * f0, 41)
+        bound = 10 ** ((float(before[k]) - depth_db) / 20) * static
+        blocks.append(_below(fit.frequency_response(f)[0].T, bound, angles))
+        inside.append(((1 - width) * f0, (1 + width) * f0))
+    blocks += _others(fit, inside, level * static, angles)
+    a_ub = np.concatenate([b[0] for b in blocks])
+    scale = np.abs(a_ub).max(axis=1)
+    scale[scale == 0] = 1.0
+    a_ub = a_ub / scale[:, None]
+    best: Array | None = None
+    why = "only zero gains meet it"
+    # The constraints are homogeneous: the best gains have one channel at 1; each is tried.
+    for top in range(n):
+        bounds = [(1.0, 1.0) if j == top else (-negative, 1.0) for j in range(n)]
+        done = scipy.optimize.linprog(
+            -static / np.abs(static).max(),
+            A_ub=a_ub,
+            b_ub=np.zeros(a_ub.shape[0]),
+            bounds=bounds,
+            method="highs",
+        )
+        if done.status != 0:
+            why = done.message
+            continue
+        if best is None or static @ done.x > static @ best:
+            best = np.asarray(done.x)
+    if best is None or not static @ best > 0:
+        message = (
+            f"no gains (none below {-negative:g}) keep the response within {width:.1%} of "
+            f"mode(s) {', '.join(map(str, suppress))} {depth_db:g} dB down and the other "
+            f"modes {margin_db:g} dB below {reference_db:+.1f} dB ({why}); a smaller "
+            "retune.robust_depth_db or retune.robust_width asks less"
+        )
+        raise TuningError(message)
+    return StrokeGains(
+        gains=best,
+        static_ratio=float(static @ best / static.sum()),
+        margin_db=float(margin_db),
+        level_db=float(reference_db - margin_db),
+        peaks_db=peaks_db(fit, best, low_hz),
         modes_hz=frequencies,
     )
 
@@ -234,17 +339,30 @@ def tradeoff(
     *,
     positive: bool = True,
     depths_db: Sequence[float] = (40.0,),
+    robust: tuple[float, float] | None = None,
 ) -> list[tuple[float, float | None]]:
     """Static gain (over uniform drive) against the margin: (margin, ratio or ``None`` where
-    no gains meet it at any of ``depths_db``, tried in turn)."""
+    no gains meet it at any of ``depths_db``, tried in turn); with ``robust`` = (width,
+    negative) of :func:`robust_gains` at those depths."""
     rows: list[tuple[float, float | None]] = []
     for margin in margins_db:
         ratio = None
         for depth in depths_db:
             try:
-                found = stroke_gains(
-                    fit, suppress, low_hz, margin_db=margin, positive=positive, depth_db=depth
-                )
+                if robust is None:
+                    found = stroke_gains(
+                        fit, suppress, low_hz, margin_db=margin, positive=positive, depth_db=depth
+                    )
+                else:
+                    found = robust_gains(
+                        fit,
+                        suppress,
+                        low_hz,
+                        width=robust[0],
+                        depth_db=depth,
+                        margin_db=margin,
+                        negative=robust[1],
+                    )
             except TuningError:
                 continue
             ratio = found.static_ratio
