@@ -92,19 +92,28 @@ def test_a_mode_that_is_not_there_is_missing_not_replaced() -> None:
 
 
 @pytest.mark.slow
-def test_frequency_uncertainties_are_calibrated_over_20_seeds() -> None:
-    """The standard uncertainty the fit states for each natural frequency against the error
-    it makes on the bench's truth: RMS of error / sigma within 0.8-1.25 for modes 1 and 2."""
+def test_frequency_and_damping_uncertainties_are_calibrated_over_40_seeds() -> None:
+    """The standard uncertainty the fit states for each natural frequency and damping ratio
+    against the error it makes on the bench's truth: RMS of error / sigma within 0.8-1.25
+    for modes 1 and 2 (over 20 seeds the RMS of a calibrated ratio scatters by about 16 %,
+    so 40 are taken)."""
     scanner = Scanner.pt130()
-    ratios: dict[int, list[float]] = {0: [], 1: []}
-    for seed in SEEDS:
+    ratios: dict[tuple[str, int], list[float]] = {
+        (what, k): [] for what in ("frequency", "damping") for k in (0, 1)
+    }
+    for seed in range(40):
         truth = BenchTruth(spread_seed=seed, sensor_seed=seed)
         model = truth.model(scanner)
         fit = modal_fit(_measured(truth.bench(scanner, model)), 2)
-        for k, found in ratios.items():
+        for k in (0, 1):
             mode = fit.modes[k]
             error = mode.natural_frequency_hz - model.natural_frequency_hz[k]
-            found.append(error / mode.frequency_std_hz)
-    rms = {k + 1: float(np.sqrt(np.mean(np.square(v)))) for k, v in ratios.items()}
-    print("RMS of frequency error over its stated sigma:", rms)
+            ratios["frequency", k].append(error / mode.frequency_std_hz)
+            error = mode.damping_ratio - model.damping_ratio[k]
+            ratios["damping", k].append(error / mode.damping_std)
+    rms = {
+        f"{what} mode {k + 1}": round(float(np.sqrt(np.mean(np.square(v)))), 3)
+        for (what, k), v in ratios.items()
+    }
+    print("RMS of error over its stated sigma:", rms)
     assert all(0.8 <= value <= 1.25 for value in rms.values()), rms

@@ -120,6 +120,7 @@ class _Lines:
     s: Complex  # j omega of the lines used
     h: Complex
     w: Array  # weight per line
+    noise_weighted: bool = False  # w is 1 / the lines' noise (else 1 / |h|)
 
 
 def _data(
@@ -152,7 +153,9 @@ def _data(
             weight = 1.0 / np.maximum(sigma, 1e-9 * magnitude)
         else:
             weight = 1.0 / np.maximum(magnitude, 1e-3 * np.median(magnitude))
-        out.append(_Lines(np.asarray(2j * math.pi * f, dtype=complex), h, weight))
+        out.append(
+            _Lines(np.asarray(2j * math.pi * f, dtype=complex), h, weight, bool(use_noise))
+        )
     return out
 
 
@@ -229,9 +232,10 @@ def modal_fit(
     order, a, _ = max(fits, key=lambda f: (sum(f[0] in m.index_at for m in stable), f[0]))
     modes_at = {m.index_at[order]: m for m in stable if order in m.index_at}
     # Final model: every pole but the unresolved ones, which could put a false peak between
-    # the lines.
+    # the lines, and those the lines do not support; then every pole refined.
     keep_poles = [n for n in range(len(a)) if n in modes_at or not rules.unresolved(a[n] * scale)]
-    a_final = a[keep_poles]
+    keep_poles = _prune(data, a, scale, keep_poles, set(modes_at))
+    a_final = _refine(data, a[keep_poles], scale)
     residues, direct, slope, error = _residues(data, a_final, scale)
     reported = []
     for k, n in enumerate(keep_poles):
@@ -416,7 +420,7 @@ def _peak(
     return float(np.max(np.abs(full) / np.maximum(np.abs(without), 1e-300)))
 
 
-def _pole_std(
+def _linearised(
     data: list[_Lines],
     a: Complex,
     residues: Complex,
@@ -424,13 +428,11 @@ def _pole_std(
     slope: Complex,
     scale: float,
     k: int,
-) -> complex:
-    """Standard uncertainty of pole ``k`` (real and imaginary part, as a complex number) from
-    the linearised weighted least squares in that pole and every residue, the other poles
-    held (they carry the background and are not reported)."""
+) -> tuple[Array, Array]:
+    """The weighted least squares linearised in pole ``k`` (real and imaginary part first)
+    and every input's residues, direct term and slope: (real Jacobian, real residual)."""
     n = len(a)
-    n_inputs = len(data)
-    width = 2 + 2 * n_inputs * (n + 2)
+    width = 2 + 2 * len(data) * (n + 2)
     rows = []
     residual = []
     for j, d in enumerate(data):
@@ -448,10 +450,111 @@ def _pole_std(
         rows.append(jac * d.w[:, None])
         residual.append((model - d.h) * d.w)
     jac_all = np.vstack(rows)
-    real = np.vstack([jac_all.real, jac_all.imag])
     r = np.concatenate(residual)
-    dof = max(real.shape[0] - width, 1)
-    reduced = max(float(np.sum(np.abs(r) ** 2)) / dof, 1.0)
+    return np.vstack([jac_all.real, jac_all.imag]), np.concatenate([r.real, r.imag])
+
+
+def _prune(
+    data: list[_Lines], a: Complex, scale: float, keep: list[int], modes: set[int]
+) -> list[int]:
+    """``keep`` without the poles that are not modes and that the lines do not support: one
+    at a time, the pole whose removal raises the misfit least goes while that rise is below
+    the Bayesian information criterion's price of its parameters (ln N / 2 per real
+    parameter, N real data, in units of the lines' noise). Poles that only fit noise pull
+    the modes' poles with them when those are refined."""
+    if not data[0].noise_weighted:
+        return keep  # the misfit is not in units of the noise: no criterion to apply
+    keep = list(keep)
+    rows = 2 * sum(len(d.s) for d in data)
+    price = 0.5 * math.log(rows) * (2 + 2 * len(data))
+    while True:
+        base = _chi2(data, a[keep], scale)
+        rises = [
+            (_chi2(data, a[[m for m in keep if m != n]], scale) - base, n)
+            for n in keep
+            if n not in modes
+        ]
+        if not rises:
+            return keep
+        rise, n = min(rises)
+        if rise >= price:
+            return keep
+        keep.remove(n)
+
+
+def _refine(data: list[_Lines], a: Complex, scale: float, iterations: int = 20) -> Complex:
+    """Every pole moved to the minimum of the weighted misfit: Levenberg-Marquardt in the
+    poles with every input's residues, direct term and slope projected out (variable
+    projection), so that one step costs one residue fit.
+
+    The relocation iterations of vector fitting linearise the problem with the measured
+    response in the denominator, and with noise on the lines they leave the poles biased
+    (by about 1.5 standard uncertainties for the damping of a mode narrower than the line
+    spacing, over 20 seeds of the realistic bench). The weighted least squares itself, the
+    maximum-likelihood estimate for noise of the stated level, is not biased that way."""
+    n = len(a)
+    if n == 0:
+        return a
+    cost = _chi2(data, a, scale)
+    damping = 1e-3
+    for _ in range(iterations):
+        rows, rhs = [], []
+        for d in data:
+            x = d.s / scale
+            phi = _basis(x, a)
+            own = np.hstack([phi, np.ones((len(x), 1)), x[:, None]]) * d.w[:, None]
+            q, _ = np.linalg.qr(own)
+            c, *_ = np.linalg.lstsq(own, d.h * d.w, rcond=None)
+            residual = own @ c - d.h * d.w
+            jac = c[:n][None, :] * phi**2 * d.w[:, None]  # dH / da_k, analytic in a_k
+            jac = jac - q @ (q.conj().T @ jac)  # the linear unknowns refitted
+            rows.append(np.block([[jac.real, -jac.imag], [jac.imag, jac.real]]))
+            rhs.append(np.concatenate([residual.real, residual.imag]))
+        jac_all, r = np.vstack(rows), np.concatenate(rhs)
+        norms = np.linalg.norm(jac_all, axis=0)
+        norms[norms == 0] = 1.0
+        scaled = jac_all / norms
+        normal = scaled.T @ scaled
+        gradient = scaled.T @ r
+        for _attempt in range(8):
+            step = np.linalg.solve(normal + damping * np.diag(np.diag(normal) + 1e-12), -gradient)
+            step = step / norms
+            trial = a + step[:n] + 1j * step[n:]
+            if np.all(trial.real < 0):
+                trial_cost = _chi2(data, trial, scale)
+                if trial_cost < cost:
+                    break
+            damping *= 4.0
+        else:
+            return a
+        improvement = cost - trial_cost
+        a, cost = trial, trial_cost
+        damping = max(damping / 3.0, 1e-9)
+        if improvement <= 1e-9 * cost:
+            break
+    return a
+
+
+def _pole_std(
+    data: list[_Lines],
+    a: Complex,
+    residues: Complex,
+    direct: Complex,
+    slope: Complex,
+    scale: float,
+    k: int,
+) -> complex:
+    """Standard uncertainty of pole ``k`` (real and imaginary part, as a complex number) from
+    the linearised weighted least squares in that pole and every residue, the other poles
+    held (they carry the background and are not reported)."""
+    real, r = _linearised(data, a, residues, direct, slope, scale, k)
+    # Weighted by the lines' noise (E|n|^2 = sigma^2), each real and imaginary part has
+    # variance 1/2; the misfit over its degrees of freedom (every pole and residue counted)
+    # takes over where it is larger: the model does not explain the lines to their noise.
+    n, n_inputs = len(a), len(data)
+    dof = max(real.shape[0] - 2 * n - 2 * n_inputs * (n + 2), 1)
+    misfit = float(np.sum(r**2)) / dof
+    reduced = max(misfit, 0.5) if data[0].noise_weighted else misfit
     norms = np.linalg.norm(real, axis=0)
     norms[norms == 0] = 1.0
     try:  # columns scaled to unit norm: residues and poles differ by many decades
