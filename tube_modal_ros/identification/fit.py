@@ -153,9 +153,7 @@ def _data(
             weight = 1.0 / np.maximum(sigma, 1e-9 * magnitude)
         else:
             weight = 1.0 / np.maximum(magnitude, 1e-3 * np.median(magnitude))
-        out.append(
-            _Lines(np.asarray(2j * math.pi * f, dtype=complex), h, weight, bool(use_noise))
-        )
+        out.append(_Lines(np.asarray(2j * math.pi * f, dtype=complex), h, weight, bool(use_noise)))
     return out
 
 
