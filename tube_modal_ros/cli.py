@@ -253,6 +253,11 @@ def _retune(args: argparse.Namespace) -> int:
         "drift": [
             list(pair) for pair in zip(reply.drift_shift, reply.drift_suppression_db, strict=True)
         ],
+        "damping_drift": [
+            list(pair) for pair in zip(reply.drift_damping, reply.drift_damping_db, strict=True)
+        ],
+        "robust_width": reply.robust_width,
+        "robust_depth_db": reply.robust_depth_db,
     }
     if args.json:
         print(json.dumps(report, indent=2))
@@ -541,6 +546,10 @@ def retune_lines(reply: Any) -> list[str]:
         lines.append(
             f"suppression with the mode moved by {shifts} %: {depth} dB (fitted model, shape kept)"
         )
+    if len(reply.drift_damping):
+        factors = ", ".join(f"x{x:g}" for x in reply.drift_damping)
+        depth = ", ".join(f"{d:.1f}" for d in reply.drift_damping_db)
+        lines.append(f"suppression with the mode's damping {factors}: {depth} dB (fitted model)")
     return lines
 
 
@@ -578,7 +587,7 @@ def _analyze(args: argparse.Namespace) -> int:
     from .identification.fit import modal_fit
     from .identification.kinds import kind
     from .messages.bags import sweep_from_bag
-    from .tuning.retune import gains_from_measurement
+    from .tuning.retune import gains_from_measurement, stroke_from_measurement
 
     sweep = sweep_from_bag(args.bag, args.sweep_id)
     estimate = kind(sweep.excitation.kind).estimate
@@ -613,6 +622,21 @@ def _analyze(args: argparse.Namespace) -> int:
         report["normalized_gains"] = gains.normalized.tolist()
         report["peak_change_db"] = gains.peak_change_db.tolist()
         report["residual"] = gains.residual
+        try:
+            stroke = stroke_from_measurement(response, (2,), positive=True)
+        except TubeModalError as exc:
+            report["stroke_error"] = str(exc)
+        else:
+            span = float(args.stroke_span_v)
+            report["stroke_gains"] = stroke.gains.tolist()
+            report["static_before_nm_per_v"] = stroke.static_uniform_m_per_v * 1e9
+            report["static_after_nm_per_v"] = stroke.static_m_per_v * 1e9
+            report["stroke_before_um"] = stroke.static_uniform_m_per_v * span * 1e6
+            report["stroke_after_um"] = stroke.static_m_per_v * span * 1e6
+            report["tradeoff"] = [
+                [margin, None if ratio is None else round(ratio, 4)]
+                for margin, ratio in stroke.tradeoff
+            ]
     if args.out:
         from .plots import measured_bode
 
@@ -798,6 +822,12 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
     analyze.add_argument("--sweep-id", type=int, help="sweep to analyse (default: the last)")
     analyze.add_argument("--out", help="folder for the figure")
     analyze.add_argument("--json", action="store_true", help="machine-readable output")
+    analyze.add_argument(
+        "--stroke-span-v",
+        type=float,
+        default=160.0,
+        help="amplifier span the usable stroke is given for, in V (160: -30..130 V)",
+    )
     handlers["analyze"] = _analyze
 
     reindex = commands.add_parser(

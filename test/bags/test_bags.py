@@ -33,6 +33,7 @@ from tube_modal_ros.tuning.retune import gains_from_measurement
 
 warnings.simplefilter("ignore", ThinShellWarning)
 ROOT = Path(__file__).resolve().parents[2]
+PLANT: dict[str, float] = {}  # what the last recorded sweep's plant was
 
 
 def _record_sweep(
@@ -54,7 +55,9 @@ def _record_sweep(
     statuses = [] if statuses is None else statuses
     with TestGraph(threads=4, args=args) as graph:
         for cls in (AmplifierNode, PlantSimNode, SensorNode, FrfIdentifierNode):
-            graph.add(cls(context=graph.context, namespace="tube"))
+            node = graph.add(cls(context=graph.context, namespace="tube"))
+            if isinstance(node, PlantSimNode):
+                PLANT["static_m_per_v"] = float(node.model.static_gain().sum())
         recorder = graph.add(BagRecorderNode(context=graph.context, namespace="tube"))
         client = graph.node("client", "tube")
         live: list = []
@@ -94,6 +97,22 @@ def test_recorded_sweep_analysed_offline_equals_live(tmp_path: Path, storage: st
     g_live = gains_from_measurement(live, (2,)).section_gains
     g_off = gains_from_measurement(offline, (2,)).section_gains
     assert np.abs(g_live - g_off).max() <= 1e-9 * np.abs(g_live).max()
+    # analyze reports the static gain and stroke before and after the stroke objective's
+    # gains; the plant's static gain is the truth for "before"
+    report = run_cli("analyze", str(bag), "--json", "--stroke-span-v", "100", timeout=120)
+    assert report.returncode == 0, report.stderr
+    figures = json.loads(report.stdout)
+    print({k: figures[k] for k in figures if "static" in k or "stroke" in k})
+    exact = PLANT["static_m_per_v"]
+    assert figures["static_before_nm_per_v"] == pytest.approx(exact * 1e9, rel=0.01)
+    assert figures["stroke_before_um"] == pytest.approx(exact * 100 * 1e6, rel=0.01)
+    gains = np.asarray(figures["stroke_gains"])
+    assert gains.min() >= 0.0 and gains.max() == pytest.approx(1.0)
+    assert 0.25 < figures["static_after_nm_per_v"] / figures["static_before_nm_per_v"] < 1.0
+    assert figures["stroke_after_um"] == pytest.approx(
+        figures["static_after_nm_per_v"] * 100 * 1e-3, rel=1e-9
+    )
+    assert [m for m, _ in figures["tradeoff"]] == [-6.0, -3.0, 0.0, 1.0, 2.0, 3.0, 6.0]
 
 
 def test_odd_multisine_sweep_reports_the_slew_limit_live_and_offline(tmp_path: Path) -> None:

@@ -508,6 +508,8 @@ class GainOptimizerNode(SuiteNode):
         ]
         response.drift_shift = [float(x) for x in outcome.drift_shifts]
         response.drift_suppression_db = [float(x) for x in outcome.drift_db]
+        response.drift_damping = [float(x) for x in outcome.drift_damping]
+        response.drift_damping_db = [float(x) for x in outcome.drift_damping_db]
 
     def _restore(self, gains: np.ndarray) -> str:
         try:

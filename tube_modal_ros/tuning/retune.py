@@ -38,6 +38,8 @@ DESIGN_ALLOWANCE_DB = 0.5
 """The stroke objective keeps the other modes this much further below the level than the
 check asks, for what the fitted model gets wrong."""
 DRIFT_SHIFTS = (-0.01, -0.005, 0.0, 0.005, 0.01)
+DRIFT_DAMPING = (0.5, 0.8, 1.25, 2.0)
+"""Factors on the suppressed mode's damping ratio for the damping drift table."""
 SUPPRESSION_DEPTHS_DB = (40.0, 30.0, 20.0)
 ROBUST_FLOOR_DB = 20.0
 """The robust objective asks its depth and then 1 dB less at a time, down to this."""
@@ -54,6 +56,8 @@ __all__ = [
     "gains_from_measurement",
     "measured_peaks",
     "run_retune",
+    "stroke_from_measurement",
+    "uniform_reference_db",
 ]
 
 
@@ -290,6 +294,8 @@ class RetuneOutcome:
     drift_shifts: Array = field(default_factory=lambda: np.asarray(DRIFT_SHIFTS))
     drift_db: Array = field(default_factory=lambda: np.zeros(0))  # suppression kept, dB
     robust: RobustSettings | None = None  # with the depth reached, for the robust objective
+    drift_damping: Array = field(default_factory=lambda: np.asarray(DRIFT_DAMPING))
+    drift_damping_db: Array = field(default_factory=lambda: np.zeros(0))  # suppression kept
 
 
 def run_retune(
@@ -328,9 +334,8 @@ def run_retune(
     low_hz = float(sections.frequency_hz.min())
     band = fit.all_modes or fit.modes
     band_hz = np.asarray([m.natural_frequency_hz for m in band])
-    uniform_peaks = peaks_db(fit, np.ones(fit.residues.shape[0]), low_hz)
     suppressed_hz = [fit.modes[k - 1].natural_frequency_hz for k in suppress]
-    reference = max(float(uniform_peaks[np.argmin(np.abs(band_hz - f))]) for f in suppressed_hz)
+    reference = uniform_reference_db(fit, suppress, low_hz)
     depths: tuple[float, ...] = SUPPRESSION_DEPTHS_DB
     if objective == "stroke":
         gains, depth = _stroke(
@@ -358,6 +363,12 @@ def run_retune(
         )
     )
     drift = drift_db(fit, gains, suppress[0], low_hz, DRIFT_SHIFTS)
+    damping_drift = np.asarray(
+        [
+            float(drift_db(fit, gains, suppress[0], low_hz, (0.0,), damping=factor)[0])
+            for factor in DRIFT_DAMPING
+        ]
+    )
     # Every band mode of the per-section fit; the drive's peaks are read around them.
     peaks_before = measured_peaks(before, len(band_hz), around_hz=band_hz)
     apply(gains)
@@ -385,6 +396,57 @@ def run_retune(
         drift_shifts=np.asarray(DRIFT_SHIFTS),
         drift_db=drift,
         robust=robust if objective == "robust" else None,
+        drift_damping=np.asarray(DRIFT_DAMPING),
+        drift_damping_db=damping_drift,
+    )
+
+
+def uniform_reference_db(fit: ModalFit, suppress: Sequence[int], low_hz: float) -> float:
+    """The highest peak (dB above static) of the suppressed modes with uniform drive."""
+    band_hz = np.asarray([m.natural_frequency_hz for m in fit.all_modes or fit.modes])
+    uniform = peaks_db(fit, np.ones(fit.residues.shape[0]), low_hz)
+    return max(
+        float(uniform[np.argmin(np.abs(band_hz - fit.modes[k - 1].natural_frequency_hz))])
+        for k in suppress
+    )
+
+
+@dataclass(frozen=True)
+class StrokeFromMeasurement:
+    """Stroke gains of a per-section measurement and the static gains they keep."""
+
+    gains: Array  # largest 1
+    depth_db: float  # modal force reduction reached
+    static_uniform_m_per_v: float
+    static_m_per_v: float  # per volt on the most driven channel
+    tradeoff: tuple[tuple[float, float | None], ...]
+
+
+def stroke_from_measurement(
+    response: FrequencyResponse,
+    suppress: Sequence[int] = (2,),
+    *,
+    margin_db: float = 1.0,
+    positive: bool = True,
+) -> StrokeFromMeasurement:
+    """The gains the retune's stroke objective would choose from a per-section measurement,
+    the static gain of uniform drive and of those gains, and the trade-off table."""
+    fit = modal_fit(response, max(suppress))
+    low_hz = float(response.frequency_hz.min())
+    reference = uniform_reference_db(fit, suppress, low_hz)
+    gains, depth = _stroke(
+        fit, suppress, low_hz, margin_db + DESIGN_ALLOWANCE_DB, reference, positive
+    )
+    static = np.real(fit.frequency_response([low_hz])[0, :, 0])
+    table = tradeoff(
+        fit, suppress, low_hz, TRADEOFF_MARGINS_DB, positive=positive, depths_db=(depth,)
+    )
+    return StrokeFromMeasurement(
+        gains=gains,
+        depth_db=depth,
+        static_uniform_m_per_v=float(static.sum()),
+        static_m_per_v=float(static @ gains / np.abs(gains).max()),
+        tradeoff=tuple(table),
     )
 
 
