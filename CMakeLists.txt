@@ -7,24 +7,27 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(diagnostic_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 file(GLOB _msgs RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} msg/*.msg)
 file(GLOB _srvs RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} srv/*.srv)
+file(GLOB _actions RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} action/*.action)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   ${_msgs}
   ${_srvs}
-  DEPENDENCIES std_msgs builtin_interfaces diagnostic_msgs
+  ${_actions}
+  DEPENDENCIES std_msgs builtin_interfaces diagnostic_msgs action_msgs
 )
 
-# rosidl already installs a Python package named tube_modal_ros (with msg/ and srv/);
+# rosidl already installs a Python package named tube_modal_ros (with msg/, srv/, action/);
 # ament_python_install_package for the same name would clash, so install the sources plainly.
 install(DIRECTORY tube_modal_ros
   DESTINATION ${PYTHON_INSTALL_DIR}
   PATTERN "__pycache__" EXCLUDE
   PATTERN "share" EXCLUDE)
 
-install(DIRECTORY config launch msg srv DESTINATION share/${PROJECT_NAME})
+install(DIRECTORY config launch msg srv action DESTINATION share/${PROJECT_NAME})
 
 # Node executables for `ros2 run tube_modal_ros <node>`.
 file(GLOB _executables ${CMAKE_CURRENT_SOURCE_DIR}/scripts/*)

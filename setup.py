@@ -12,11 +12,11 @@ from pathlib import Path
 from setuptools import setup
 from setuptools.command.build_py import build_py
 
-SHARED = ("msg", "srv", "config")
+SHARED = ("msg", "srv", "action", "config")
 
 
 class BuildWithShare(build_py):
-    """Copy msg/, srv/ and config/ into tube_modal_ros/share of the built package."""
+    """Copy msg/, srv/, action/ and config/ into tube_modal_ros/share of the built package."""
 
     def run(self) -> None:
         super().run()

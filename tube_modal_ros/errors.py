@@ -52,5 +52,9 @@ class ServiceTimeoutError(InterfaceError, TimeoutError):
     """A service did not answer (or did not appear) within the allowed time."""
 
 
+class CancelledError(TubeModalError):
+    """Long work (a retune, a sweep, a scan) was cancelled on request."""
+
+
 class BagError(TubeModalError):
     """A rosbag2 file cannot be written, read or does not hold what was asked for."""

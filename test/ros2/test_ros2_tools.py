@@ -264,27 +264,98 @@ def test_bad_signal_block_from_ros2_topic_pub_is_refused(ros2: Ros2Session) -> N
     ros2.check_alive()
 
 
-def test_mixed_graph_sweeps_and_retunes(ros2: Ros2Session) -> None:
-    runtimes = {
+MIXED = {
+    # frf_identifier serves the sweep action, gain_optimizer the retune action: each on
+    # each runtime across the two graphs
+    "dds_sweep": {
         "amplifier": "rclpy",
         "plant_sim": "dds",
         "sensor": "rclpy",
         "frf_identifier": "dds",
         "gain_optimizer": "rclpy",
-    }
-    for node, runtime in runtimes.items():
-        _start(ros2, runtime, node, "mix")
-    _nodes(ros2, [f"/mix/{n}" for n in NODES])
+    },
+    "dds_retune": {
+        "amplifier": "dds",
+        "plant_sim": "rclpy",
+        "sensor": "dds",
+        "frf_identifier": "rclpy",
+        "gain_optimizer": "dds",
+    },
+}
+
+
+def _gains_in_force(ros2: Ros2Session, ns: str) -> list[float]:
+    echoed = ros2.until(
+        f"ros2 topic echo --once --no-daemon --qos-durability transient_local "
+        f"--qos-reliability reliable /{ns}/section_gains --field gains",
+        r"array\('d', \[",
+    )
+    found = re.search(r"array\('d', \[([^\]]*)\]\)", echoed)
+    assert found is not None, echoed
+    return [float(x) for x in found[1].split(",")]
+
+
+@pytest.mark.parametrize("graph", sorted(MIXED))
+def test_mixed_graph_sweeps_and_retunes_by_service_and_action(
+    ros2: Ros2Session, graph: str
+) -> None:
+    """A graph of both runtimes: ``ros2 service call`` retunes it; ``ros2 action send_goal
+    --feedback`` sweeps and retunes it (feedback lines, a result); an rclpy ActionClient
+    cancels a retune while it verifies the new gains, and the gains in force before it
+    are in force again."""
+    ns = {"dds_sweep": "mix", "dds_retune": "xim"}[graph]
+    for node, runtime in MIXED[graph].items():
+        _start(ros2, runtime, node, ns)
+    _nodes(ros2, [f"/{ns}/{n}" for n in NODES])
+    if graph == "dds_sweep":
+        retune = ros2.run(
+            f"ros2 service call /{ns}/retune tube_modal_ros/srv/Retune "
+            "'{suppress_modes: [2], positive: true}'",
+            timeout=600,
+        )
+        assert "success=True" in retune.stdout, retune.stdout
+        before = _floats(retune.stdout, "peak_before_db")
+        after = _floats(retune.stdout, "peak_after_db")
+        print(f"mixed graph retune: mode 2 {before[1]:.1f} -> {after[1]:.1f} dB")
+        assert before[1] - after[1] >= 20
+    listed = ros2.until("ros2 action list -t", rf"/{ns}/retune")
+    assert f"/{ns}/sweep [tube_modal_ros/action/Sweep]" in listed, listed
+    assert f"/{ns}/retune [tube_modal_ros/action/Retune]" in listed, listed
+    sweep = ros2.run(
+        f"ros2 action send_goal /{ns}/sweep tube_modal_ros/action/Sweep "
+        "'{per_section: true}' --feedback",
+        timeout=300,
+    )
+    print(sweep.stdout[-1500:])
+    assert "Goal finished with status: SUCCEEDED" in sweep.stdout, sweep.stdout[-3000:]
+    assert sweep.stdout.count("Feedback:") >= 2, sweep.stdout[-3000:]
+    assert re.search(r"Result:\s+success: true", sweep.stdout), sweep.stdout[-3000:]
+    assert re.search(r"lines: [1-9]\d+", sweep.stdout), sweep.stdout[-3000:]
+    assert "success=True" in _set_gains(ros2, ns, 1.0)  # uniform drive again
     retune = ros2.run(
-        "ros2 service call /mix/retune tube_modal_ros/srv/Retune "
-        "'{suppress_modes: [2], positive: true}'",
+        f"ros2 action send_goal /{ns}/retune tube_modal_ros/action/Retune "
+        "'{suppress_modes: [2], positive: true}' --feedback",
         timeout=600,
     )
-    assert "success=True" in retune.stdout, retune.stdout
-    before = _floats(retune.stdout, "peak_before_db")
-    after = _floats(retune.stdout, "peak_after_db")
-    print(f"mixed graph retune: mode 2 {before[1]:.1f} -> {after[1]:.1f} dB")
-    assert before[1] - after[1] >= 20
+    print(retune.stdout[-2500:])
+    assert "Goal finished with status: SUCCEEDED" in retune.stdout, retune.stdout[-3000:]
+    for stage in ("sweep_before", "sweep_sections", "verify", "check"):
+        assert f"stage: {stage}" in retune.stdout, (stage, retune.stdout[-3000:])
+    assert re.search(r"Result:\s+success: true", retune.stdout), retune.stdout[-3000:]
+    # The rclpy ActionClient: cancel while the new gains are on trial and being verified.
+    assert "success=True" in _set_gains(ros2, ns, 0.9)
+    assert _gains_in_force(ros2, ns) == [0.9] * 5
+    client = ros2.run(
+        f"python {ROOT / 'test' / 'ros2' / 'action_client.py'} {ns} verify", timeout=600
+    )
+    outcome = json.loads(client.stdout.strip().splitlines()[-1])
+    print("cancelled retune:", outcome)
+    assert outcome["cancel_sent"], outcome
+    assert outcome["status"] == "CANCELED", outcome
+    assert not outcome["success"]
+    assert "cancelled during sweep" in outcome["message"], outcome
+    assert "the previous gains are restored" in outcome["message"], outcome
+    assert _gains_in_force(ros2, ns) == [0.9] * 5
     ros2.check_alive()
 
 

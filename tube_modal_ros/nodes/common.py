@@ -11,6 +11,7 @@ node's logger with one message string, as rclpy's ``RcutilsLogger`` takes it.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import gc
 import logging
@@ -469,6 +470,23 @@ class DeviceNode(SuiteNode):
 def now(node: Any) -> Any:
     """The node clock's time as ``builtin_interfaces/Time``, for a header's stamp."""
     return node.get_clock().now().to_msg()
+
+
+def field_names(message: Any) -> list[str]:
+    """The fields of a message, service or action part, under either runtime."""
+    described = getattr(type(message), "get_fields_and_field_types", None)
+    if described is not None:  # rosidl
+        return list(described())
+    return [f.name for f in dataclasses.fields(message)]
+
+
+def copy_fields(source: Any, target: Any) -> Any:
+    """``target`` with every field it shares by name with ``source`` set from it."""
+    have = set(field_names(source))
+    for name in field_names(target):
+        if name in have:
+            setattr(target, name, getattr(source, name))
+    return target
 
 
 def extra_writers(node: Any, topic: str) -> str:

@@ -21,9 +21,10 @@ from ..identification.kinds import kind as excitation_kind
 from ..identification.session import SweepSession
 from ..messages.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime import api
-from ..runtime.interfaces import msg, srv
+from ..runtime.interfaces import action, msg, srv
 from .common import (
     SuiteNode,
+    copy_fields,
     declare,
     declare_block_limit,
     extra_writers,
@@ -143,6 +144,18 @@ class FrfIdentifierNode(SuiteNode):
         )
         self.create_service(
             srv.AbortSweep, "abort_sweep", self.on_abort_sweep, callback_group=self.group
+        )
+        self.ended: dict[int, Any] = {}  # sweep id: its last status (the last 16 sweeps)
+        self.lines: dict[int, int] = {}  # sweep id: lines of its estimate
+        self.changed = threading.Condition(self.lock)
+        self.sweep_action = api.ActionServer(
+            self,
+            action.Sweep,
+            "sweep",
+            self.execute_sweep,
+            goal_callback=lambda _goal: api.GoalResponse.ACCEPT,
+            cancel_callback=lambda _handle: api.CancelResponse.ACCEPT,
+            callback_group=api.ReentrantCallbackGroup(),
         )
         self.last_writer_check = 0.0
         self.create_timer(0.05, self.check_timeout, callback_group=self.group)
@@ -322,6 +335,7 @@ class FrfIdentifierNode(SuiteNode):
             self.response.publish(
                 frequency_response_to_msg(estimate, session.sweep_id, self.get_name(), now(self))
             )
+            self.lines[session.sweep_id] = len(estimate.frequency_hz)
             text = f"{len(estimate.frequency_hz)} lines"
             if estimate.odd_distortion_db is not None and estimate.even_distortion_db is not None:
                 text += (
@@ -391,6 +405,8 @@ class FrfIdentifierNode(SuiteNode):
         ended = {msg.SweepStatus.DONE: "sweeps_done", msg.SweepStatus.ABORTED: "sweeps_aborted"}
         self.health.count(ended.get(state, "sweeps_failed"))
         self.session = None
+        with self.changed:
+            self.changed.notify_all()
 
     def _status(self, state: int, progress: float, text: str) -> None:
         session = self.session
@@ -410,6 +426,68 @@ class FrfIdentifierNode(SuiteNode):
         status.header.stamp = now(self)
         status.header.frame_id = self.get_name()
         self.status.publish(status)
+        with self.changed:
+            self.changed.notify_all()
+        if state != msg.SweepStatus.RUNNING:
+            self.ended[session.sweep_id] = status
+            for old in sorted(self.ended)[:-16]:
+                self.ended.pop(old, None)
+                self.lines.pop(old, None)
+
+    # action -----------------------------------------------------------------------------
+    def execute_sweep(self, handle: Any) -> Any:
+        """The ``sweep`` action: start as ``run_sweep`` would, feedback while it runs, the
+        end as the result; a cancel aborts it."""
+        reply = self.on_run_sweep(
+            copy_fields(handle.request, srv.RunSweep.Request()), srv.RunSweep.Response()
+        )
+        if not reply.success:
+            handle.abort()
+            return action.Sweep.Result(success=False, message=reply.message)
+        sweep_id = reply.sweep_id
+        cancelling = False
+        first = True
+        while True:
+            with self.changed:
+                if not first and sweep_id not in self.ended:
+                    self.changed.wait(timeout=0.25)  # woken by every status
+                first = False
+                ended = self.ended.get(sweep_id)
+                session = self.session
+            if ended is not None:
+                break
+            if handle.is_cancel_requested and not cancelling:
+                cancelling = True
+                self.on_abort_sweep(
+                    srv.AbortSweep.Request(sweep_id=sweep_id), srv.AbortSweep.Response()
+                )
+                continue
+            if session is not None and session.sweep_id == sweep_id:
+                total = session.excitation.total_samples
+                handle.publish_feedback(
+                    action.Sweep.Feedback(
+                        sweep_id=sweep_id,
+                        state=msg.SweepStatus.RUNNING,
+                        progress=float(session.progress),
+                        samples_done=round(session.progress * total),
+                        total_samples=int(total),
+                        message=f"{session.excitation.kind}, {session.progress:.0%}",
+                    )
+                )
+        result = action.Sweep.Result(
+            success=ended.state == msg.SweepStatus.DONE,
+            message=ended.message,
+            sweep_id=sweep_id,
+            state=ended.state,
+            lines=self.lines.get(sweep_id, 0),
+        )
+        if ended.state == msg.SweepStatus.DONE:
+            handle.succeed()
+        elif handle.is_cancel_requested:
+            handle.canceled()
+        else:
+            handle.abort()
+        return result
 
 
 def main(args: list[str] | None = None) -> int:

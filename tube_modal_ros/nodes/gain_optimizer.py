@@ -22,16 +22,17 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InterfaceError, TubeModalError, TuningError
+from ..errors import CancelledError, InterfaceError, TubeModalError, TuningError
 from ..identification.frf import FrequencyResponse
 from ..messages.convert import frequency_response_from_msg
 from ..physics.models import modal_model
 from ..runtime import api
-from ..runtime.interfaces import msg, srv
+from ..runtime.interfaces import action, msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains, suppression_summary
 from ..tuning.retune import OBJECTIVES, RobustSettings, gains_from_measurement, run_retune
 from .common import (
     SuiteNode,
+    copy_fields,
     declare,
     extra_writers,
     main_for,
@@ -193,6 +194,19 @@ class GainOptimizerNode(SuiteNode):
             callback_group=self.calls,
         )
         self.create_service(srv.Retune, "retune", self.on_retune, callback_group=self.calls)
+        self.abort_sweep = self.create_client(
+            srv.AbortSweep, "abort_sweep", callback_group=self.events
+        )
+        self.progress: _Progress | None = None  # of the retune action running now
+        self.retune_action = api.ActionServer(
+            self,
+            action.Retune,
+            "retune",
+            self.execute_retune,
+            goal_callback=self._retune_goal,
+            cancel_callback=lambda _handle: api.CancelResponse.ACCEPT,
+            callback_group=self.calls,
+        )
         self.create_timer(1.0, self.health.publish)
         self.refuse_unknown("retune.")
 
@@ -261,8 +275,31 @@ class GainOptimizerNode(SuiteNode):
                 or self.stopping.is_set()
             )
 
+        progress = self.progress
+        if progress is not None:
+            progress.sweep_started(per_section, sweep)
+        deadline = time.monotonic() + self.sweep_timeout
         with self.lock:
-            finished = self.lock.wait_for(ended, timeout=self.sweep_timeout)
+            finished = False
+            while not finished and time.monotonic() < deadline:
+                finished = self.lock.wait_for(
+                    ended, timeout=min(0.25, max(deadline - time.monotonic(), 0.0))
+                )
+                if progress is None or finished:
+                    continue
+                state = fresh(self.states)
+                progress.sweep_progress(0.0 if state is None else float(state.progress))
+                if progress.cancel_requested():
+                    self.lock.release()
+                    try:
+                        self._abort(sweep)
+                    finally:
+                        self.lock.acquire()
+                    message = f"cancelled during sweep {sweep}"
+                    raise CancelledError(message)
+            if progress is not None and progress.cancel_requested():
+                message = f"cancelled during sweep {sweep}"
+                raise CancelledError(message)
             if self.stopping.is_set():
                 message = f"sweep {sweep} abandoned: the node is shutting down"
                 raise InterfaceError(message)
@@ -284,6 +321,16 @@ class GainOptimizerNode(SuiteNode):
                 message = f"sweep {sweep} is not usable: {state.message}"
                 raise InterfaceError(message)
             return sweep, result
+
+    def _abort(self, sweep: int) -> None:
+        """Abort ``sweep`` at frf_identifier (a cancelled retune's)."""
+        if self.abort_sweep.wait_for_service(timeout_sec=self.service_timeout):
+            wait_for(
+                self.abort_sweep.call_async(srv.AbortSweep.Request(sweep_id=sweep)),
+                self.service_timeout,
+                "abort_sweep",
+                self.stopping,
+            )
 
     def _apply(self, gains: np.ndarray, source: str, trial_s: float = 0.0) -> None:
         if not self.set_gains.wait_for_service(timeout_sec=self.service_timeout):
@@ -411,6 +458,9 @@ class GainOptimizerNode(SuiteNode):
 
         def apply(gains: np.ndarray) -> None:
             nonlocal applied
+            if self.progress is not None and self.progress.cancel_requested():
+                message = "cancelled before the new gains were applied"
+                raise CancelledError(message)
             trial.start(gains)
             applied = True
 
@@ -430,6 +480,7 @@ class GainOptimizerNode(SuiteNode):
                         float(self.robust_depth_db),
                         float(self.robust_negative_gain),
                     ),
+                    report=None if self.progress is None else self.progress.stage,
                 )
             finally:
                 trial.stop()
@@ -486,6 +537,42 @@ class GainOptimizerNode(SuiteNode):
             response.message += "; no earlier gains known to restore"
         return response
 
+    def _retune_goal(self, goal: Any) -> Any:
+        """Accept a retune goal unless another retune or applying optimisation runs."""
+        if self.busy.locked():
+            self.get_logger().warn(f"retune goal rejected: {_BUSY}")
+            self.health.count("busy_refusals")
+            return api.GoalResponse.REJECT
+        return api.GoalResponse.ACCEPT
+
+    def execute_retune(self, handle: Any) -> Any:
+        """The ``retune`` action: the service's retune with feedback; a cancel aborts the
+        running sweep and puts back the gains that were in force."""
+        if not self._exclusive():
+            handle.abort()
+            return action.Retune.Result(success=False, message=_BUSY)
+        self.progress = _Progress(handle)
+        previous = None if self.gains_in_force is None else self.gains_in_force.copy()
+        try:
+            response = self._retune(
+                copy_fields(handle.request, srv.Retune.Request()), srv.Retune.Response()
+            )
+            if handle.is_cancel_requested and response.success and previous is not None:
+                # cancelled after its last check: what it changed is undone all the same
+                response.success = False
+                response.message = "cancelled after the verification" + self._restore(previous)
+        finally:
+            self.progress = None
+            self.busy.release()
+        result = copy_fields(response, action.Retune.Result())
+        if handle.is_cancel_requested and not response.success:
+            handle.canceled()
+        elif response.success:
+            handle.succeed()
+        else:
+            handle.abort()
+        return result
+
     def _report(self, outcome: Any, previous: np.ndarray | None, response: Any) -> None:
         """The band check, static gain and stroke, trade-off and drift of a retune."""
         check = outcome.check
@@ -517,6 +604,56 @@ class GainOptimizerNode(SuiteNode):
         except TubeModalError as exc:
             return f"; restoring the previous gains failed too: {exc}"
         return "; the previous gains are restored"
+
+
+class _Progress:
+    """Feedback of a retune action: the stage, the sweep running, the figures so far."""
+
+    # stage: (fraction of the retune done when it starts, its share)
+    SHARES = {
+        "sweep_before": (0.0, 0.3),
+        "sweep_sections": (0.3, 0.4),
+        "optimise": (0.7, 0.05),
+        "apply": (0.75, 0.0),
+        "verify": (0.75, 0.25),
+        "check": (1.0, 0.0),
+    }
+
+    def __init__(self, handle: Any) -> None:
+        self.handle = handle
+        self.feedback = action.Retune.Feedback(mode2_before_db=math.nan, mode2_after_db=math.nan)
+        self.sweeps = 0
+
+    def cancel_requested(self) -> bool:
+        return bool(self.handle.is_cancel_requested)
+
+    def _publish(self, stage: str, within: float = 0.0, message: str = "") -> None:
+        start, share = self.SHARES[stage]
+        self.feedback.stage = stage
+        self.feedback.progress = float(start + share * within)
+        self.feedback.message = message or stage.replace("_", " ")
+        self.handle.publish_feedback(self.feedback)
+
+    def sweep_started(self, per_section: bool, sweep: int) -> None:
+        stage = "sweep_sections" if per_section else ("verify" if self.sweeps else "sweep_before")
+        self.sweeps += 0 if per_section else 1
+        self.feedback.sweep_id = sweep
+        self.feedback.sweep_progress = 0.0
+        self._publish(stage, 0.0, f"{stage.replace('_', ' ')}: sweep {sweep}")
+
+    def sweep_progress(self, fraction: float) -> None:
+        self.feedback.sweep_progress = float(fraction)
+        self._publish(
+            self.feedback.stage, fraction, f"sweep {self.feedback.sweep_id} {fraction:.0%}"
+        )
+
+    def stage(self, stage: str, figures: dict[str, float]) -> None:
+        self.feedback.sweep_id = 0
+        self.feedback.sweep_progress = 0.0
+        self.feedback.modes = int(figures.get("modes", self.feedback.modes))
+        self.feedback.mode2_before_db = float(figures.get("peak_before_db", math.nan))
+        self.feedback.mode2_after_db = float(figures.get("peak_after_db", math.nan))
+        self._publish(stage)
 
 
 class _Trial:

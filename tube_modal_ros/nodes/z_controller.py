@@ -20,6 +20,7 @@ plant_sim, amplifier and sensor parameters the suite's nodes run; default the pa
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from pathlib import Path
@@ -31,7 +32,7 @@ from ..config import default_config
 from ..errors import ConfigError, TubeModalError, TuningError
 from ..messages.convert import frequency_response_from_msg
 from ..runtime import api
-from ..runtime.interfaces import msg, sensor_msgs, srv, std_msgs
+from ..runtime.interfaces import action, msg, sensor_msgs, srv, std_msgs
 from ..zloop.controller import STRUCTURES
 from ..zloop.design import Design, DesignBounds, design_controller, plant_variants
 from ..zloop.loop import ZLoop
@@ -45,7 +46,7 @@ from ..zloop.scan import (
     save_png,
 )
 from ..zloop.study import LOOP_FIT_ORDERS
-from .common import SuiteNode, declare, main_for, now, setter
+from .common import SuiteNode, copy_fields, declare, main_for, now, setter
 
 __all__ = ["ZControllerNode", "main"]
 
@@ -150,6 +151,17 @@ class ZControllerNode(SuiteNode):
         self.create_service(srv.RunScan, "run_scan", self.on_run_scan, callback_group=self.group)
         self.create_service(
             srv.AbortScan, "abort_scan", self.on_abort_scan, callback_group=self.group
+        )
+        self.scan_states: dict[int, Any] = {}  # scan id: its last status (the last 16)
+        self.scan_changed = threading.Condition()
+        self.scan_action = api.ActionServer(
+            self,
+            action.Scan,
+            "scan",
+            self.execute_scan,
+            goal_callback=lambda _goal: api.GoalResponse.ACCEPT,
+            cancel_callback=lambda _handle: api.CancelResponse.ACCEPT,
+            callback_group=self.group,
         )
         self.create_timer(1.0, self.publish_health)
 
@@ -401,21 +413,81 @@ class ZControllerNode(SuiteNode):
         text: str,
         result: Any = None,
     ) -> None:
-        self.status.publish(
-            msg.ScanStatus(
-                header=std_msgs.Header(stamp=now(self), frame_id=self.get_fully_qualified_name()),
-                scan_id=scan_id,
-                state=state,
-                lines_done=done,
-                lines=settings.lines,
-                line_rate_hz=float(result.line_rate_hz if result else settings.line_rate_hz),
-                sample=sample,
-                message=text,
-                tracking_rms_m=float(result.tracking_rms_m) if result else math.nan,
-                tracking_max_m=float(result.tracking_max_m) if result else math.nan,
-                retracted_z_m=float(result.retracted_z_m) if result else math.nan,
-            )
+        status = msg.ScanStatus(
+            header=std_msgs.Header(stamp=now(self), frame_id=self.get_fully_qualified_name()),
+            scan_id=scan_id,
+            state=state,
+            lines_done=done,
+            lines=settings.lines,
+            line_rate_hz=float(result.line_rate_hz if result else settings.line_rate_hz),
+            sample=sample,
+            message=text,
+            tracking_rms_m=float(result.tracking_rms_m) if result else math.nan,
+            tracking_max_m=float(result.tracking_max_m) if result else math.nan,
+            retracted_z_m=float(result.retracted_z_m) if result else math.nan,
         )
+        self.status.publish(status)
+        with self.scan_changed:
+            self.scan_states[scan_id] = status
+            for old in sorted(self.scan_states)[:-16]:
+                del self.scan_states[old]
+            self.scan_changed.notify_all()
+
+    def _scan_news(self, handle: Any, scan_id: int, shown: int, cancelling: bool) -> bool:
+        """Anything for the scan action to do: a new cancel, another line, the end."""
+        status = self.scan_states.get(scan_id)
+        return (bool(handle.is_cancel_requested) and not cancelling) or (
+            status is not None
+            and (status.state != msg.ScanStatus.RUNNING or status.lines_done != shown)
+        )
+
+    def execute_scan(self, handle: Any) -> Any:
+        """The ``scan`` action: start as ``run_scan``, a line of feedback per scanned line,
+        the end as the result; a cancel retracts the tube and holds it."""
+        reply = self.on_run_scan(
+            copy_fields(handle.request, srv.RunScan.Request()), srv.RunScan.Response()
+        )
+        if not reply.success:
+            handle.abort()
+            return action.Scan.Result(success=False, message=reply.message)
+        scan_id = reply.scan_id
+        shown = -1
+        cancelling = False
+        while True:
+            with self.scan_changed:
+                self.scan_changed.wait_for(
+                    functools.partial(self._scan_news, handle, scan_id, shown, cancelling),
+                    timeout=0.5,
+                )
+                status = self.scan_states.get(scan_id)
+            if handle.is_cancel_requested and not cancelling:
+                cancelling = True
+                self.cancel.set()
+            if status is None:
+                continue
+            if status.state != msg.ScanStatus.RUNNING:
+                break
+            if status.lines_done != shown:
+                shown = status.lines_done
+                handle.publish_feedback(
+                    action.Scan.Feedback(
+                        scan_id=scan_id,
+                        lines_done=status.lines_done,
+                        lines=status.lines,
+                        progress=status.lines_done / max(status.lines, 1),
+                        tracking_rms_m=status.tracking_rms_m,
+                        tracking_max_m=status.tracking_max_m,
+                    )
+                )
+        result = copy_fields(status, action.Scan.Result())
+        result.success = status.state == msg.ScanStatus.DONE
+        if result.success:
+            handle.succeed()
+        elif handle.is_cancel_requested and status.state == msg.ScanStatus.CANCELLED:
+            handle.canceled()
+        else:
+            handle.abort()
+        return result
 
     def on_abort_scan(self, request: Any, response: Any) -> Any:
         with self.lock:

@@ -9,6 +9,7 @@ a ROS 2 without that package. Both construct from keywords with defaults::
     from tube_modal_ros.runtime.interfaces import msg, srv
     block = msg.SignalBlock(channels=5, sample_rate=1e6, data=[...])
     request = srv.SetGains.Request(gains=[1.0] * 5)
+    goal = action.Retune.Goal(suppress_modes=[2])
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from .type_description import TypeDescriptions
 
 __all__ = [
     "RUNTIME",
+    "action",
     "builtin_interfaces",
     "dds_interfaces",
     "definitions",
@@ -59,6 +61,10 @@ if RUNTIME == "rclpy":  # pragma: no cover - needs a ROS 2 installation
     srv = _namespace(
         {n.rsplit("/", 1)[1]: getattr(_srv, n.rsplit("/", 1)[1]) for n in definitions.services}
     )
+    _action = importlib.import_module(f"{PACKAGE}.action")
+    action = _namespace(
+        {n.rsplit("/", 1)[1]: getattr(_action, n.rsplit("/", 1)[1]) for n in definitions.actions}
+    )
     std_msgs, builtin_interfaces, diagnostic_msgs = (
         _namespace({name: getattr(importlib.import_module(f"{pkg}.msg"), name) for name in names})
         for pkg, names in _STANDARD.items()
@@ -73,6 +79,7 @@ else:
     dds_interfaces = DdsInterfaces(definitions)
     msg = _namespace({n.rsplit("/", 1)[1]: c for n, c in dds_interfaces.messages.items()})
     srv = _namespace({n.rsplit("/", 1)[1]: s for n, s in dds_interfaces.services.items()})
+    action = _namespace({n.rsplit("/", 1)[1]: a for n, a in dds_interfaces.actions.items()})
     std_msgs, builtin_interfaces, diagnostic_msgs = (
         _namespace({name: dds_interfaces.message(f"{pkg}/msg/{name}") for name in names})
         for pkg, names in _STANDARD.items()

@@ -16,6 +16,8 @@ from rcl_interfaces.msg import (  # type: ignore[import-not-found]
     SetParametersResult,
 )
 from rclpy import init, ok, shutdown, spin, spin_once, spin_until_future_complete  # type: ignore[import-not-found]
+from rclpy.action import ActionServer, CancelResponse, GoalResponse  # type: ignore[import-not-found]
+from rclpy.action.server import ServerGoalHandle  # type: ignore[import-not-found]
 from rclpy.callback_groups import (  # type: ignore[import-not-found]
     CallbackGroup,
     MutuallyExclusiveCallbackGroup,
@@ -88,13 +90,16 @@ def widen_override(node: Node, name: str, default: object) -> None:
 
 __all__ = [
     "PARAMETER_ERRORS",
+    "ActionServer",
     "CallbackGroup",
+    "CancelResponse",
     "Client",
     "Context",
     "DurabilityPolicy",
     "Executor",
     "FloatingPointRange",
     "Future",
+    "GoalResponse",
     "HistoryPolicy",
     "IntegerRange",
     "MultiThreadedExecutor",
@@ -106,6 +111,7 @@ __all__ = [
     "QoSProfile",
     "ReentrantCallbackGroup",
     "ReliabilityPolicy",
+    "ServerGoalHandle",
     "Service",
     "SetParametersResult",
     "SingleThreadedExecutor",

@@ -110,7 +110,11 @@ class TypeDescriptions:
 
     def __init__(self, definitions: InterfaceDefinitions) -> None:
         self.definitions = definitions
-        self._services = {**definitions.services, **definitions.standard_services}
+        self._services = {
+            **definitions.services,
+            **definitions.standard_services,
+            **definitions.action_services,
+        }
         # Descriptions and hashes by type name; the definitions are fixed, so is each entry.
         self._individual: dict[str, dict[str, Any]] = {}
         self._hashes: dict[str, str] = {}
@@ -118,6 +122,16 @@ class TypeDescriptions:
     def _fields(self, typename: str) -> list[tuple[str, Any]]:
         if typename in _EXTRA_FIELDS:
             return _EXTRA_FIELDS[typename]
+        action = self.definitions.actions.get(typename)
+        if action is not None:  # as rosidl describes an action: its parts
+            return [
+                ("goal", (Nodetype.NAME, action.goal)),
+                ("result", (Nodetype.NAME, action.result)),
+                ("feedback", (Nodetype.NAME, action.feedback)),
+                ("send_goal_service", (Nodetype.NAME, action.send_goal)),
+                ("get_result_service", (Nodetype.NAME, action.get_result)),
+                ("feedback_message", (Nodetype.NAME, action.feedback_message)),
+            ]
         if typename in self._services:
             request, response = self._services[typename]
             return [

@@ -309,6 +309,7 @@ def run_retune(
     max_mode1_shift: float = 0.005,
     min_static_ratio: float = 0.25,
     robust: RobustSettings | None = None,
+    report: Callable[[str, dict[str, float]], None] | None = None,
 ) -> RetuneOutcome:
     """The retune sequence: sweep the current drive, sweep each section, optimise, apply,
     sweep the new drive and check every mode of the band (:func:`check_retune`).
@@ -316,8 +317,15 @@ def run_retune(
     ``sweep(per_section)`` runs a sweep and returns (sweep id, response); ``apply(gains)``
     puts gains in force. Errors propagate; undoing ``apply`` when the check fails is the
     caller's (it knows what was in force). ``robust`` sets the robust objective's width,
-    depth and negative gain limit (with ``positive`` none may be negative).
+    depth and negative gain limit (with ``positive`` none may be negative). ``report(stage,
+    figures)`` hears of each stage as it starts (``optimise``, ``apply``, ``check``) with
+    what is known by then (``modes``, ``peak_before_db``, ``peak_after_db``).
     """
+
+    def tell(stage: str, **figures: float) -> None:
+        if report is not None:
+            report(stage, figures)
+
     robust = robust or RobustSettings()
     if objective not in OBJECTIVES:
         message = f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}"
@@ -336,6 +344,7 @@ def run_retune(
     band_hz = np.asarray([m.natural_frequency_hz for m in band])
     suppressed_hz = [fit.modes[k - 1].natural_frequency_hz for k in suppress]
     reference = uniform_reference_db(fit, suppress, low_hz)
+    tell("optimise", modes=float(len(band_hz)))
     depths: tuple[float, ...] = SUPPRESSION_DEPTHS_DB
     if objective == "stroke":
         gains, depth = _stroke(
@@ -371,9 +380,17 @@ def run_retune(
     )
     # Every band mode of the per-section fit; the drive's peaks are read around them.
     peaks_before = measured_peaks(before, len(band_hz), around_hz=band_hz)
+    first = _band_number(band_hz, suppressed_hz[0]) - 1
+    tell("apply", modes=float(len(band_hz)), peak_before_db=float(peaks_before.peak_db[first]))
     apply(gains)
     after_id, after = sweep(False)
     peaks_after = measured_peaks(after, len(band_hz), around_hz=band_hz)
+    tell(
+        "check",
+        modes=float(len(band_hz)),
+        peak_before_db=float(peaks_before.peak_db[first]),
+        peak_after_db=float(peaks_after.peak_db[first]),
+    )
     check = check_retune(
         peaks_before,
         peaks_after,

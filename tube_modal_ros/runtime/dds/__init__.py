@@ -10,6 +10,7 @@ from ..parameters import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from .action import ActionServer, CancelResponse, GoalResponse, ServerGoalHandle
 from .callback_groups import (
     CallbackGroup,
     MutuallyExclusiveCallbackGroup,
@@ -60,13 +61,16 @@ def widen_override(node: Node, name: str, default: object) -> None:
 
 __all__ = [
     "PARAMETER_ERRORS",
+    "ActionServer",
     "CallbackGroup",
+    "CancelResponse",
     "Client",
     "Context",
     "DurabilityPolicy",
     "Executor",
     "FloatingPointRange",
     "Future",
+    "GoalResponse",
     "HistoryPolicy",
     "IntegerRange",
     "MultiThreadedExecutor",
@@ -78,6 +82,7 @@ __all__ = [
     "QoSProfile",
     "ReentrantCallbackGroup",
     "ReliabilityPolicy",
+    "ServerGoalHandle",
     "Service",
     "SetParametersResult",
     "SingleThreadedExecutor",

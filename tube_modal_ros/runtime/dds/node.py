@@ -351,6 +351,16 @@ class Node:
         self.context.publish_graph()
         return True
 
+    def destroy_service(self, service: Service) -> bool:
+        """Delete ``service``; False if not this node's."""
+        if service not in self.services:
+            return False
+        self.services.remove(service)
+        service.destroy()
+        self.context.changed()
+        self.context.publish_graph()
+        return True
+
     def destroy_timer(self, timer: Timer) -> None:
         """Stop and forget ``timer``."""
         timer.cancel()

@@ -26,7 +26,31 @@ from .waitable import _ANY_NEW, _HANDLE_MASK, _UNKNOWN, _EndpointIds, _type_tag,
 if TYPE_CHECKING:
     from .node import Node
 
-__all__ = ["Service"]
+__all__ = ["DeferredReply", "Service"]
+
+
+class DeferredReply:
+    """Returned by a service callback that answers later: :meth:`send` replies then (from any
+    thread), at once if it was sent before the service bound it."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._sender: Callable[[Any], None] | None = None
+        self._response: Any = None
+
+    def bind(self, sender: Callable[[Any], None]) -> None:
+        with self._lock:
+            self._sender = sender
+            response = self._response
+        if response is not None:
+            sender(response)
+
+    def send(self, response: Any) -> None:
+        with self._lock:
+            sender = self._sender
+            self._response = response if sender is None else None
+        if sender is not None:
+            sender(response)
 
 
 _REPLY_READER_WAIT_S = 0.5  # how long a server waits for the reply reader of a request
@@ -109,6 +133,13 @@ class Service(_Waitable):
 
     def handle(self, sample: Any) -> None:
         response = self.callback(sample.body, self.srv_type.Response())
+        if isinstance(response, DeferredReply):
+            response.bind(lambda later: self.reply(sample, later))
+            return
+        self.reply(sample, response)
+
+    def reply(self, sample: Any, response: Any) -> None:
+        """Answer the request ``sample`` with ``response``."""
         if not isinstance(response, self.srv_type.Response):
             message = (
                 f"service {self.service_name} callback returned {type(response).__name__}, "

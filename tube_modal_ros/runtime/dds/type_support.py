@@ -465,6 +465,21 @@ class ServiceType:
     response_wire: type[Any]
 
 
+@dataclass(frozen=True)
+class ActionType:
+    """A ROS 2 action type for the DDS runtime: ``Goal``, ``Result`` and ``Feedback`` as
+    rclpy's action classes have them, and the services and feedback message that carry
+    them (rcl_action's protocol)."""
+
+    name: str
+    Goal: type[Any]
+    Result: type[Any]
+    Feedback: type[Any]
+    FeedbackMessage: type[Any]
+    SendGoal: ServiceType
+    GetResult: ServiceType
+
+
 class DdsInterfaces:
     """IdlStruct classes for every type the package's interfaces use.
 
@@ -480,6 +495,7 @@ class DdsInterfaces:
         self._header: type[IdlStruct] | None = None
         self.messages = {name: self.message(name) for name in definitions.messages}
         self.services = {name: self._service(name) for name in definitions.services}
+        self.actions = {name: self._action(name) for name in definitions.actions}
 
     def message(self, typename: str) -> type[IdlStruct]:
         """Class of the ROS type ``typename`` (built on first use, then reused)."""
@@ -498,8 +514,24 @@ class DdsInterfaces:
         message = f"unknown service type {name!r}; known: {known}"
         raise InterfaceError(message)
 
+    def _action(self, name: str) -> ActionType:
+        parts = self.definitions.actions[name]
+        return ActionType(
+            name=name,
+            Goal=self.message(parts.goal),
+            Result=self.message(parts.result),
+            Feedback=self.message(parts.feedback),
+            FeedbackMessage=self.message(parts.feedback_message),
+            SendGoal=self._service(parts.send_goal),
+            GetResult=self._service(parts.get_result),
+        )
+
     def _service(self, name: str) -> ServiceType:
-        table = {**self.definitions.services, **self.definitions.standard_services}
+        table = {
+            **self.definitions.services,
+            **self.definitions.standard_services,
+            **self.definitions.action_services,
+        }
         request_name, response_name = table[name]
         request = self._build(request_name, request_name.replace("/", "::"))
         response = self._build(response_name, response_name.replace("/", "::"))
