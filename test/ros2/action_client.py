@@ -1,10 +1,12 @@
-"""An rclpy ActionClient for the ROS 2 tests: send a retune goal, cancel it at a stage.
+"""An rclpy ActionClient for the ROS 2 tests: send a goal, cancel it on its way.
 
-    python action_client.py NAMESPACE STAGE
+    python action_client.py NAMESPACE retune STAGE
+    python action_client.py NAMESPACE scan LINES
 
-Sends ``tube_modal_ros/action/Retune`` to ``/NAMESPACE/retune``, cancels the goal when a
-feedback message names ``STAGE`` (``never``: lets it run), and prints one JSON line: the
-final status, the result's success and message, and the stages the feedback named.
+Sends a retune goal to ``/NAMESPACE/retune`` and cancels it when a feedback message names
+``STAGE``, or a 200-line scan goal to ``/NAMESPACE/scan`` and cancels it once ``LINES``
+lines are done (``never``: lets it run); prints one JSON line: the final status, the
+result's fields that tell what happened, and the stages (or line counts) of the feedback.
 """
 
 from __future__ import annotations
@@ -16,14 +18,15 @@ import time
 import rclpy
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
-from tube_modal_ros.action import Retune
+from tube_modal_ros.action import Retune, Scan
 
 
 def main() -> int:
-    namespace, stage = sys.argv[1], sys.argv[2]
+    namespace, which, when = sys.argv[1], sys.argv[2], sys.argv[3]
+    kind = {"retune": Retune, "scan": Scan}[which]
     rclpy.init()
-    node = rclpy.create_node("retune_action_client", namespace=f"/{namespace}")
-    client = ActionClient(node, Retune, "retune")
+    node = rclpy.create_node(f"{which}_action_client", namespace=f"/{namespace}")
+    client = ActionClient(node, kind, which)
     if not client.wait_for_server(timeout_sec=60.0):
         print(json.dumps({"error": "no action server"}))
         return 1
@@ -33,12 +36,18 @@ def main() -> int:
 
     def on_feedback(message: object) -> None:
         feedback = message.feedback  # type: ignore[attr-defined]
-        if not stages or stages[-1] != feedback.stage:
-            stages.append(feedback.stage)
-        if feedback.stage == stage and not cancel and handle_box:
+        seen = feedback.stage if which == "retune" else str(feedback.lines_done)
+        if not stages or stages[-1] != seen:
+            stages.append(seen)
+        due = seen == when if which == "retune" else when != "never" and int(seen) >= int(when)
+        if due and not cancel and handle_box:
             cancel.append(handle_box[0].cancel_goal_async())  # type: ignore[attr-defined]
 
-    goal = Retune.Goal(suppress_modes=[2], positive=True)
+    goal = (
+        Retune.Goal(suppress_modes=[2], positive=True)
+        if which == "retune"
+        else Scan.Goal(sample="grating", pixels=32, lines=200, line_rate_hz=20.0)
+    )
     sent = client.send_goal_async(goal, feedback_callback=on_feedback)
     rclpy.spin_until_future_complete(node, sent, timeout_sec=60.0)
     handle = sent.result()
@@ -65,7 +74,9 @@ def main() -> int:
                 "status": names.get(outcome.status, str(outcome.status)),
                 "success": bool(outcome.result.success),
                 "message": outcome.result.message,
-                "gains": list(outcome.result.gains),
+                "gains": list(getattr(outcome.result, "gains", [])),
+                "retracted_z_m": float(getattr(outcome.result, "retracted_z_m", 0.0)),
+                "lines_done": int(getattr(outcome.result, "lines_done", 0)),
                 "stages": stages,
                 "cancel_sent": bool(cancel),
             }

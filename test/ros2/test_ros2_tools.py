@@ -107,6 +107,11 @@ def test_ros2_launch_starts_the_suite_and_stops_it(ros2: Ros2Session, tmp_path) 
         rf"^{sweep[1]}$",
         120,
     )
+    for line in _readme_actions():  # the README's action lines, verbatim
+        goal = ros2.run(line, timeout=600)
+        print(goal.stdout[-1200:])
+        assert "Goal finished with status: SUCCEEDED" in goal.stdout, goal.stdout[-3000:]
+        assert "Feedback:" in goal.stdout, goal.stdout[-3000:]
     out = Ros2Session.stop(launch, timeout=30)
     assert launch.returncode == 0, out[-3000:]
     for name in (*NODES, "bag_recorder"):
@@ -129,6 +134,14 @@ def _readme_block() -> list[str]:
     text = (ROOT / "README.md").read_text()
     block = text.split("Under ROS 2 (Humble or newer", 1)[1].split("```bash\n", 1)[1]
     return [line for line in block.split("```", 1)[0].splitlines() if line.strip()]
+
+
+def _readme_actions() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    block = text.split("Sweeps, retunes and scans are also actions", 1)[1].split("```bash\n", 1)[1]
+    lines = [line for line in block.split("```", 1)[0].splitlines() if line.strip()]
+    assert len(lines) == 2 and all(line.startswith("ros2 action send_goal ") for line in lines)
+    return lines
 
 
 def _floats(text: str, field: str) -> list[float]:
@@ -346,7 +359,7 @@ def test_mixed_graph_sweeps_and_retunes_by_service_and_action(
     assert "success=True" in _set_gains(ros2, ns, 0.9)
     assert _gains_in_force(ros2, ns) == [0.9] * 5
     client = ros2.run(
-        f"python {ROOT / 'test' / 'ros2' / 'action_client.py'} {ns} verify", timeout=600
+        f"python {ROOT / 'test' / 'ros2' / 'action_client.py'} {ns} retune verify", timeout=600
     )
     outcome = json.loads(client.stdout.strip().splitlines()[-1])
     print("cancelled retune:", outcome)
@@ -528,6 +541,25 @@ def test_z_controller_designs_and_scans_under_ros2(ros2: Ros2Session) -> None:
     )
     text = Ros2Session.stop(status, timeout=10)
     assert "tracking error rms" in text, text[-2000:]
+    # the same as an action: a line of feedback per line, the figures as the result
+    scanned = ros2.run(
+        "ros2 action send_goal /tube/scan tube_modal_ros/action/Scan "
+        '"{sample: grating, pixels: 32, lines: 6, line_rate_hz: 20.0}" --feedback',
+        timeout=180,
+    )
+    assert "Goal finished with status: SUCCEEDED" in scanned.stdout, scanned.stdout[-3000:]
+    assert re.search(r"lines_done: 6", scanned.stdout), scanned.stdout[-3000:]
+    assert "tracking error rms" in scanned.stdout, scanned.stdout[-3000:]
+    # an rclpy ActionClient cancels a long scan: the tube is retracted and held
+    client = ros2.run(
+        f"python {ROOT / 'test' / 'ros2' / 'action_client.py'} tube scan 2", timeout=300
+    )
+    outcome = json.loads(client.stdout.strip().splitlines()[-1])
+    print("cancelled scan:", outcome)
+    assert outcome["status"] == "CANCELED", outcome
+    assert 2 <= outcome["lines_done"] < 200, outcome
+    assert "retracted" in outcome["message"], outcome
+    assert outcome["retracted_z_m"] < 0, outcome
     ros2.check_alive()
     out = Ros2Session.stop(launch, timeout=30)
     assert launch.returncode == 0, out[-3000:]
