@@ -446,6 +446,8 @@ def test_type_hashes_match_the_rosidl_generator(ros2: Ros2Session) -> None:
         "rcl_interfaces/msg/ParameterEvent",
         "rmw_dds_common/msg/ParticipantEntitiesInfo",
         "type_description_interfaces/srv/GetTypeDescription",
+        "action_msgs/msg/GoalStatusArray",
+        "action_msgs/srv/CancelGoal",
         *(
             f"rcl_interfaces/srv/{name}"
             for name in (
@@ -462,6 +464,7 @@ def test_type_hashes_match_the_rosidl_generator(ros2: Ros2Session) -> None:
         for entry in json.loads((share / f"{name}.json").read_text())["type_hashes"]:
             generated[entry["type_name"]] = entry["hash_string"]
     mine = {name: type_descriptions.type_hash(name) for name in generated}
+    assert "tube_modal_ros/action/Retune_SendGoal_Request" in generated  # the actions' too
     assert len(generated) > 60
     assert mine == generated
 
