@@ -246,6 +246,32 @@ def test_suite_nodes_are_ros_nodes_with_parameters(ros2: Ros2Session, runtime: s
     ros2.check_alive()
 
 
+def test_dds_runtime_warns_of_incompatible_qos_and_expires_rosout(ros2: Ros2Session) -> None:
+    """A ``ros2 topic echo`` asking for transient-local ``sweep_status`` (the node writes it
+    volatile) gets the warning rclpy gives, in ROS 2's console format; the node's ``/rosout``
+    writer keeps its log 10 s, as rcl's."""
+    node = ros2.spawn(_dds_run("frf_identifier", "q"), runtime="dds")
+    _nodes(ros2, ["/q/frf_identifier"])
+    ros2.run(
+        "timeout 8 ros2 topic echo --no-daemon --qos-durability transient_local "
+        "--qos-reliability reliable /q/sweep_status tube_modal_ros/msg/SweepStatus",
+        timeout=30,
+    )
+    info = ros2.run("ros2 topic info -v --no-daemon /rosout").stdout
+    out = Ros2Session.stop(node)
+    warning = re.search(
+        r"^\[WARN\] \[\d+\.\d{9}\] \[q\.frf_identifier\]: New subscription discovered on topic "
+        r"'/q/sweep_status', requesting incompatible QoS\. No messages will be sent to it\. "
+        r"Last incompatible policy: DURABILITY$",
+        out,
+        re.MULTILINE,
+    )
+    assert warning, out[-3000:]
+    ours = info.split("Node name: frf_identifier", 1)
+    assert len(ours) == 2, info
+    assert re.search(r"Lifespan: 10000000000 nanoseconds", ours[1].split("Node name:", 1)[0]), info
+
+
 def test_bad_signal_block_from_ros2_topic_pub_is_refused(ros2: Ros2Session) -> None:
     _start(ros2, "dds", "plant_sim", "dds")
     _start(ros2, "rclpy", "plant_sim", "rcl")

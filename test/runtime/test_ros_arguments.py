@@ -4,6 +4,7 @@ the runtime can, refused in one line where it cannot (never a traceback)."""
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 
@@ -47,17 +48,18 @@ def test_logging_and_security_arguments_are_parsed_as_rcl_takes_them(tmp_path) -
         parse_ros_arguments(["--ros-args", "--enclave"])
 
 
-def _run(*ros_args: str) -> subprocess.CompletedProcess[str]:
-    """A sensor node under the DDS runtime, stopped after it started (or failed to)."""
+def _run(*ros_args: str, node: str = "sensor", **extra: str) -> subprocess.CompletedProcess[str]:
+    """A node (sensor) under the DDS runtime, stopped after it started (or failed to)."""
     env = {
         **os.environ,
+        **extra,
         "TUBE_MODAL_RUNTIME": "dds",
         "ROS_DOMAIN_ID": str(fresh_domain_id()),
         "PYTHONUNBUFFERED": "1",
     }
     code = (
         "import sys, threading, os, signal\n"
-        "from tube_modal_ros.nodes.sensor import main\n"
+        f"from tube_modal_ros.nodes.{node} import main\n"
         "stop = threading.Timer(4.0, lambda: os.kill(os.getpid(), signal.SIGINT))\n"
         "stop.daemon = True\n"
         "stop.start()\n"
@@ -80,6 +82,16 @@ def test_a_node_takes_log_level_debug_and_quiet_console() -> None:
     quiet = _run("--disable-stdout-logs", "--disable-rosout-logs")
     assert quiet.returncode == 0, quiet.stderr
     assert "[INFO]" not in quiet.stderr and "[INFO]" not in quiet.stdout
+    # rcutils' console line (frf_identifier warns of the thin shell as it starts)
+    line = r"\[WARN\] \[\d{10}\.\d{9}\] \[frf_identifier\]: wall thickness"
+    plain = _run(node="frf_identifier")
+    assert re.search("^" + line, plain.stderr, re.MULTILINE), plain.stderr
+    custom = _run(
+        node="frf_identifier",
+        RCUTILS_CONSOLE_OUTPUT_FORMAT="{severity} {name} {line_number}: {message}",
+        RCUTILS_LOGGING_USE_STDOUT="1",
+    )
+    assert re.search(r"^WARN frf_identifier \d+: wall", custom.stdout, re.M), custom.stdout
 
 
 @pytest.mark.slow

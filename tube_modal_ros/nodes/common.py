@@ -510,9 +510,9 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
     callback) spins in this thread alone; others in a pool of ``threads``."""
     keep_freed_blocks()  # the node owns this process: blocks reuse freed heap memory
     if api.RUNTIME == "dds":
-        logging.basicConfig(
-            level=logging.INFO, format="[%(levelname)s] [%(asctime)s] [%(name)s]: %(message)s"
-        )
+        from ..runtime.dds.logging import console_handler
+
+        logging.basicConfig(level=logging.INFO, handlers=[console_handler()])
     try:
         api.init(args=args)
     except START_ERRORS as exc:  # a bad --ros-args section: one line, not a traceback

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -278,28 +279,8 @@ class GainOptimizerNode(SuiteNode):
         progress = self.progress
         if progress is not None:
             progress.sweep_started(per_section, sweep)
-        deadline = time.monotonic() + self.sweep_timeout
         with self.lock:
-            finished = False
-            while not finished and time.monotonic() < deadline:
-                finished = self.lock.wait_for(
-                    ended, timeout=min(0.25, max(deadline - time.monotonic(), 0.0))
-                )
-                if progress is None or finished:
-                    continue
-                state = fresh(self.states)
-                progress.sweep_progress(0.0 if state is None else float(state.progress))
-                if progress.cancel_requested():
-                    self.lock.release()
-                    try:
-                        self._abort(sweep)
-                    finally:
-                        self.lock.acquire()
-                    message = f"cancelled during sweep {sweep}"
-                    raise CancelledError(message)
-            if progress is not None and progress.cancel_requested():
-                message = f"cancelled during sweep {sweep}"
-                raise CancelledError(message)
+            finished = self._wait_for_sweep(sweep, ended, fresh, progress)
             if self.stopping.is_set():
                 message = f"sweep {sweep} abandoned: the node is shutting down"
                 raise InterfaceError(message)
@@ -321,6 +302,37 @@ class GainOptimizerNode(SuiteNode):
                 message = f"sweep {sweep} is not usable: {state.message}"
                 raise InterfaceError(message)
             return sweep, result
+
+    def _wait_for_sweep(
+        self,
+        sweep: int,
+        ended: Callable[[], bool],
+        fresh: Callable[[dict[int, tuple[float, Any]]], Any],
+        progress: _Progress | None,
+    ) -> bool:
+        """Wait (holding ``self.lock``) until ``ended()`` or ``retune.sweep_timeout_s``; with
+        a retune action, its feedback meanwhile, and a cancel aborts the sweep."""
+        deadline = time.monotonic() + self.sweep_timeout
+        finished = False
+        while not finished and time.monotonic() < deadline:
+            finished = self.lock.wait_for(
+                ended, timeout=min(0.25, max(deadline - time.monotonic(), 0.0))
+            )
+            if progress is None:
+                continue
+            if not finished:
+                state = fresh(self.states)
+                progress.sweep_progress(0.0 if state is None else float(state.progress))
+            if progress.cancel_requested():
+                if not finished:
+                    self.lock.release()
+                    try:
+                        self._abort(sweep)
+                    finally:
+                        self.lock.acquire()
+                message = f"cancelled during sweep {sweep}"
+                raise CancelledError(message)
+        return finished
 
     def _abort(self, sweep: int) -> None:
         """Abort ``sweep`` at frf_identifier (a cancelled retune's)."""

@@ -5,19 +5,71 @@ rclpy does, so node code logs the same way under both runtimes. Each record goes
 ``logging`` (the console) and, when the node has a ``/rosout`` publisher, to ``/rosout`` as
 ``rcl_interfaces/msg/Log`` (what ``ros2 topic echo /rosout`` and rqt show). ``once``,
 ``skip_first`` and ``throttle_duration_sec`` behave as in rclpy.
+
+The console lines are rcutils': ``RCUTILS_CONSOLE_OUTPUT_FORMAT`` (default
+``[{severity}] [{time}] [{name}]: {message}``, with ``{time}`` seconds since the epoch to
+the nanosecond) and its tokens ``{severity}``, ``{name}``, ``{message}``,
+``{function_name}``, ``{file_name}``, ``{line_number}``, ``{time}`` and
+``{time_as_nanoseconds}``, on stderr (stdout with ``RCUTILS_LOGGING_USE_STDOUT=1``).
 """
 
 from __future__ import annotations
 
 import enum
 import logging
+import os
 import sys
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["LoggingSeverity", "RcutilsLogger"]
+__all__ = ["ConsoleFormatter", "LoggingSeverity", "RcutilsLogger", "console_handler"]
+
+DEFAULT_CONSOLE_FORMAT = "[{severity}] [{time}] [{name}]: {message}"
+_SEVERITY = {
+    logging.DEBUG: "DEBUG",
+    logging.INFO: "INFO",
+    logging.WARNING: "WARN",
+    logging.ERROR: "ERROR",
+    logging.CRITICAL: "FATAL",
+}
+
+
+class ConsoleFormatter(logging.Formatter):
+    """Python log records as rcutils writes its console lines."""
+
+    def __init__(self, template: str | None = None) -> None:
+        super().__init__()
+        self.template = template or DEFAULT_CONSOLE_FORMAT
+
+    def format(self, record: logging.LogRecord) -> str:
+        stamp = int(record.created * 1e9)
+        seconds, nanoseconds = divmod(stamp, 1_000_000_000)
+        values = {
+            "severity": _SEVERITY.get(record.levelno, record.levelname),
+            "name": record.name,
+            "message": record.getMessage(),
+            "function_name": record.funcName,
+            "file_name": record.pathname,
+            "line_number": str(record.lineno),
+            "time": f"{seconds}.{nanoseconds:09d}",
+            "time_as_nanoseconds": str(stamp),
+        }
+        text = self.template
+        for key, value in values.items():
+            text = text.replace("{" + key + "}", value)
+        if record.exc_info:
+            text += "\n" + self.formatException(record.exc_info)
+        return text
+
+
+def console_handler() -> logging.Handler:
+    """A handler that writes rcutils' console lines (see the module documentation)."""
+    stream = sys.stdout if os.environ.get("RCUTILS_LOGGING_USE_STDOUT") == "1" else sys.stderr
+    handler = logging.StreamHandler(stream)
+    handler.setFormatter(ConsoleFormatter(os.environ.get("RCUTILS_CONSOLE_OUTPUT_FORMAT")))
+    return handler
 
 
 class LoggingSeverity(enum.IntEnum):

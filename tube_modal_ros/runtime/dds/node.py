@@ -65,7 +65,8 @@ from .waitable import _Waitable
 
 __all__ = ["Node"]
 
-_ROSOUT_QOS = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# rcl's rcl_qos_profile_rosout_default: a late joiner gets the last 10 s of the log
+_ROSOUT_QOS = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL, lifespan=10.0)
 
 
 class Node:

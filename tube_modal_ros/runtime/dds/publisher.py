@@ -14,6 +14,7 @@ from .qos import (
     HistoryPolicy,
     QoSProfile,
     ReliabilityPolicy,
+    incompatible_qos_listener,
     to_cyclone,
 )
 from .type_support import FAST_PATH, SendBuffer
@@ -42,7 +43,10 @@ class Publisher:
         dds_topic = node.context.topic("rt" + topic, msg_type)
         tag = _type_tag(node.context, msg_type)
         self._writer = DataWriter(
-            node.context.participant, dds_topic, to_cyclone(qos, user_data=tag)
+            node.context.participant,
+            dds_topic,
+            to_cyclone(qos, user_data=tag),
+            listener=incompatible_qos_listener(node.get_logger(), topic, writer=True),
         )
         direct = FAST_PATH and _ddspy_write is not None and hasattr(self._writer, "_ref")
         self._buffer = SendBuffer() if direct else None

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Any
 
+from cyclonedds.core import Listener
 from cyclonedds.qos import Policy, Qos
 from cyclonedds.util import duration
 
@@ -22,11 +24,39 @@ __all__ = [
     "HistoryPolicy",
     "QoSProfile",
     "ReliabilityPolicy",
+    "incompatible_qos_listener",
     "qos_profile_sensor_data",
     "qos_profile_services_default",
     "qos_profile_system_default",
     "to_cyclone",
 ]
+
+# DDS QoS policy ids (DDS 1.4, 2.2.2.1.5) to the names rclpy gives rmw's policy kinds
+_POLICY_NAMES = {2: "DURABILITY", 4: "DEADLINE", 8: "LIVELINESS", 11: "RELIABILITY", 13: "HISTORY"}
+_POLICY_NAMES[21] = "LIFESPAN"
+
+
+def incompatible_qos_listener(logger: Any, topic: str, *, writer: bool) -> Listener:
+    """A listener that warns as rclpy's default incompatible-QoS callbacks do when an
+    endpoint that cannot match is discovered on ``topic``."""
+
+    def warn(_entity: Any, status: Any) -> None:
+        policy = _POLICY_NAMES.get(int(getattr(status, "last_policy_id", 0)), "INVALID")
+        if writer:
+            text = (
+                f"New subscription discovered on topic '{topic}', requesting incompatible QoS. "
+                f"No messages will be sent to it. Last incompatible policy: {policy}"
+            )
+        else:
+            text = (
+                f"New publisher discovered on topic '{topic}', offering incompatible QoS. "
+                f"No messages will be received from it. Last incompatible policy: {policy}"
+            )
+        logger.warning(text)
+
+    if writer:
+        return Listener(on_offered_incompatible_qos=warn)
+    return Listener(on_requested_incompatible_qos=warn)
 
 
 class ReliabilityPolicy(enum.IntEnum):
@@ -65,12 +95,15 @@ class QoSProfile:
         History depth for ``KEEP_LAST``, >= 1.
     reliability, durability
         As in ROS 2; system default means reliable and volatile.
+    lifespan
+        Seconds a written sample stays deliverable (0: for ever); rclpy takes a Duration.
     """
 
     history: HistoryPolicy = HistoryPolicy.KEEP_LAST
     depth: int = 10
     reliability: ReliabilityPolicy = ReliabilityPolicy.RELIABLE
     durability: DurabilityPolicy = DurabilityPolicy.VOLATILE
+    lifespan: float = 0.0
 
     def __post_init__(self) -> None:
         if self.history != HistoryPolicy.KEEP_ALL and self.depth < 1:
@@ -121,6 +154,8 @@ def to_cyclone(profile: QoSProfile, *, user_data: bytes | None = None) -> Qos:
         )
     else:
         policies.append(Policy.Durability.Volatile)
+    if profile.lifespan > 0:
+        policies.append(Policy.Lifespan(duration(seconds=profile.lifespan)))
     if user_data is not None:
         policies.append(Policy.Userdata(data=user_data))
     return Qos(*policies)

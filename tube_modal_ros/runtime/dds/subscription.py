@@ -11,6 +11,7 @@ from cyclonedds.sub import DataReader
 from .callback_groups import CallbackGroup
 from .qos import (
     QoSProfile,
+    incompatible_qos_listener,
     to_cyclone,
 )
 from .waitable import _ANY_NEW, _type_tag, _Waitable
@@ -43,7 +44,10 @@ class Subscription(_Waitable):
         dds_topic = node.context.topic("rt" + topic, msg_type)
         tag = _type_tag(node.context, msg_type)
         self.reader = DataReader(
-            node.context.participant, dds_topic, to_cyclone(qos, user_data=tag)
+            node.context.participant,
+            dds_topic,
+            to_cyclone(qos, user_data=tag),
+            listener=incompatible_qos_listener(node.get_logger(), topic, writer=False),
         )
         self.condition = ReadCondition(self.reader, _ANY_NEW)
 
