@@ -122,6 +122,33 @@ def test_ros2_launch_starts_the_suite_and_stops_it(ros2: Ros2Session, tmp_path) 
     assert (bag / "metadata.yaml").is_file()
 
 
+def test_colcon_builds_the_package_as_a_workspace_would(ros2: Ros2Session, tmp_path) -> None:
+    """``colcon build`` (colcon-common-extensions from PyPI, in the test environment) of the
+    checkout against the tree, beside the plain CMake build every session does; the
+    installed package is found by ``ros2 pkg``, its interfaces by ``ros2 interface``."""
+    if ros2.distro != "jazzy":
+        pytest.skip("the colcon build is tried once, against Jazzy (Humble: plain CMake)")
+    built = ros2.run(
+        f"cd {tmp_path} && colcon build --base-paths {ROOT} --build-base build "
+        "--install-base install --cmake-args -DBUILD_TESTING=OFF "
+        "-DPython3_EXECUTABLE=/usr/bin/python3",
+        timeout=900,
+    )
+    assert built.returncode == 0, built.stdout[-3000:]
+    assert "1 package finished" in built.stdout, built.stdout[-3000:]
+    install = tmp_path / "install"
+    sourced = f"source {install / 'setup.bash'} && "
+    prefix = ros2.run(sourced + "ros2 pkg prefix tube_modal_ros").stdout
+    assert str(install / "tube_modal_ros") in prefix, prefix
+    executables = ros2.run(sourced + "ros2 pkg executables tube_modal_ros").stdout
+    for node in (*NODES, "z_controller", "bag_recorder"):
+        assert f"tube_modal_ros {node}" in executables, executables
+    shown = ros2.run(sourced + "ros2 interface show tube_modal_ros/action/Retune").stdout
+    assert "suppress_modes" in shown and "stage" in shown, shown
+    launch = install / "tube_modal_ros" / "share" / "tube_modal_ros" / "launch"
+    assert (launch / "suite.launch.py").is_file()
+
+
 def _export(line: str, distro: str) -> str:
     """The README's discovery line for ``distro`` (Jazzy's is in the line's comment)."""
     command, _, comment = line.partition("#")
