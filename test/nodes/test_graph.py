@@ -254,15 +254,25 @@ def test_every_status_message_carries_a_stamp_and_its_node(suite) -> None:
 
 
 def test_every_scanner_parameter_is_read_only_empty_lists_too(suite) -> None:
-    """The scanner is built once, at start: a set of any scanner.* parameter is refused,
-    the list ones whose YAML value is empty included."""
+    """The scanner is built once, at start: a set of any scanner.* parameter is refused.
+    A list whose YAML value is empty (derived from the rest) is not declared at all, so it
+    is refused as unknown and does not appear in a dump that could not be loaded back."""
     _, nodes, _ = suite
     node = nodes["plant_sim"]
+    names = set(getattr(node, "_parameters", {}))
     for name, value in {
         "scanner.sections.channel_of_section": [1, 1, 1, 2, 2],
         "scanner.sections.z_ranges_mm": [0.0, 10.0],
         "scanner.damping.modal_damping_ratios": [0.01],
         "scanner.tube.length_mm": 31.0,
     }.items():
-        (result,) = node.set_parameters([api.Parameter(name, value=value)])
-        assert not result.successful and "read-only" in result.reason, (name, result.reason)
+        try:
+            (result,) = node.set_parameters([api.Parameter(name, value=value)])
+            ok, reason = result.successful, result.reason
+        except Exception as exc:  # rclpy raises for an undeclared parameter
+            ok, reason = False, f"{type(exc).__name__}: {exc}"
+        assert not ok, (name, reason)
+        if isinstance(value, list):
+            assert name not in names and "declared" in reason, (name, reason)
+        else:
+            assert "read-only" in reason, (name, reason)

@@ -451,8 +451,9 @@ def test_graph_tests_pass_under_rclpy(ros2: Ros2Session) -> None:
 
 
 @pytest.mark.parametrize("runtime", ["dds", "rclpy"])
-def test_parameters_as_users_write_them(ros2: Ros2Session, runtime: str) -> None:
-    """Integers for doubles and empty lists, from ``-p``; the node logs to /rosout."""
+def test_parameters_as_users_write_them(ros2: Ros2Session, runtime: str, tmp_path) -> None:
+    """Integers for doubles and empty lists, from ``-p``; the node logs to /rosout; a given
+    scanner list is typed and read-only, and ``ros2 param dump`` loads back unchanged."""
     overrides = (
         "-p",
         "sample_rate_hz:=1000000",
@@ -481,6 +482,37 @@ def test_parameters_as_users_write_them(ros2: Ros2Session, runtime: str) -> None
     time.sleep(1.0)
     log = Ros2Session.stop(rosout)
     assert re.search(r"name: p\.sensor\s*\nmsg: parameter sensor\.seed set to 7", log), log[-3000:]
+    # An empty scanner list (derived from the rest) is not declared; a given one is typed
+    # and read-only; a dump loads back without changing anything.
+    given = ("-p", "scanner.sections.channel_of_section:=[1, 2, 3, 4, 5]")
+    if runtime == "dds":
+        ros2.spawn(_dds_run("amplifier", "p") + " --ros-args " + shlex.join(given), "dds")
+    else:
+        ros2.spawn(_ros2_run("amplifier", "pt130", "p", *given))
+    _nodes(ros2, ["/p/sensor", "/p/amplifier"])
+    listed = ros2.run("ros2 param list --no-daemon /p/amplifier").stdout
+    assert "channel_of_section" in listed and "z_ranges_mm" not in listed, listed
+    described = ros2.run(
+        "ros2 param describe --no-daemon /p/amplifier scanner.sections.channel_of_section"
+    ).stdout
+    assert "Type: integer array" in described and "Read only: true" in described, described
+    dump = tmp_path / "amplifier.yaml"
+    first = ros2.run(f"ros2 param dump --no-daemon /p/amplifier > {dump}")
+    assert first.returncode == 0, first.stdout
+    before = dump.read_text()
+    loaded = ros2.run(f"ros2 param load --no-daemon /p/amplifier {dump}").stdout
+    if ros2.distro == "humble":
+        # Humble's ros2 param load cannot read back an empty string (gains_file: ''), from
+        # an rclpy node as from a DDS-runtime one: its own error, the same for both
+        assert "The 'string_value' field must be of type 'str'" in loaded, loaded
+        ros2.check_alive()
+        return
+    assert "Set parameter command_range_v successful" in loaded, loaded
+    assert "None" not in loaded, loaded
+    again = ros2.run("ros2 param dump --no-daemon /p/amplifier").stdout
+    assert again.strip().splitlines()[-len(before.strip().splitlines()) :] == (
+        before.strip().splitlines()
+    ), (before, again)
     ros2.check_alive()
 
 

@@ -120,22 +120,39 @@ def declare_block_limit(node: Any) -> int:
     return int(node.max_block_samples)
 
 
+def _scanner_list(node: Any, name: str, default: list[Any]) -> list[Any]:
+    """A ``scanner.*`` list: integers (channels) or doubles, read-only as every
+    ``scanner.*`` parameter (the scanner is built once, at start).
+
+    An empty list means "derive it from the rest" and is not declared: rclpy cannot give
+    an empty list a type, and Humble's ``ros2 param load`` cannot load one that
+    ``ros2 param dump`` wrote, so a declared empty list would break the round trip."""
+    integer = "channel" in name
+    given: Any = api.parameter_overrides(node).get(name, default)
+    if given is None:
+        given = []  # rcl gives an empty YAML list as a parameter without a value
+    if type(given).__name__ == "array":  # rclpy hands arrays of numbers as array.array
+        given = list(given)
+    if not isinstance(given, (list, tuple)):
+        message = f"parameter {name!r} must be a list of numbers, got {given!r}"
+        raise ParameterError(message)
+    try:
+        value: list[Any] = [int(v) if integer else float(v) for v in given]
+    except (TypeError, ValueError):
+        message = f"parameter {name!r} must be a list of numbers, got {list(given)!r}"
+        raise ParameterError(message) from None
+    if not value:
+        return []
+    descriptor = api.ParameterDescriptor(description=name, read_only=True)
+    return list(node.declare_parameter(name, value, descriptor, ignore_override=True).value)
+
+
 def scanner_parameters(node: Any) -> Scanner:
     """Declare every ``scanner.*`` parameter and build the scanner they describe."""
     values = {}
     for name, default in SCANNER_PARAMETER_DEFAULTS.items():
         if isinstance(default, list):
-            # Typed empty defaults: lists of numbers.
-            typed = [0] if "channel" in name else [0.0]
-            value = node.declare_parameter(
-                name,
-                default or typed,
-                # read-only as every scanner.* parameter: the scanner is built once, at start
-                api.ParameterDescriptor(description=name, dynamic_typing=True, read_only=True),
-            ).value
-            if value is None:
-                value = []  # rcl gives an empty YAML list as a parameter without a value
-            values[name] = [] if list(value) == typed and not default else list(value)
+            values[name] = _scanner_list(node, name, default)
         else:
             values[name] = declare(node, name, default, name)
     # Given but not declared: custom material fields, or typos that must not pass silently.

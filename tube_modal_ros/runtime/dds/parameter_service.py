@@ -42,7 +42,16 @@ class ParameterType:
     STRING_ARRAY = 9
 
 
-def parameter_type(value: Any) -> int:
+_ARRAY_TYPES = {
+    ParameterType.BYTE_ARRAY,
+    ParameterType.BOOL_ARRAY,
+    ParameterType.INTEGER_ARRAY,
+    ParameterType.DOUBLE_ARRAY,
+    ParameterType.STRING_ARRAY,
+}
+
+
+def parameter_type(value: Any, declared: int = 0) -> int:
     """The ``ParameterType`` of a Python value."""
     if value is None:
         return ParameterType.NOT_SET
@@ -57,6 +66,8 @@ def parameter_type(value: Any) -> int:
     if isinstance(value, (bytes, bytearray)):
         return ParameterType.BYTE_ARRAY
     items = list(value)
+    if not items and declared in _ARRAY_TYPES:
+        return declared  # an empty list has the type it was declared with
     if items and all(isinstance(v, bool) for v in items):
         return ParameterType.BOOL_ARRAY
     if items and all(isinstance(v, int) and not isinstance(v, bool) for v in items):
@@ -66,9 +77,10 @@ def parameter_type(value: Any) -> int:
     return ParameterType.DOUBLE_ARRAY
 
 
-def to_parameter_value(value: Any, value_type: type) -> Any:
-    """``rcl_interfaces/msg/ParameterValue`` of a Python value."""
-    kind = parameter_type(value)
+def to_parameter_value(value: Any, value_type: type, declared: int = 0) -> Any:
+    """``rcl_interfaces/msg/ParameterValue`` of a Python value (``declared``: the type an
+    empty list was declared with)."""
+    kind = parameter_type(value, declared)
     out = value_type(type=kind)
     if kind == ParameterType.BOOL:
         out.bool_value = value
@@ -172,13 +184,19 @@ class ParameterService:
         return node
 
     # messages ---------------------------------------------------------------------------
+    def _declared(self, name: str) -> int:
+        node = self.node()
+        return int(node.describe_parameter(name).type) if node.has_parameter(name) else 0
+
     def parameter_msg(self, name: str, value: Any) -> Any:
-        return self.parameter_type(name=name, value=to_parameter_value(value, self.value_type))
+        return self.parameter_type(
+            name=name, value=to_parameter_value(value, self.value_type, self._declared(name))
+        )
 
     def descriptor_msg(self, name: str, descriptor: ParameterDescriptor, value: Any) -> Any:
         return self.descriptor_type(
             name=name,
-            type=parameter_type(value),
+            type=parameter_type(value, int(descriptor.type)),
             description=descriptor.description,
             additional_constraints=descriptor.additional_constraints,
             read_only=descriptor.read_only,
@@ -224,13 +242,18 @@ class ParameterService:
     def _get(self, request: Any, response: Any) -> Any:
         response.values = self._per_name(
             request.names,
-            lambda node, name: to_parameter_value(node.get_parameter(name).value, self.value_type),
+            lambda node, name: to_parameter_value(
+                node.get_parameter(name).value, self.value_type, self._declared(name)
+            ),
         )
         return response
 
     def _types(self, request: Any, response: Any) -> Any:
         response.types = self._per_name(
-            request.names, lambda node, name: parameter_type(node.get_parameter(name).value)
+            request.names,
+            lambda node, name: parameter_type(
+                node.get_parameter(name).value, self._declared(name)
+            ),
         )
         return response
 
