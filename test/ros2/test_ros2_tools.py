@@ -294,6 +294,7 @@ def test_dds_runtime_warns_of_incompatible_qos_and_expires_rosout(ros2: Ros2Sess
         re.MULTILINE,
     )
     assert warning, out[-3000:]
+    assert "Failed to parse type hash" not in info, info  # every endpoint has its hash
     ours = info.split("Node name: frf_identifier", 1)
     assert len(ours) == 2, info
     assert re.search(r"Lifespan: 10000000000 nanoseconds", ours[1].split("Node name:", 1)[0]), info

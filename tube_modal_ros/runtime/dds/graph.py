@@ -155,8 +155,11 @@ class GraphInfo:
             topic(DISCOVERY_TOPIC, self.info_type),
             to_cyclone(_DISCOVERY_QOS, user_data=tag.encode() if tag else None),
         )
+        # The reader carries the type hash too: Jazzy's rmw warns of every endpoint without.
         self._reader = DataReader(
-            participant, topic(DISCOVERY_TOPIC, self.info_type), to_cyclone(_CACHE_QOS)
+            participant,
+            topic(DISCOVERY_TOPIC, self.info_type),
+            to_cyclone(_CACHE_QOS, user_data=tag.encode() if tag else None),
         )
         self._lock = threading.Lock()
         self._known: dict[int, Any] = {}  # publication handle -> ParticipantEntitiesInfo
