@@ -107,6 +107,8 @@ def test_ros2_launch_starts_the_suite_and_stops_it(ros2: Ros2Session, tmp_path) 
         rf"^{sweep[1]}$",
         120,
     )
+    sec, frame_id = _latched_stamp(ros2, "/tube/frequency_response")
+    assert sec > 1_700_000_000 and "frf_identifier" in frame_id, (sec, frame_id)
     for line in _readme_actions():  # the README's action lines, verbatim
         goal = ros2.run(line, timeout=600)
         print(goal.stdout[-1200:])
@@ -247,6 +249,9 @@ def test_suite_nodes_are_ros_nodes_with_parameters(ros2: Ros2Session, runtime: s
     assert f"/{ns}/set_gains: tube_modal_ros/srv/SetGains" in info
     topic = ros2.run(f"ros2 topic info -v --no-daemon /{ns}/section_voltages").stdout
     assert "Node name: amplifier" in topic and "Node name: plant_sim" in topic, topic
+    for topic, frame in (("section_gains", "amplifier"), ("modes", "plant_sim")):
+        sec, frame_id = _latched_stamp(ros2, f"/{ns}/{topic}")
+        assert sec > 1_700_000_000 and frame in frame_id, (topic, sec, frame_id)
     gains = ros2.run(f"ros2 topic info -v --no-daemon /{ns}/section_gains").stdout
     if ros2.distro != "humble":  # the hash the tree's rosidl generator gives SectionGains
         generated = _generated_hashes(ros2)["tube_modal_ros/msg/SectionGains"]
@@ -300,6 +305,42 @@ def test_dds_runtime_warns_of_incompatible_qos_and_expires_rosout(ros2: Ros2Sess
     assert re.search(r"Lifespan: 10000000000 nanoseconds", ours[1].split("Node name:", 1)[0]), info
 
 
+def test_a_crowded_humble_domain_refuses_the_participant_it_could_not_serve(
+    ros2: Ros2Session,
+) -> None:
+    """Humble's rmw_cyclonedds sends localhost discovery to participant indices 0-8 only.
+    DDS-runtime nodes started one after another until one is refused: the refusal is one
+    line, and every node that did start is reachable by the ros2 tools (with one index
+    freed for them), where before a node at index 9 or above was listed but never called."""
+    if ros2.distro != "humble":
+        pytest.skip("the participant index limit is Humble's (Jazzy takes up to 32)")
+    import time
+
+    started, refused = [], None
+    for k in range(11):
+        child = ros2.spawn(_dds_run("sensor", f"c{k}"), runtime="dds")
+        deadline = time.monotonic() + 4.0  # a refusal comes as the domain is joined
+        while child.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        if child.poll() is not None:
+            refused = Ros2Session.stop(child)
+            ros2.children = [(a, c) for a, c in ros2.children if c is not child]
+            break
+        started.append((k, child))
+    assert refused is not None, "eleven nodes started on a Humble localhost domain"
+    assert "at most 9 per domain" in refused and "Traceback" not in refused, refused[-2000:]
+    assert len(started) >= 6, (len(started), refused[-2000:])
+    started = [(k, c) for k, c in started if c.poll() is None]  # a late refusal
+    last, child = started.pop()
+    Ros2Session.stop(child)  # an index for the ros2 command
+    ros2.children = [(a, c) for a, c in ros2.children if c is not child]
+    for k, _ in started:
+        got = ros2.until(f"ros2 param get --no-daemon /c{k}/sensor sensor.seed", "Integer value")
+        assert "Integer value is" in got, (k, got)
+    print(f"{len(started) + 1} DDS-runtime nodes fit; node c{last + 1} was refused in one line")
+    ros2.check_alive()
+
+
 def test_bad_signal_block_from_ros2_topic_pub_is_refused(ros2: Ros2Session) -> None:
     _start(ros2, "dds", "plant_sim", "dds")
     _start(ros2, "rclpy", "plant_sim", "rcl")
@@ -349,6 +390,21 @@ MIXED = {
         "gain_optimizer": "dds",
     },
 }
+
+
+def _latched_stamp(ros2: Ros2Session, topic: str) -> tuple[int, str]:
+    """``header.stamp.sec`` and ``header.frame_id`` of a latched topic, by ``ros2 topic
+    echo --once``."""
+    echoed = ros2.until(
+        "ros2 topic echo --once --no-daemon --qos-durability transient_local "
+        f"--qos-reliability reliable {topic} --field header",
+        r"^  sec: \d+",
+        120,
+    )
+    sec = re.search(r"^  sec: (\d+)", echoed, re.MULTILINE)
+    frame = re.search(r"^frame_id: (\S+)", echoed, re.MULTILINE)
+    assert sec is not None and frame is not None, echoed
+    return int(sec[1]), frame[1].strip("'")
 
 
 def _gains_in_force(ros2: Ros2Session, ns: str) -> list[float]:
