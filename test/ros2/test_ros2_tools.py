@@ -341,6 +341,22 @@ def test_a_crowded_humble_domain_refuses_the_participant_it_could_not_serve(
     ros2.check_alive()
 
 
+def test_use_sim_time_stamps_follow_ros2_topic_pub_of_clock(ros2: Ros2Session) -> None:
+    """A DDS-runtime amplifier with ``use_sim_time:=true`` stamps its section gains with
+    the time ``ros2 topic pub`` gives on /clock."""
+    ros2.spawn(_dds_run("amplifier", "sim") + " --ros-args -p use_sim_time:=true", "dds")
+    _nodes(ros2, ["/sim/amplifier"])
+    ros2.spawn("exec ros2 topic pub -r 20 /clock rosgraph_msgs/msg/Clock '{clock: {sec: 1234}}'")
+    ros2.until("ros2 topic info --no-daemon /clock", r"Subscription count: [1-9]")
+    import time
+
+    time.sleep(1.0)
+    assert "success=True" in _set_gains(ros2, "sim", 0.9)
+    sec, frame_id = _latched_stamp(ros2, "/sim/section_gains")
+    assert sec == 1234 and "amplifier" in frame_id, (sec, frame_id)
+    ros2.check_alive()
+
+
 def test_bad_signal_block_from_ros2_topic_pub_is_refused(ros2: Ros2Session) -> None:
     _start(ros2, "dds", "plant_sim", "dds")
     _start(ros2, "rclpy", "plant_sim", "rcl")

@@ -12,7 +12,7 @@ import pytest
 
 from tube_modal_ros.errors import ConfigError
 from tube_modal_ros.runtime.parameters import parse_ros_arguments
-from tube_modal_ros.runtime.testing import fresh_domain_id
+from tube_modal_ros.runtime.testing import TestGraph, fresh_domain_id
 
 
 def test_logging_and_security_arguments_are_parsed_as_rcl_takes_them(tmp_path) -> None:
@@ -109,17 +109,36 @@ def test_what_the_runtime_cannot_honour_is_refused_in_one_line(ros_args, said) -
     assert said in done.stderr and "Traceback" not in done.stderr, done.stderr
 
 
-def test_use_sim_time_is_declared_as_rclpy_declares_it_and_only_false_is_taken() -> None:
-    from tube_modal_ros.runtime import api
-    from tube_modal_ros.runtime.testing import TestGraph
+def test_use_sim_time_follows_clock_as_rclpys_time_source_does() -> None:
+    """use_sim_time, declared on every node as rclpy's TimeSource declares it: true makes
+    the node clock the time of the last /clock message (0 before one), false system time
+    again; a value that is not a bool is refused with the reason."""
+    import time
 
-    with TestGraph() as graph:
+    from tube_modal_ros.runtime import api
+    from tube_modal_ros.runtime.interfaces import dds_interfaces
+
+    clock_type = dds_interfaces.message("rosgraph_msgs/msg/Clock")
+    stamp = dds_interfaces.message("builtin_interfaces/msg/Time")
+    with TestGraph(args=["--ros-args", "-p", "use_sim_time:=true"]) as graph:
         node = graph.node("clocked", "t")
-        assert node.get_parameter("use_sim_time").value is False
-        (refused,) = node.set_parameters([api.Parameter("use_sim_time", value=True)])
-        assert not refused.successful and "only false is allowed" in refused.reason
-        (kept,) = node.set_parameters([api.Parameter("use_sim_time", value=False)])
-        assert kept.successful
-    with pytest.raises(ConfigError, match="use_sim_time = True: the DDS runtime keeps system"):
-        with TestGraph(args=["--ros-args", "-p", "use_sim_time:=true"]) as graph:
-            graph.node("clocked", "t")
+        source = graph.node("player", "t")
+        assert node.get_parameter("use_sim_time").value is True
+        assert node.get_clock().now().nanoseconds == 0  # no /clock yet
+        publisher = source.create_publisher(
+            clock_type,
+            "/clock",
+            api.QoSProfile(depth=1, reliability=api.ReliabilityPolicy.BEST_EFFORT),
+        )
+        assert graph.spin_until(lambda: publisher.get_subscription_count() >= 1, 10)
+        deadline = time.monotonic() + 10
+        while node.get_clock().now().nanoseconds != 42_000_000_500 and time.monotonic() < deadline:
+            publisher.publish(clock_type(clock=stamp(sec=42, nanosec=500)))
+            graph.spin_until(lambda: False, 0.05)
+        assert node.get_clock().now().nanoseconds == 42_000_000_500
+        assert node.get_clock().now().to_msg().sec == 42
+        (off,) = node.set_parameters([api.Parameter("use_sim_time", value=False)])
+        assert off.successful
+        assert abs(node.get_clock().now().nanoseconds - time.time_ns()) < 5e9
+        (bad,) = node.set_parameters([api.Parameter("use_sim_time", value="yes")])
+        assert not bad.successful and "use_sim_time" in bad.reason

@@ -1,4 +1,6 @@
-"""The node clock (system time), as much of ``rclpy.clock.Clock`` as the suite uses."""
+"""The node clock, as much of ``rclpy.clock.Clock`` as the suite uses: system time, or with
+``use_sim_time`` the time of the last ``/clock`` message (0 until one arrives), as rclpy's
+TimeSource gives it. Timers keep running on system time."""
 
 from __future__ import annotations
 
@@ -19,6 +21,9 @@ class _Time:
 class _Clock:
     def __init__(self, msg_type: type) -> None:
         self._msg_type = msg_type
+        self.sim_ns: int | None = None  # None: system time
 
     def now(self) -> _Time:
+        if self.sim_ns is not None:
+            return _Time(self.sim_ns, self._msg_type)
         return _Time(time.time_ns(), self._msg_type)

@@ -53,6 +53,7 @@ from .publisher import Publisher
 from .qos import (
     DurabilityPolicy,
     QoSProfile,
+    ReliabilityPolicy,
     as_profile,
     qos_profile_services_default,
 )
@@ -137,16 +138,14 @@ class Node:
             self._log_type = dds_interfaces.message("rcl_interfaces/msg/Log")
             self._rosout = self.create_publisher(self._log_type, "/rosout", _ROSOUT_QOS)
             self._logger.set_sink(self._to_rosout)
-        # rclpy's TimeSource declares use_sim_time on every node; this runtime has no /clock
-        # subscription, so only false is taken.
-        if self._overrides.get("use_sim_time", False) is not False:
-            message = (
-                f"use_sim_time = {self._overrides['use_sim_time']!r}: the DDS runtime keeps "
-                "system time (no /clock); only false is allowed"
-            )
-            raise ConfigError(message)
-        self.declare_parameter("use_sim_time", False)
-        self._set_callbacks.append(_system_time_only)
+        # rclpy's TimeSource declares use_sim_time on every node; true follows /clock.
+        from ..interfaces import builtin_interfaces
+
+        self._clock = _Clock(builtin_interfaces.Time)
+        self._clock_subscription: Subscription | None = None
+        sim = self.declare_parameter("use_sim_time", False).value
+        self._use_sim_time(bool(sim))
+        self._set_callbacks.append(self._on_use_sim_time)
         if start_parameter_services:
             from .parameter_service import ParameterService
 
@@ -230,10 +229,38 @@ class Node:
         return self._logger
 
     def get_clock(self) -> _Clock:
-        """Wall clock with ``now().to_msg()`` giving ``builtin_interfaces/Time``."""
-        from ..interfaces import builtin_interfaces
+        """The node clock (:mod:`.clock`): ``now().to_msg()`` gives ``builtin_interfaces/Time``."""
+        return self._clock
 
-        return _Clock(builtin_interfaces.Time)
+    def _use_sim_time(self, on: bool) -> None:
+        """Follow ``/clock`` (best effort, depth 1, as rclpy's TimeSource) or system time."""
+        if on and self._clock_subscription is None:
+            from ..interfaces import dds_interfaces
+
+            self._clock.sim_ns = 0
+            self._clock_subscription = self.create_subscription(
+                dds_interfaces.message("rosgraph_msgs/msg/Clock"),
+                "/clock",
+                self._on_clock,
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+            )
+        elif not on and self._clock_subscription is not None:
+            subscription, self._clock_subscription = self._clock_subscription, None
+            self.destroy_subscription(subscription)
+            self._clock.sim_ns = None
+
+    def _on_clock(self, message: Any) -> None:
+        if self._clock_subscription is not None:
+            self._clock.sim_ns = message.clock.sec * 1_000_000_000 + message.clock.nanosec
+
+    def _on_use_sim_time(self, parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == "use_sim_time":
+                if not isinstance(parameter.value, bool):
+                    reason = f"use_sim_time = {parameter.value!r}: must be true or false"
+                    return SetParametersResult(successful=False, reason=reason)
+                self._use_sim_time(parameter.value)
+        return SetParametersResult(successful=True, reason="")
 
     # endpoints --------------------------------------------------------------------------
     def _check_alive(self) -> None:
@@ -349,6 +376,16 @@ class Node:
             return False
         self.publishers.remove(publisher)
         publisher.destroy()
+        self.context.publish_graph()
+        return True
+
+    def destroy_subscription(self, subscription: Subscription) -> bool:
+        """Delete ``subscription``; False if not this node's."""
+        if subscription not in self.subscriptions:
+            return False
+        self.subscriptions.remove(subscription)
+        subscription.destroy()
+        self.context.changed()
         self.context.publish_graph()
         return True
 
@@ -544,15 +581,3 @@ def _check_supported(arguments: Any) -> None:
     if path is not None and not path.is_file():
         message = f"--log-config-file {str(path)!r} does not exist"
         raise ConfigError(message)
-
-
-def _system_time_only(parameters: list[Parameter]) -> SetParametersResult:
-    """Refuse ``use_sim_time`` true: the DDS runtime keeps system time (no /clock)."""
-    for parameter in parameters:
-        if parameter.name == "use_sim_time" and parameter.value is not False:
-            reason = (
-                f"use_sim_time = {parameter.value!r}: the DDS runtime keeps system time "
-                "(no /clock); only false is allowed"
-            )
-            return SetParametersResult(successful=False, reason=reason)
-    return SetParametersResult(successful=True, reason="")
