@@ -285,7 +285,7 @@ def test_dds_runtime_warns_of_incompatible_qos_and_expires_rosout(ros2: Ros2Sess
     node = ros2.spawn(_dds_run("frf_identifier", "q"), runtime="dds")
     _nodes(ros2, ["/q/frf_identifier"])
     ros2.run(
-        "timeout 8 ros2 topic echo --no-daemon --qos-durability transient_local "
+        "timeout -s INT -k 5 8 ros2 topic echo --no-daemon --qos-durability transient_local "
         "--qos-reliability reliable /q/sweep_status tube_modal_ros/msg/SweepStatus",
         timeout=30,
     )
