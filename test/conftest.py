@@ -32,10 +32,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         for part in parts:
             for name in _MARKS.get(part, ()):
                 item.add_marker(name)
-        if "ros2" in parts:  # one worker of pytest -n runs each distribution's, in turn
-            callspec = getattr(item, "callspec", None)
-            distro = callspec.params.get("ros2_tree_fixture") if callspec else None
-            item.add_marker(pytest.mark.xdist_group(f"ros2-{distro}" if distro else "ros2"))
+        if "ros2" in parts:  # one worker of pytest -n runs them all, on one ROS 2 session
+            item.add_marker(pytest.mark.xdist_group("ros2"))
 
 
 @pytest.fixture
