@@ -506,6 +506,39 @@ def copy_fields(source: Any, target: Any) -> Any:
     return target
 
 
+def serve_action(
+    node: Any,
+    kind: Any,
+    name: str,
+    execute: Callable[[Any], Any],
+    group: Any,
+    goal_callback: Callable[[Any], Any] | None = None,
+) -> Any:
+    """An action server of the suite: goals accepted (unless ``goal_callback`` says
+    otherwise), cancels accepted, callbacks in ``group``."""
+    return api.ActionServer(
+        node,
+        kind,
+        name,
+        execute,
+        goal_callback=goal_callback or (lambda _goal: api.GoalResponse.ACCEPT),
+        cancel_callback=lambda _handle: api.CancelResponse.ACCEPT,
+        callback_group=group,
+    )
+
+
+def end_goal(handle: Any, result: Any, *, cancelled: bool) -> Any:
+    """End an action goal by its ``result``: succeeded, canceled (a cancel was asked for
+    and the work ended ``cancelled``) or aborted; returns ``result``."""
+    if result.success:
+        handle.succeed()
+    elif cancelled and handle.is_cancel_requested:
+        handle.canceled()
+    else:
+        handle.abort()
+    return result
+
+
 def extra_writers(node: Any, topic: str) -> str:
     """ "" when ``topic`` has at most one writer (as the suite's graph has), else a reason
     that names the writers: a second sensor or a forged stream is never merged silently."""

@@ -27,10 +27,12 @@ from .common import (
     copy_fields,
     declare,
     declare_block_limit,
+    end_goal,
     extra_writers,
     main_for,
     now,
     scanner_parameters,
+    serve_action,
     setter,
 )
 
@@ -148,14 +150,8 @@ class FrfIdentifierNode(SuiteNode):
         self.ended: dict[int, Any] = {}  # sweep id: its last status (the last 16 sweeps)
         self.lines: dict[int, int] = {}  # sweep id: lines of its estimate
         self.changed = threading.Condition(self.lock)
-        self.sweep_action = api.ActionServer(
-            self,
-            action.Sweep,
-            "sweep",
-            self.execute_sweep,
-            goal_callback=lambda _goal: api.GoalResponse.ACCEPT,
-            cancel_callback=lambda _handle: api.CancelResponse.ACCEPT,
-            callback_group=api.ReentrantCallbackGroup(),
+        self.sweep_action = serve_action(
+            self, action.Sweep, "sweep", self.execute_sweep, api.ReentrantCallbackGroup()
         )
         self.last_writer_check = 0.0
         self.create_timer(0.05, self.check_timeout, callback_group=self.group)
@@ -481,13 +477,7 @@ class FrfIdentifierNode(SuiteNode):
             state=ended.state,
             lines=self.lines.get(sweep_id, 0),
         )
-        if ended.state == msg.SweepStatus.DONE:
-            handle.succeed()
-        elif handle.is_cancel_requested:
-            handle.canceled()
-        else:
-            handle.abort()
-        return result
+        return end_goal(handle, result, cancelled=True)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -35,9 +35,11 @@ from .common import (
     SuiteNode,
     copy_fields,
     declare,
+    end_goal,
     extra_writers,
     main_for,
     scanner_parameters,
+    serve_action,
     setter,
     wait_for,
 )
@@ -199,14 +201,8 @@ class GainOptimizerNode(SuiteNode):
             srv.AbortSweep, "abort_sweep", callback_group=self.events
         )
         self.progress: _Progress | None = None  # of the retune action running now
-        self.retune_action = api.ActionServer(
-            self,
-            action.Retune,
-            "retune",
-            self.execute_retune,
-            goal_callback=self._retune_goal,
-            cancel_callback=lambda _handle: api.CancelResponse.ACCEPT,
-            callback_group=self.calls,
+        self.retune_action = serve_action(
+            self, action.Retune, "retune", self.execute_retune, self.calls, self._retune_goal
         )
         self.create_timer(1.0, self.health.publish)
         self.refuse_unknown("retune.")
@@ -576,14 +572,7 @@ class GainOptimizerNode(SuiteNode):
         finally:
             self.progress = None
             self.busy.release()
-        result = copy_fields(response, action.Retune.Result())
-        if handle.is_cancel_requested and not response.success:
-            handle.canceled()
-        elif response.success:
-            handle.succeed()
-        else:
-            handle.abort()
-        return result
+        return end_goal(handle, copy_fields(response, action.Retune.Result()), cancelled=True)
 
     def _report(self, outcome: Any, previous: np.ndarray | None, response: Any) -> None:
         """The band check, static gain and stroke, trade-off and drift of a retune."""

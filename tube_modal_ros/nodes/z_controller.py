@@ -46,7 +46,16 @@ from ..zloop.scan import (
     save_png,
 )
 from ..zloop.study import LOOP_FIT_ORDERS
-from .common import SuiteNode, copy_fields, declare, main_for, now, setter
+from .common import (
+    SuiteNode,
+    copy_fields,
+    declare,
+    end_goal,
+    main_for,
+    now,
+    serve_action,
+    setter,
+)
 
 __all__ = ["ZControllerNode", "main"]
 
@@ -154,15 +163,7 @@ class ZControllerNode(SuiteNode):
         )
         self.scan_states: dict[int, Any] = {}  # scan id: its last status (the last 16)
         self.scan_changed = threading.Condition()
-        self.scan_action = api.ActionServer(
-            self,
-            action.Scan,
-            "scan",
-            self.execute_scan,
-            goal_callback=lambda _goal: api.GoalResponse.ACCEPT,
-            cancel_callback=lambda _handle: api.CancelResponse.ACCEPT,
-            callback_group=self.group,
-        )
+        self.scan_action = serve_action(self, action.Scan, "scan", self.execute_scan, self.group)
         self.create_timer(1.0, self.publish_health)
 
     # parameters --------------------------------------------------------------------------
@@ -481,13 +482,7 @@ class ZControllerNode(SuiteNode):
                 )
         result = copy_fields(status, action.Scan.Result())
         result.success = status.state == msg.ScanStatus.DONE
-        if result.success:
-            handle.succeed()
-        elif handle.is_cancel_requested and status.state == msg.ScanStatus.CANCELLED:
-            handle.canceled()
-        else:
-            handle.abort()
-        return result
+        return end_goal(handle, result, cancelled=status.state == msg.ScanStatus.CANCELLED)
 
     def on_abort_scan(self, request: Any, response: Any) -> Any:
         with self.lock:
