@@ -3,7 +3,6 @@
 #   bash tools/demo.sh [arguments for the job]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python3 -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q .
+source tools/venv.sh
+venv_install
 exec .venv/bin/tube-modal demo "$@"

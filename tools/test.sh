@@ -24,9 +24,8 @@ if [ "${#missing[@]}" -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $as_root apt-get install -y -qq "${missing[@]}"
 fi
 
-python3 -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test]'
+source tools/venv.sh
+venv_install test
 hogs=()
 for _ in $(seq 1 "${TUBE_MODAL_HOGS:-0}"); do
   python3 -c 'while True: pass' &

@@ -23,8 +23,30 @@ Outputs per sample: measured feedback, error, command, tip displacement, true fe
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
+import os
+from pathlib import Path
+
+
+def _cache_dir() -> str:
+    """Where numba keeps the compiled loop: ``NUMBA_CACHE_DIR`` if set, else the user's cache.
+
+    Never beside the source: an installed package tree that gains files pip did not install
+    outlives an uninstall and shadows the next install of the package.
+    """
+    given = os.environ.get("NUMBA_CACHE_DIR")
+    if given:
+        return given
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return str(Path(base) / "tube_modal_ros" / "numba")
+
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
+
+# numba reads NUMBA_CACHE_DIR once, at its first import (which may have been elsewhere), and
+# picks the cache's place when a function is decorated: set before the decorators below.
+numba.config.CACHE_DIR = _cache_dir()
 
 __all__ = ["COUNTERS", "OUTPUTS", "run_block"]
 
