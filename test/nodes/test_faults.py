@@ -383,14 +383,21 @@ def test_set_gains_refuses_an_outsized_source_and_a_bad_trial() -> None:
         assert "at most 200 characters, got 100000" in reply.message
         for bad in (float("nan"), -1.0, 1e9):
             reply = client.call("set_gains", srv.SetGains.Request(gains=ones, trial_s=bad), 30)
-            assert not reply.success and "trial_s must be within [0, 3600] s" in reply.message
+            assert not reply.success and "trial_s must be within [0, 120] s" in reply.message
         half = [0.5] * 5
         reply = client.call("set_gains", srv.SetGains.Request(gains=half, trial_s=0.5), 30)
         assert reply.success, reply.message
         _until(lambda: client.gains[-1].source.startswith("restored"), 20, "trial never ended")
         assert list(client.gains[-1].gains) == ones
-        reply = client.call("set_gains", srv.SetGains.Request(gains=half, trial_s=0.5), 30)
+        trial = client.call("set_gains", srv.SetGains.Request(gains=half, trial_s=0.5), 30)
+        assert trial.success and len(trial.trial_token) == 32, trial
         reply = client.call("set_gains", srv.SetGains.Request(gains=half, source="me"), 30)
+        assert not reply.success and "only the caller that started the trial" in reply.message
+        token = trial.trial_token
+        reply = client.call(
+            "set_gains", srv.SetGains.Request(gains=half, source="me", trial_token=token), 30
+        )
+        assert reply.success and reply.trial_token == "", reply
         time.sleep(1.0)
         assert client.gains[-1].source == "me" and list(client.gains[-1].gains) == half
     finally:

@@ -88,7 +88,7 @@ def test_every_interface_file_converts_and_parses() -> None:
         "data",
     ]
     request, response = parsed["srv/SetGains.srv"]
-    assert request == ["gains", "source", "trial_s"]
+    assert request == ["gains", "source", "trial_s", "trial_token"]
     assert response[:2] == ["success", "message"]
 
 

@@ -8,17 +8,26 @@ from them rather than from the ``gains`` parameter. The hard limits and the slew
 parameters: no service or parameter can change them once the node runs. A block with
 ``first_sample`` 0 starts a new stream (the device state is reset).
 
-Gains set with ``trial_s > 0`` are on trial (``section_gains`` source ``... (on trial)``,
-``gains_on_trial`` in ``/diagnostics``): unless a ``set_gains`` with ``trial_s`` 0 confirms
-them, or a trial call renews the trial, the amplifier returns to the last confirmed gains when
-the trial ends. A retune that dies between applying and verifying its gains therefore never
-leaves them in force; only confirmed gains are written to ``gains_file``.
+Gains set with ``trial_s > 0`` (at most 120 s) are on trial (``section_gains`` source
+``... (on trial)``, ``gains_on_trial`` in ``/diagnostics``): unless a ``set_gains`` with
+``trial_s`` 0 confirms them, or a trial call renews the trial, the amplifier returns to the last
+confirmed gains when the trial ends. A retune that dies between applying and verifying its
+gains therefore never leaves them in force; only confirmed gains are written to ``gains_file``.
+A trial has one owner: the reply that starts it carries a ``trial_token``, and only a request
+with that token renews, changes or confirms it; every other change of the gains (another
+caller's ``set_gains``, the ``gains`` parameter) is refused until the trial ends.
+
+Every path to the gains in force (``set_gains``, the ``gains`` parameter, a trial, its end) is
+one method, :meth:`AmplifierNode.put_gains`, and checks the gains against the hard limits for a
+command of ``command_range_v`` (at least 1 V, so the check is never off); the hard limits lie
+within the output stage's rails (:data:`RAILS_V`).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
 import time
 from pathlib import Path
 from typing import Any
@@ -34,7 +43,12 @@ from .common import DeviceNode, declare, main_for, now, scanner_parameters
 __all__ = ["AmplifierNode", "main"]
 
 MAX_SOURCE = 200  # characters of a set_gains source (it is republished, latched)
-MAX_TRIAL_S = 3600.0
+MAX_TRIAL_S = 120.0
+MIN_COMMAND_RANGE_V = 1.0
+"""Least ``command_range_v``: the command amplitude the gains are checked for. The suite's
+commands reach +-1 V and more; a smaller range would let gains pass that drive past the limits."""
+RAILS_V = (-130.0, 130.0)
+"""The output stage's rails: the hard limits (read-only parameters) must lie within them."""
 
 
 class AmplifierNode(DeviceNode):
@@ -89,10 +103,22 @@ class AmplifierNode(DeviceNode):
                 read_only=True,
             ),
             limit_low_v=declare(
-                self, "limit_low_v", -30.0, "hard lower output limit in V", read_only=True
+                self,
+                "limit_low_v",
+                -30.0,
+                "hard lower output limit in V",
+                low=RAILS_V[0],
+                high=0.0,
+                read_only=True,
             ),
             limit_high_v=declare(
-                self, "limit_high_v", 130.0, "hard upper output limit in V", read_only=True
+                self,
+                "limit_high_v",
+                130.0,
+                "hard upper output limit in V",
+                low=0.0,
+                high=RAILS_V[1],
+                read_only=True,
             ),
             slew_rate_v_per_us=declare(
                 self,
@@ -109,8 +135,8 @@ class AmplifierNode(DeviceNode):
             self,
             "command_range_v",
             10.0,
-            "command amplitude set_gains must keep within limits",
-            low=0.0,
+            "command amplitude, in V, for which every gain must keep the output within the limits",
+            low=MIN_COMMAND_RANGE_V,
             high=1e3,
             apply=self._new_command_range,
         )
@@ -175,28 +201,78 @@ class AmplifierNode(DeviceNode):
         self.confirmed = (self.device.gains.copy(), "default" if origin == "parameter" else origin)
         self.trial_ends: float | None = None
         self.trial_source = ""
+        self.trial_token = ""
         self.create_timer(1.0, self.publish_health)
         self.create_timer(0.2, self.check_trial, callback_group=self.group)
         self._publish_gains(self.confirmed[1], 0.0)
 
     def _new_gains(self, value: Any) -> Any:
         gains = self.device.check_gains(np.asarray(value, dtype=float), self.command_range_v)
+        if np.array_equal(gains, self.device.gains):
+            return lambda: None  # the parameter mirrors the gains in force
+        self._check_owner("")  # the parameter is a caller without a token
 
         def put() -> None:
-            if np.array_equal(gains, self.device.gains):
-                return
-            self.device.set_gains(gains, self.command_range_v)
-            self._publish_gains("parameter", 0.0)
+            self.put_gains(gains, "parameter", 0.0, "")
 
         return put
 
     def _new_command_range(self, value: Any) -> Any:
-        self.device.check_gains(self.device.gains, float(value))
+        for gains in (self.device.gains, self.confirmed[0]):
+            self.device.check_gains(gains, float(value))
 
         def put() -> None:
             self.command_range_v = float(value)
 
         return put
+
+    def _check_owner(self, token: str) -> None:
+        """Refuse a change by anyone but the owner of the trial in progress."""
+        if self.trial_ends is None or secrets.compare_digest(token, self.trial_token):
+            return
+        left = max(self.trial_ends - time.monotonic(), 0.0)
+        message = (
+            f"the gains are on trial ({self.trial_source}, {left:.0f} s left): only the caller "
+            "that started the trial (with its trial_token) renews, changes or confirms it; "
+            "call again when it ends"
+        )
+        raise ParameterError(message)
+
+    def put_gains(self, gains: Any, source: str, trial_s: float, token: str) -> tuple[str, str]:
+        """Put ``gains`` in force (confirmed, or on trial for ``trial_s`` s): the one way
+        the gains change. Returns ``(message, trial token)``; refuses (raises, nothing
+        changed) gains past the limits, a bad trial, and anyone but a trial's owner."""
+        if len(source) > MAX_SOURCE or not source.isprintable():
+            message = (
+                f"source must be printable and at most {MAX_SOURCE} characters, got "
+                f"{len(source)} characters"
+            )
+            raise ParameterError(message)
+        if not 0.0 <= trial_s <= MAX_TRIAL_S:  # also refuses NaN
+            message = f"trial_s must be within [0, {MAX_TRIAL_S:g}] s, got {trial_s!r}"
+            raise ParameterError(message)
+        self._check_owner(token)
+        checked = self.device.check_gains(np.asarray(gains, dtype=float), self.command_range_v)
+        changed = not np.array_equal(checked, self.device.gains)
+        self.device.set_gains(checked, command_range_v=self.command_range_v)
+        if trial_s > 0:
+            renewed = self.trial_ends is not None and not changed
+            if self.trial_ends is None:
+                self.trial_token = secrets.token_hex(16)
+            self.trial_ends = time.monotonic() + trial_s
+            self.trial_source = source
+            if not renewed:
+                self._publish_gains(f"{source} (on trial)", 0.0)
+            text = f"gains on trial for {trial_s:g} s"
+        else:
+            self.trial_ends = None
+            self.trial_token = ""
+            self.confirmed = (self.device.gains.copy(), source)
+            self._publish_gains(source, 0.0)
+            text = "gains set"
+        if changed and source != "parameter":
+            self.set_parameters([api.Parameter("gains", value=self.device.gains.tolist())])
+        return text, self.trial_token
 
     def _publish_gains(self, source: str, residual: float) -> None:
         if self.gains_file is not None and self.trial_ends is None:  # only confirmed gains
@@ -249,44 +325,19 @@ class AmplifierNode(DeviceNode):
 
     def on_set_gains(self, request: Any, response: Any) -> Any:
         """Set the gains (confirmed, or on trial), or refuse with a reason and change nothing."""
-        source = request.source or "set_gains"
-        trial_s = float(getattr(request, "trial_s", 0.0))
         try:
-            if len(source) > MAX_SOURCE or not source.isprintable():
-                message = (
-                    f"source must be printable and at most {MAX_SOURCE} characters, got "
-                    f"{len(source)} characters"
-                )
-                raise ParameterError(message)
-            if not 0.0 <= trial_s <= MAX_TRIAL_S:  # also refuses NaN
-                message = f"trial_s must be within [0, {MAX_TRIAL_S:g}] s, got {trial_s!r}"
-                raise ParameterError(message)
-            gains = np.asarray(request.gains, dtype=float)
-            changed = not np.array_equal(gains, self.device.gains)
-            self.device.set_gains(gains, command_range_v=self.command_range_v)
+            response.message, response.trial_token = self.put_gains(
+                request.gains,
+                request.source or "set_gains",
+                float(request.trial_s),
+                str(request.trial_token),
+            )
         except TubeModalError as exc:
             response.success = False
             response.message = str(exc)
-            response.gains = self.device.gains.tolist()
             self.health.count("refused_set_gains")
-            return response
-        if trial_s > 0:
-            renewed = self.trial_ends is not None and not changed
-            self.trial_ends = time.monotonic() + trial_s
-            self.trial_source = source
-            response.message = f"gains on trial for {trial_s:g} s"
-            if renewed:
-                response.success = True
-                response.gains = self.device.gains.tolist()
-                return response
-            self._publish_gains(f"{source} (on trial)", 0.0)
         else:
-            self.trial_ends = None
-            self.confirmed = (self.device.gains.copy(), source)
-            response.message = "gains set"
-            self._publish_gains(source, 0.0)
-        self.set_parameters([api.Parameter("gains", value=self.device.gains.tolist())])
-        response.success = True
+            response.success = True
         response.gains = self.device.gains.tolist()
         return response
 
@@ -295,16 +346,20 @@ class AmplifierNode(DeviceNode):
         if self.trial_ends is None or time.monotonic() < self.trial_ends:
             return
         gains, source = self.confirmed
-        self.trial_ends = None
-        try:
-            self.device.set_gains(gains, command_range_v=self.command_range_v)
-        except TubeModalError:  # command_range_v changed since: the limits alone decide
-            self.device.set_gains(gains, command_range_v=0.0)
+        trial = self.trial_source
         self.health.count("trials_expired")
-        reason = f"returned to the {source} gains: the {self.trial_source} trial was not confirmed"
-        self.get_logger().warning(reason)
-        self._publish_gains(f"restored {source}: {self.trial_source} trial not confirmed", 0.0)
-        self.set_parameters([api.Parameter("gains", value=self.device.gains.tolist())])
+        self.get_logger().warning(
+            f"returned to the {source} gains: the {trial} trial was not confirmed"
+        )
+        text = f"restored {source}: {trial} trial not confirmed"[:MAX_SOURCE]
+        try:  # the confirmed gains meet command_range_v: a change of it is checked against them
+            self.put_gains(gains, text, 0.0, self.trial_token)
+        except TubeModalError as exc:  # never the trial's gains past its end: none at all
+            self.health.fault("restoring the confirmed gains", exc)
+            self.put_gains(
+                np.zeros_like(gains), f"zero: {text}"[:MAX_SOURCE], 0.0, self.trial_token
+            )
+        self.confirmed = (gains, source)
 
     def publish_health(self) -> None:
         """Diagnostics: clipping, slew limiting, rejected blocks."""

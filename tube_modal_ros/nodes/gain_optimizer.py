@@ -155,7 +155,7 @@ class GainOptimizerNode(SuiteNode):
             10.0,
             "trial of a retune's unverified gains, renewed every quarter of it while verifying",
             low=1.0,
-            high=3600.0,
+            high=120.0,
             apply=setter(self, "trial_s"),
         )
         self.calls = api.ReentrantCallbackGroup()
@@ -340,11 +340,14 @@ class GainOptimizerNode(SuiteNode):
                 self.stopping,
             )
 
-    def _apply(self, gains: np.ndarray, source: str, trial_s: float = 0.0) -> None:
+    def _apply(self, gains: np.ndarray, source: str, trial_s: float = 0.0, token: str = "") -> str:
+        """``set_gains``; returns the trial's token (give it to renew or confirm the trial)."""
         if not self.set_gains.wait_for_service(timeout_sec=self.service_timeout):
             message = "set_gains is not available"
             raise InterfaceError(message)
-        request = srv.SetGains.Request(gains=gains.tolist(), source=source, trial_s=trial_s)
+        request = srv.SetGains.Request(
+            gains=gains.tolist(), source=source, trial_s=trial_s, trial_token=token
+        )
         reply = wait_for(
             self.set_gains.call_async(request),
             self.service_timeout,
@@ -354,6 +357,7 @@ class GainOptimizerNode(SuiteNode):
         if not reply.success:
             message = f"set_gains refused: {reply.message}"
             raise InterfaceError(message)
+        return str(reply.trial_token)
 
     # services ---------------------------------------------------------------------------
     @staticmethod
@@ -496,7 +500,7 @@ class GainOptimizerNode(SuiteNode):
             response.success = False
             response.message = str(exc)
             if applied and previous is not None:
-                response.message += self._restore(previous)
+                response.message += self._restore(previous, trial.token)
             return response
         if outcome.check.ok and trial.ended:
             self.health.count("retunes_undone")
@@ -508,7 +512,7 @@ class GainOptimizerNode(SuiteNode):
             return response
         if outcome.check.ok:
             try:
-                self._apply(outcome.gains, "retune")  # confirmed: verified
+                self._apply(outcome.gains, "retune", token=trial.token)  # confirmed: verified
             except TubeModalError as exc:
                 response.success = False
                 response.message = f"confirming the verified gains failed: {exc}"
@@ -599,9 +603,9 @@ class GainOptimizerNode(SuiteNode):
         response.drift_damping = [float(x) for x in outcome.drift_damping]
         response.drift_damping_db = [float(x) for x in outcome.drift_damping_db]
 
-    def _restore(self, gains: np.ndarray) -> str:
+    def _restore(self, gains: np.ndarray, token: str = "") -> str:
         try:
-            self._apply(gains, "retune restore")
+            self._apply(gains, "retune restore", token=token)
         except TubeModalError as exc:
             return f"; restoring the previous gains failed too: {exc}"
         return "; the previous gains are restored"
@@ -665,9 +669,10 @@ class _Trial:
         self.done = threading.Event()
         self.thread: threading.Thread | None = None
         self.ended = ""  # why the amplifier ended the trial, if it did
+        self.token = ""  # the amplifier's token of the trial: only its owner renews it
 
     def start(self, gains: np.ndarray) -> None:
-        self.node._apply(gains, "retune", trial_s=self.node.trial_s)
+        self.token = self.node._apply(gains, "retune", trial_s=self.node.trial_s)
         self.thread = threading.Thread(
             target=self._renew, args=(gains,), name="retune trial", daemon=True
         )
@@ -679,7 +684,7 @@ class _Trial:
                 self.ended = self.node.gains_source
                 return
             try:
-                self.node._apply(gains, "retune", trial_s=self.node.trial_s)
+                self.node._apply(gains, "retune", self.node.trial_s, self.token)
             except TubeModalError as exc:
                 self.node.get_logger().warning(f"renewing the retune's trial failed: {exc}")
 

@@ -10,10 +10,22 @@ plant_sim, amplifier and sensor parameters the suite's nodes run; default the pa
   not depend on the gains, which the design combines them with);
 - ``design_z_loop``: a controller of the asked structure for the measured plant with those
   gains, at the ``design.*`` margins; measured on the bench by closed-loop sweeps; applied
-  on request. A controller that meets no margin is refused with the margins it reached;
+  on request. The gains and the measurement are taken once, when the design starts: a
+  design whose gains or measurement changed before it ends is refused, and so is a
+  controller whose margins *measured on the bench* miss a bound (named with both values);
 - ``run_scan`` starts a raster scan in a worker thread: each line on ``scan_line``, the
-  height image so far on ``scan_image`` (``sensor_msgs/Image``, 32FC1, metres), progress on
-  ``scan_status``; ``abort_scan`` cancels (the tube is retracted), so does stopping the node;
+  height image so far on ``scan_image`` (``sensor_msgs/Image``, 32FC1, metres; at most once
+  a second, and at the end), progress with the tracking figures so far on ``scan_status``;
+  ``abort_scan`` cancels (the tube is retracted), so does stopping the node, each within a
+  chunk of the loop (65 ms of scanning). A change of the gains in force under a scan stops
+  it (FAILED, retracted, the reason in its status). A scan is bounded before it starts
+  (pixels, samples per line, duration: :meth:`..zloop.scan.ScanSettings.check_budget`), its
+  sample file is read only under ``scan.sample_root`` and its images are written only under
+  ``scan.out_root`` (both default to the node's working directory), checked before it runs;
+  scan ids count on from the start time in seconds, so they do not repeat across restarts;
+- ``section_gains`` and ``frequency_response`` from more than the suite's one writer are
+  refused (as frf_identifier and gain_optimizer refuse a second writer), and neither a
+  design nor a scan starts on gains that are on trial;
 - ``/diagnostics``: the loop's counters (command at a limit, integrator held, amplifier
   clipped, slew limited, contact lost, sensor saturated) and the state.
 """
@@ -22,35 +34,32 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..config import default_config
-from ..errors import ConfigError, TubeModalError, TuningError
+from ..errors import ConfigError, InterfaceError, TubeModalError, TuningError
 from ..messages.convert import frequency_response_from_msg
 from ..runtime import api
 from ..runtime.interfaces import action, msg, sensor_msgs, srv, std_msgs
 from ..zloop.controller import STRUCTURES
 from ..zloop.design import Design, DesignBounds, design_controller, plant_variants
+from ..zloop.files import out_folder, sample_under
 from ..zloop.loop import ZLoop
 from ..zloop.measure import closed_loop_sweep
-from ..zloop.scan import (
-    LineResult,
-    ScanSettings,
-    raster_scan,
-    sample_from_spec,
-    save_gwy,
-    save_png,
-)
+from ..zloop.scan import LineResult, ScanSettings, raster_scan, save_gwy, save_png
 from ..zloop.study import LOOP_FIT_ORDERS
 from .common import (
     SuiteNode,
     copy_fields,
     declare,
     end_goal,
+    extra_writers,
     main_for,
     now,
     serve_action,
@@ -58,6 +67,10 @@ from .common import (
 )
 
 __all__ = ["ZControllerNode", "main"]
+
+IMAGE_PERIOD_S = 1.0  # scan_image at most this often (and once at the end)
+ABORT_WAIT_S = 5.0  # abort_scan waits this long for the scan to end and says what happened
+STOP_WAIT_S = 10.0
 
 
 def _bench(params_file: str) -> Any:
@@ -127,6 +140,14 @@ class ZControllerNode(SuiteNode):
             high=500.0,
             apply=setter(self, "setpoint_nm"),
         )
+        roots = {}
+        for name, text in (
+            ("out_root", "folder under which run_scan writes images ('' the working directory)"),
+            ("sample_root", "folder from which run_scan reads sample files ('' the same)"),
+        ):
+            value = declare(self, f"scan.{name}", "", text, read_only=True)
+            roots[name] = Path(str(value) or os.getcwd()).resolve()
+        self.out_root, self.sample_root = roots["out_root"], roots["sample_root"]
         self.bench = _bench(str(params_file))
         self.gains = np.ones(self.bench.n_inputs)
         self.gains_source = "default"
@@ -136,6 +157,7 @@ class ZControllerNode(SuiteNode):
         self.design_gains: np.ndarray | None = None
         self.loop: ZLoop | None = None
         self.scan_id = 0
+        self.stop_reason = ""  # why the running scan was stopped, if not by a cancel
         self.scan_thread: threading.Thread | None = None
         self.cancel = threading.Event()
         self.lock = threading.Lock()
@@ -163,7 +185,9 @@ class ZControllerNode(SuiteNode):
         )
         self.scan_states: dict[int, Any] = {}  # scan id: its last status (the last 16)
         self.scan_changed = threading.Condition()
-        self.scan_action = serve_action(self, action.Scan, "scan", self.execute_scan, self.group)
+        self.scan_action = serve_action(
+            self, action.Scan, "scan", self.execute_scan, self.group, self.on_scan_goal
+        )
         self.create_timer(1.0, self.publish_health)
 
     # parameters --------------------------------------------------------------------------
@@ -182,87 +206,132 @@ class ZControllerNode(SuiteNode):
 
     # inputs ------------------------------------------------------------------------------
     def on_gains(self, message: Any) -> None:
+        mixed = extra_writers(self, "section_gains")
+        if mixed:
+            self.health.reject("section_gains", InterfaceError(mixed))
+            return
         gains = np.asarray(message.gains, dtype=float)
         self.bench.amplifier.check_gains(gains)
-        self.gains = gains
-        self.gains_source = str(message.source)
+        with self.lock:
+            self.gains = gains
+            self.gains_source = str(message.source)
+            designed = self.design_gains
+            if self.state == "scanning" and designed is not None and not _same(designed, gains):
+                self.stop_reason = (
+                    f"the section gains in force changed under the scan "
+                    f"({np.round(designed, 4).tolist()} -> {np.round(gains, 4).tolist()}, "
+                    f"{self.gains_source}): stopped; call design_z_loop for the new gains"
+                )
+                self.cancel.set()
 
     def on_response(self, message: Any) -> None:
+        mixed = extra_writers(self, "frequency_response")
+        if mixed:
+            self.health.reject("frequency_response", InterfaceError(mixed))
+            return
         response = frequency_response_from_msg(message)
         if response.h.shape[1] == self.gains.size:  # per section: what a design needs
-            self.response = response
-            self.response_sweep = int(message.sweep_id)
+            with self.lock:
+                self.response = response
+                self.response_sweep = int(message.sweep_id)
+
+    def _check_gains_usable(self) -> None:
+        """Refuse work on gains on trial (holding ``self.lock``)."""
+        if self.gains_source.endswith("(on trial)"):
+            message = (
+                f"the amplifier's gains are on trial ({self.gains_source}): call again once "
+                "they are confirmed or restored"
+            )
+            raise TuningError(message)
 
     # design ------------------------------------------------------------------------------
     def on_design(self, request: Any, response: Any) -> Any:
         structure = request.structure or self.structure
         try:
             self._check_structure(structure)
-            if self.state == "scanning":
-                message = "a scan is running: cancel it (abort_scan) or wait for it to end"
-                raise TuningError(message)
-            design, measured = self._design(structure)
+            with self.lock:
+                if self.state != "idle":
+                    message = (
+                        "a scan is running: cancel it (abort_scan) or wait for it to end"
+                        if self.state == "scanning"
+                        else "a design is running: wait for it to end"
+                    )
+                    raise TuningError(message)
+                if self.response is None:
+                    message = (
+                        "no per-section measurement yet: run a per-section sweep (run_sweep) first"
+                    )
+                    raise TuningError(message)
+                self._check_gains_usable()
+                # one plant for the whole design: what is in force now
+                gains, measurement, bounds = self.gains.copy(), self.response, self.bounds
+                self.state = "designing"
+            try:
+                design, measured = self._design(structure, gains, measurement, bounds)
+                _figures(response, design, measured)
+                short = measured.short_of(
+                    bounds.gain_margin_db, bounds.phase_margin_deg, bounds.modulus_margin
+                )
+                if short:
+                    message = (
+                        f"{design.controller.describe()}: measured on the bench, {short} "
+                        f"(bounds design.*); not applied"
+                    )
+                    raise TuningError(message)
+                with self.lock:
+                    if not _same(self.gains, gains) or self.response is not measurement:
+                        message = (
+                            "the section gains or the measurement changed during the design ("
+                            f"{np.round(gains, 4).tolist()} -> {np.round(self.gains, 4).tolist()}"
+                            f", sweep {self.response_sweep}): not applied; call design_z_loop "
+                            "again"
+                        )
+                        raise TuningError(message)
+                    if request.apply:
+                        self.design = design
+                        self.design_gains = gains
+                        self.bench.reset()
+                        self.loop = ZLoop(self.bench, gains, design.controller, contact=True)
+            finally:
+                with self.lock:
+                    self.state = "idle"
         except TubeModalError as error:
             response.success = False
             response.message = str(error)
             self.health.last_error = f"design_z_loop: {error}"
             self.get_logger().warning(f"design_z_loop refused: {error}")
             return response
-        n, w, m = design.nominal, design.worst, measured
-        response.success = True
-        response.controller = design.controller.describe()
-        response.crossover_hz, response.minus3_hz = n.crossover_hz, n.minus3_hz
-        response.minus6_hz, response.peaking_db = n.minus6_hz, n.peaking_db
-        response.gain_margin_db, response.phase_margin_deg = n.gain_margin_db, n.phase_margin_deg
-        response.modulus_margin = n.modulus_margin
-        response.worst_gain_margin_db = w.gain_margin_db
-        response.worst_phase_margin_deg = w.phase_margin_deg
-        response.worst_modulus_margin = w.modulus_margin
-        response.worst_variant = design.worst_variant
-        response.measured_crossover_hz = m.crossover_hz
-        response.measured_minus3_hz, response.measured_minus6_hz = m.minus3_hz, m.minus6_hz
-        response.measured_peaking_db = m.peaking_db
-        response.measured_gain_margin_db = m.gain_margin_db
-        response.measured_phase_margin_deg = m.phase_margin_deg
-        response.measured_modulus_margin = m.modulus_margin
-        response.measured_mode2_loop_gain_db = m.mode2_loop_gain_db
+        m = measured
         applied = "applied" if request.apply else "not applied"
+        response.success = True
         response.message = (
             "; ".join(design.lines())
             + f"; measured: crossover {m.crossover_hz / 1e3:.2f} kHz, {m.margins_text()} "
             f"({applied})"
         )
-        if request.apply:
-            with self.lock:
-                self.design = design
-                self.design_gains = self.gains.copy()
-                self.bench.reset()
-                self.loop = ZLoop(self.bench, self.gains, design.controller, contact=True)
         self.get_logger().info(f"design_z_loop: {response.message}")
         return response
 
-    def _design(self, structure: str) -> tuple[Design, Any]:
-        if self.response is None:
-            message = "no per-section measurement yet: run a per-section sweep (run_sweep) first"
-            raise TuningError(message)
-        response = self.response
+    def _design(
+        self, structure: str, gains: np.ndarray, response: Any, bounds: DesignBounds
+    ) -> tuple[Design, Any]:
         from ..identification.fit import modal_fit
 
         fit = modal_fit(response, 2, orders=LOOP_FIT_ORDERS)
         band = (float(response.frequency_hz.min()), float(response.frequency_hz.max()))
-        variants = plant_variants(fit, self.gains, band, self.bounds.shift)
+        variants = plant_variants(fit, gains, band, bounds.shift)
         design = design_controller(
             fit,
-            self.gains,
+            gains,
             band,
             structure,
-            bounds=self.bounds,
+            bounds=bounds,
             sample_rate_hz=self.bench.sample_rate_hz,
             delay_samples=int(self.delay_samples),
             variants=variants,
         )
         self.bench.reset()
-        loop = ZLoop(self.bench, self.gains, design.controller)
+        loop = ZLoop(self.bench, gains, design.controller)
         loop.run(samples=50_000)
         mode2 = fit.modes[1].natural_frequency_hz if len(fit.modes) > 1 else math.nan
         measured = closed_loop_sweep(loop, mode2_hz=mode2).figures
@@ -270,40 +339,64 @@ class ZControllerNode(SuiteNode):
         return design, measured
 
     # scans -------------------------------------------------------------------------------
+    def _plan(self, request: Any) -> tuple[Any, ScanSettings, Path | None]:
+        """What a scan request asks for, every bound and path checked; nothing started
+        (call holding ``self.lock``)."""
+        if self.state != "idle":
+            message = (
+                f"scan {self.scan_id} is running: abort_scan it first"
+                if self.state == "scanning"
+                else "a design is running: wait for it to end"
+            )
+            raise TuningError(message)
+        if self.loop is None or self.design is None:
+            message = "no z controller: call design_z_loop with apply: true first"
+            raise TuningError(message)
+        self._check_gains_usable()
+        if self.design_gains is not None and not _same(self.design_gains, self.gains):
+            message = (
+                f"the section gains changed since the controller was designed "
+                f"({np.round(self.design_gains, 3).tolist()} -> "
+                f"{np.round(self.gains, 3).tolist()}): call design_z_loop again"
+            )
+            raise TuningError(message)
+        settings = ScanSettings(
+            pixels=int(request.pixels) or 256,
+            lines=int(request.lines) or 256,
+            line_rate_hz=float(request.line_rate_hz) or 10.0,
+            setpoint_m=(float(request.setpoint_nm) or float(self.setpoint_nm)) * 1e-9,
+        )
+        settings.check_budget(self.bench.sample_rate_hz)
+        folder = out_folder(request.out_dir, self.out_root) if request.out_dir else None
+        sample = sample_under(request.sample or "grating", self.sample_root)
+        return sample, settings, folder
+
+    def on_scan_goal(self, goal: Any) -> Any:
+        """A scan goal that cannot run is rejected, not accepted and then aborted."""
+        try:
+            with self.lock:
+                self._plan(goal)
+        except TubeModalError as error:
+            self.get_logger().warning(f"scan goal rejected: {error}")
+            return api.GoalResponse.REJECT
+        return api.GoalResponse.ACCEPT
+
     def on_run_scan(self, request: Any, response: Any) -> Any:
         try:
             with self.lock:
-                if self.state == "scanning":
-                    message = f"scan {self.scan_id} is running: abort_scan it first"
-                    raise TuningError(message)
-                if self.loop is None or self.design is None:
-                    message = "no z controller: call design_z_loop with apply: true first"
-                    raise TuningError(message)
-                if self.design_gains is not None and not np.allclose(
-                    self.design_gains, self.gains
-                ):
-                    message = (
-                        f"the section gains changed since the controller was designed "
-                        f"({np.round(self.design_gains, 3).tolist()} -> "
-                        f"{np.round(self.gains, 3).tolist()}): call design_z_loop again"
-                    )
-                    raise TuningError(message)
-                sample = sample_from_spec(request.sample or "grating")
-                settings = ScanSettings(
-                    pixels=int(request.pixels) or 256,
-                    lines=int(request.lines) or 256,
-                    line_rate_hz=float(request.line_rate_hz) or 10.0,
-                    setpoint_m=(float(request.setpoint_nm) or float(self.setpoint_nm)) * 1e-9,
-                )
-                self.scan_id += 1
+                sample, settings, folder = self._plan(request)
+                assert self.design is not None
+                # ids from the start time: a restarted node never reuses one
+                self.scan_id = max(self.scan_id + 1, int(time.time()))
                 self.state = "scanning"
+                self.stop_reason = ""
                 self.cancel.clear()
                 self.bench.reset()
                 self.loop = ZLoop(self.bench, self.gains, self.design.controller, contact=True)
                 scan_id = self.scan_id
                 thread = threading.Thread(
                     target=self._scan,
-                    args=(scan_id, sample, settings, request.out_dir),
+                    args=(scan_id, sample, settings, folder),
                     name=f"scan-{scan_id}",
                     daemon=True,
                 )
@@ -322,19 +415,31 @@ class ZControllerNode(SuiteNode):
         )
         return response
 
-    def _scan(self, scan_id: int, sample: Any, settings: ScanSettings, out_dir: str) -> None:
+    def _scan(
+        self, scan_id: int, sample: Any, settings: ScanSettings, folder: Path | None
+    ) -> None:
         assert self.loop is not None and self.design is not None
         loop = self.loop
         static = float((self.gains @ self.bench.frequency_response([100.0])[0]).real[0])
         image = np.full((settings.lines, settings.pixels), np.nan, dtype=np.float32)
+        shown = [0.0]  # monotonic time scan_image was last published
         self._status(scan_id, msg.ScanStatus.RUNNING, 0, settings, sample.name, "approach")
 
         def on_line(line: LineResult) -> None:
             self._line(scan_id, line, settings, sample)
             image[line.index] = line.height_trace
-            self._image(image, sample)
+            if time.monotonic() - shown[0] >= IMAGE_PERIOD_S:
+                shown[0] = time.monotonic()
+                self._image(image, sample)
+            tracking = (line.tracking_rms_m, line.tracking_max_m)
             self._status(
-                scan_id, msg.ScanStatus.RUNNING, line.index + 1, settings, sample.name, ""
+                scan_id,
+                msg.ScanStatus.RUNNING,
+                line.index + 1,
+                settings,
+                sample.name,
+                "",
+                tracking,
             )
 
         try:
@@ -346,16 +451,23 @@ class ZControllerNode(SuiteNode):
                 on_line=on_line,
                 should_stop=lambda: self.cancel.is_set() or self.stopping.is_set(),
             )
+            self._image(image, sample)
             for key, value in result.counters.items():
                 self.health.count(key, value)
-            if out_dir:
-                save_png(result, Path(out_dir) / "scan.png")
-                save_gwy(result, Path(out_dir) / "scan.gwy")
-            state = msg.ScanStatus.CANCELLED if result.cancelled else msg.ScanStatus.DONE
-            text = result.summary() + "".join(f"; {e}" for e in result.events[:3])
+            if folder is not None:
+                save_png(result, folder / "scan.png")
+                save_gwy(result, folder / "scan.gwy")
+            stopped = result.cancelled and bool(self.stop_reason)
+            state = msg.ScanStatus.DONE
+            if result.cancelled:
+                state = msg.ScanStatus.FAILED if stopped else msg.ScanStatus.CANCELLED
+            events = ([self.stop_reason] if stopped else []) + result.events[:3]
+            text = result.summary() + "".join(f"; {e}" for e in events)
             if result.cancelled:
                 text += f"; retracted to z = {result.retracted_z_m * 1e9:.0f} nm"
             self._status(scan_id, state, result.lines_done, settings, sample.name, text, result)
+            if stopped:
+                self.health.reject(f"scan {scan_id}", TuningError(self.stop_reason))
             self.get_logger().info(f"scan {scan_id}: {text}")
         except Exception as error:  # a fault in the scan: reported, the node goes on
             self.health.fault(f"scan {scan_id}", error)
@@ -414,6 +526,12 @@ class ZControllerNode(SuiteNode):
         text: str,
         result: Any = None,
     ) -> None:
+        """``result``: the scan's result at its end, or ``(rms, max)`` tracking so far."""
+        tracking = (math.nan, math.nan)
+        if isinstance(result, tuple):
+            tracking, result = result, None
+        elif result is not None:
+            tracking = (result.tracking_rms_m, result.tracking_max_m)
         status = msg.ScanStatus(
             header=std_msgs.Header(stamp=now(self), frame_id=self.get_fully_qualified_name()),
             scan_id=scan_id,
@@ -423,8 +541,8 @@ class ZControllerNode(SuiteNode):
             line_rate_hz=float(result.line_rate_hz if result else settings.line_rate_hz),
             sample=sample,
             message=text,
-            tracking_rms_m=float(result.tracking_rms_m) if result else math.nan,
-            tracking_max_m=float(result.tracking_max_m) if result else math.nan,
+            tracking_rms_m=float(tracking[0]),
+            tracking_max_m=float(tracking[1]),
             retracted_z_m=float(result.retracted_z_m) if result else math.nan,
         )
         self.status.publish(status)
@@ -495,18 +613,34 @@ class ZControllerNode(SuiteNode):
                 )
                 return response
             self.cancel.set()
-            thread = self.scan_thread
+            thread, scan_id = self.scan_thread, self.scan_id
         if thread is not None:
-            thread.join(timeout=30.0)
-        response.success = True
-        response.message = f"scan {self.scan_id} cancelled; the tube was retracted"
+            thread.join(timeout=ABORT_WAIT_S)
+        status = self.scan_states.get(scan_id)
+        if (thread is not None and thread.is_alive()) or status is None:
+            response.success = False
+            response.message = (
+                f"scan {scan_id}: cancel asked, but the scan has not ended within "
+                f"{ABORT_WAIT_S:g} s; watch scan_status for its end"
+            )
+            return response
+        retracted = math.isfinite(status.retracted_z_m)
+        response.success = status.state == msg.ScanStatus.CANCELLED
+        response.message = f"scan {scan_id} ended {_STATE_NAMES.get(status.state, '?')} after " + (
+            f"{status.lines_done} lines; "
+            + (
+                f"the tube was retracted to z = {status.retracted_z_m * 1e9:.0f} nm"
+                if retracted
+                else "the tube was not retracted"
+            )
+        )
         return response
 
     def on_stop(self) -> None:
         self.cancel.set()
         thread = self.scan_thread
         if thread is not None and thread.is_alive():
-            thread.join(timeout=30.0)  # the scan retracts the tube before it ends
+            thread.join(timeout=STOP_WAIT_S)  # the scan retracts the tube before it ends
 
     def publish_health(self) -> None:
         loop = self.loop
@@ -520,6 +654,39 @@ class ZControllerNode(SuiteNode):
         )
         self.health.values["gains_source"] = self.gains_source
         self.health.publish()
+
+
+_STATE_NAMES = {
+    msg.ScanStatus.DONE: "DONE",
+    msg.ScanStatus.FAILED: "FAILED",
+    msg.ScanStatus.CANCELLED: "CANCELLED",
+}
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """The same gains, to the printed digits of section_gains' float64 (not a tolerance)."""
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=1e-12, atol=0.0))
+
+
+def _figures(response: Any, design: Design, measured: Any) -> None:
+    """Fill a design_z_loop response's figures: nominal, worst variant, measured."""
+    n, w, m = design.nominal, design.worst, measured
+    response.controller = design.controller.describe()
+    response.crossover_hz, response.minus3_hz = n.crossover_hz, n.minus3_hz
+    response.minus6_hz, response.peaking_db = n.minus6_hz, n.peaking_db
+    response.gain_margin_db, response.phase_margin_deg = n.gain_margin_db, n.phase_margin_deg
+    response.modulus_margin = n.modulus_margin
+    response.worst_gain_margin_db = w.gain_margin_db
+    response.worst_phase_margin_deg = w.phase_margin_deg
+    response.worst_modulus_margin = w.modulus_margin
+    response.worst_variant = design.worst_variant
+    response.measured_crossover_hz = m.crossover_hz
+    response.measured_minus3_hz, response.measured_minus6_hz = m.minus3_hz, m.minus6_hz
+    response.measured_peaking_db = m.peaking_db
+    response.measured_gain_margin_db = m.gain_margin_db
+    response.measured_phase_margin_deg = m.phase_margin_deg
+    response.measured_modulus_margin = m.modulus_margin
+    response.measured_mode2_loop_gain_db = m.mode2_loop_gain_db
 
 
 def main(args: list[str] | None = None) -> int:

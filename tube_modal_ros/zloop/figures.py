@@ -52,6 +52,19 @@ class LoopFigures:
             and self.modulus_margin >= modulus
         )
 
+    def short_of(self, gain_margin_db: float, phase_margin_deg: float, modulus: float) -> str:
+        """ "" where every margin reaches its bound, else which ones do not, with both values."""
+        short = []
+        if not self.gain_margin_db >= gain_margin_db:
+            short.append(f"gain margin {self.gain_margin_db:.2f} dB < {gain_margin_db:g} dB")
+        if not self.phase_margin_deg >= phase_margin_deg:
+            short.append(
+                f"phase margin {self.phase_margin_deg:.1f} deg < {phase_margin_deg:g} deg"
+            )
+        if not self.modulus_margin >= modulus:
+            short.append(f"modulus margin {self.modulus_margin:.3f} < {modulus:g}")
+        return ", ".join(short)
+
     def margins_text(self) -> str:
         """``GM 6.2 dB, PM 51 deg, MM 0.52``."""
         gm = "inf" if math.isinf(self.gain_margin_db) else f"{self.gain_margin_db:.1f}"

@@ -46,7 +46,7 @@ from numba import njit  # noqa: E402
 
 # numba reads NUMBA_CACHE_DIR once, at its first import (which may have been elsewhere), and
 # picks the cache's place when a function is decorated: set before the decorators below.
-numba.config.CACHE_DIR = _cache_dir()
+numba.config.CACHE_DIR = _cache_dir()  # type: ignore[attr-defined]
 
 __all__ = ["COUNTERS", "OUTPUTS", "run_block"]
 

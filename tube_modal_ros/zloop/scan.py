@@ -8,14 +8,11 @@ the tube did, ``setpoint - offset - G0 u`` with ``G0`` the identified static gai
 error image is the deflection error. The sample's mean surface is placed so that the loop
 works at the middle of the command range.
 
-Samples: :class:`Grating` (a calibration grating of known pitch and step height),
-:class:`Terraces` (a staircase of equal steps), :class:`HeightMap` (from ``.npy``, ``.png``
-or Gwyddion ``.gwy``; :func:`sample_from_spec` reads a command-line spec).
+The samples (:class:`Grating`, :class:`Terraces`, :class:`HeightMap`) are in :mod:`.samples`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,8 +24,12 @@ from ..arrays import Array
 from ..errors import ConfigError, DeviceError
 from .controller import Controller
 from .loop import ZLoop
+from .samples import Grating, HeightMap, Sample, Terraces, sample_from_spec
 
 __all__ = [
+    "MAX_IMAGE_PIXELS",
+    "MAX_LINE_SAMPLES",
+    "MAX_SCAN_S",
     "Grating",
     "HeightMap",
     "LineResult",
@@ -42,168 +43,15 @@ __all__ = [
     "save_png",
 ]
 
-
-@dataclass(frozen=True)
-class Grating:
-    """Lines of height ``step_m`` and width ``duty x pitch`` every ``pitch_m`` along x."""
-
-    pitch_m: float = 3e-6
-    step_m: float = 20e-9
-    duty: float = 0.5
-    width_m: float = 10e-6
-    name: str = "grating"
-
-    def __post_init__(self) -> None:
-        _positive(self, ("pitch_m", "step_m", "width_m"))
-        if not 0 < self.duty < 1:
-            message = f"duty must be in (0, 1), got {self.duty!r}"
-            raise ConfigError(message)
-
-    @property
-    def size_m(self) -> tuple[float, float]:
-        return (self.width_m, self.width_m)
-
-    @property
-    def feature_m(self) -> float:
-        """The feature height the tracking error is compared with."""
-        return self.step_m
-
-    def height(self, x: Array, y: float) -> Array:
-        phase = np.mod(x, self.pitch_m) / self.pitch_m
-        return np.where(phase < self.duty, self.step_m, 0.0)
-
-
-@dataclass(frozen=True)
-class Terraces:
-    """A staircase along x: ``steps`` terraces, each ``step_m`` above the last."""
-
-    step_m: float = 2e-9
-    steps: int = 5
-    width_m: float = 10e-6
-    name: str = "terraces"
-
-    def __post_init__(self) -> None:
-        _positive(self, ("step_m", "width_m"))
-        if self.steps < 1:
-            message = f"steps must be >= 1, got {self.steps!r}"
-            raise ConfigError(message)
-
-    @property
-    def size_m(self) -> tuple[float, float]:
-        return (self.width_m, self.width_m)
-
-    @property
-    def feature_m(self) -> float:
-        return self.step_m
-
-    def height(self, x: Array, y: float) -> Array:
-        k = np.clip(np.floor(x / self.width_m * self.steps), 0, self.steps - 1)
-        return k * self.step_m
-
-
-@dataclass(frozen=True)
-class HeightMap:
-    """A measured or made-up height map (rows along y, columns along x, metres)."""
-
-    data: Array
-    width_m: float
-    length_m: float
-    name: str = "height map"
-
-    def __post_init__(self) -> None:
-        a = np.asarray(self.data, dtype=float)
-        if a.ndim != 2 or min(a.shape) < 2 or not np.isfinite(a).all():
-            message = f"a height map must be a finite 2-D array of at least 2 x 2, got {a.shape}"
-            raise ConfigError(message)
-        _positive(self, ("width_m", "length_m"))
-
-    @property
-    def size_m(self) -> tuple[float, float]:
-        return (self.width_m, self.length_m)
-
-    @property
-    def feature_m(self) -> float:
-        a = np.asarray(self.data)
-        return float(np.percentile(a, 95) - np.percentile(a, 5)) or float(np.ptp(a)) or 1e-9
-
-    def height(self, x: Array, y: float) -> Array:
-        a = np.asarray(self.data)
-        rows, cols = a.shape
-        r = int(np.clip(round(y / self.length_m * rows - 0.5), 0, rows - 1))
-        c = np.clip(x / self.width_m * cols - 0.5, 0, cols - 1)
-        return np.interp(c, np.arange(cols), a[r])
-
-    @classmethod
-    def from_file(
-        cls, path: str | Path, *, width_m: float = 10e-6, height_range_m: float = 20e-9
-    ) -> HeightMap:
-        """``.npy`` (metres), ``.png`` (grey levels scaled to ``height_range_m``) or ``.gwy``
-        (its first data field, with its own size and unit)."""
-        p = Path(path)
-        if not p.is_file():
-            message = f"height map {str(p)!r} does not exist"
-            raise ConfigError(message)
-        suffix = p.suffix.lower()
-        if suffix == ".npy":
-            data = np.load(p, allow_pickle=False)
-            return cls(np.asarray(data, dtype=float), width_m, width_m, p.name)
-        if suffix == ".png":
-            import matplotlib.image
-
-            grey = np.asarray(matplotlib.image.imread(p), dtype=float)
-            if grey.ndim == 3:
-                grey = grey[..., :3].mean(axis=2)
-            span = float(np.ptp(grey)) or 1.0
-            return cls((grey - grey.min()) / span * height_range_m, width_m, width_m, p.name)
-        if suffix == ".gwy":
-            import gwyfile
-
-            fields = gwyfile.util.get_datafields(gwyfile.load(str(p)))
-            if not fields:
-                message = f"{str(p)!r} holds no data field"
-                raise ConfigError(message)
-            title, first = next(iter(fields.items()))
-            return cls(
-                np.asarray(first.data, dtype=float),
-                float(first.xreal),
-                float(first.yreal),
-                f"{p.name}: {title}",
-            )
-        message = f"height map {str(p)!r}: the suffix must be .npy, .png or .gwy"
-        raise ConfigError(message)
-
-
-Sample = Grating | Terraces | HeightMap
-
-
-def _positive(obj: object, names: tuple[str, ...]) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            message = f"{name} must be > 0, got {value!r}"
-            raise ConfigError(message)
-
-
-def sample_from_spec(spec: str) -> Sample:
-    """``grating``, ``grating:pitch_m=3e-6,step_m=20e-9``, ``terraces:step_m=1e-9`` or a
-    path to a ``.npy``/``.png``/``.gwy`` file."""
-    name, _, rest = spec.partition(":")
-    kinds: dict[str, type] = {"grating": Grating, "terraces": Terraces}
-    if name not in kinds:
-        return HeightMap.from_file(spec)
-    fields: dict[str, float | int] = {}
-    for item in filter(None, rest.split(",")):
-        key, _, value = item.partition("=")
-        allowed = [f.name for f in dataclasses.fields(kinds[name]) if f.name != "name"]
-        if key not in allowed:
-            message = f"{name} has no setting {key!r}; allowed: {', '.join(allowed)}"
-            raise ConfigError(message)
-        try:
-            fields[key] = int(value) if key == "steps" else float(value)
-        except ValueError:
-            message = f"{name} setting {key}={value!r} is not a number"
-            raise ConfigError(message) from None
-    return kinds[name](**fields)
+MAX_LINE_SAMPLES = 1 << 22
+"""Loop samples of one direction of a line (4.2 s at 1 MHz): the arrays of a line stay below
+about 35 MB each."""
+MAX_IMAGE_PIXELS = 2048 * 2048
+"""Pixels of an image (lines x pixels): the five images of a result stay below 170 MB."""
+MAX_SCAN_S = 3600.0
+"""Longest scan, in seconds of scanning (lines / line rate), the approach not counted."""
+CHUNK_SAMPLES = 1 << 16
+"""Samples the loop runs between two looks at ``should_stop`` (65 ms at 1 MHz)."""
 
 
 APPROACH_CHUNKS = 50  # approach_s each, at most
@@ -241,6 +89,39 @@ class ScanSettings:
         """Samples per pixel of one direction (at least one)."""
         return max(1, round(sample_rate_hz / (2 * self.line_rate_hz * self.pixels)))
 
+    @property
+    def duration_s(self) -> float:
+        """Seconds of scanning (trace and retrace of every line)."""
+        return self.lines / self.line_rate_hz
+
+    def check_budget(self, sample_rate_hz: float) -> int:
+        """Refuse a scan beyond the bounds (:data:`MAX_IMAGE_PIXELS`,
+        :data:`MAX_LINE_SAMPLES`, :data:`MAX_SCAN_S`) before any work; returns the loop
+        samples of the whole scan."""
+        pixels = self.pixels * self.lines
+        if pixels > MAX_IMAGE_PIXELS:
+            message = (
+                f"{self.lines} lines of {self.pixels} px are {pixels} pixels, more than the "
+                f"{MAX_IMAGE_PIXELS} an image may have"
+            )
+            raise ConfigError(message)
+        if self.duration_s > MAX_SCAN_S:
+            message = (
+                f"{self.lines} lines at {self.line_rate_hz:g} lines/s take "
+                f"{self.duration_s:.0f} s, longer than the {MAX_SCAN_S:.0f} s a scan may take"
+            )
+            raise ConfigError(message)
+        line = self.pixels * self.samples_per_pixel(sample_rate_hz)
+        if line > MAX_LINE_SAMPLES:
+            slowest = sample_rate_hz / (2 * MAX_LINE_SAMPLES)
+            message = (
+                f"a line at {self.line_rate_hz:g} lines/s is {line} samples each way at "
+                f"{sample_rate_hz:g} Hz, more than {MAX_LINE_SAMPLES}: scan at "
+                f"{slowest:.3g} lines/s or faster"
+            )
+            raise ConfigError(message)
+        return 2 * line * self.lines
+
 
 @dataclass(frozen=True)
 class LineResult:
@@ -253,6 +134,8 @@ class LineResult:
     error_retrace: Array
     contact_lost: int
     command_limited: int
+    tracking_rms_m: float = math.nan  # over the trace lines so far
+    tracking_max_m: float = math.nan
 
 
 @dataclass
@@ -327,6 +210,35 @@ def _pixels(values: Array, count: int) -> Array:
     return values.reshape(count, -1).mean(axis=1)
 
 
+class _StoppedError(Exception):
+    """``should_stop`` said so, between two chunks of the loop."""
+
+
+def _run_pass(
+    loop: ZLoop,
+    setpoint_m: float,
+    topography: Callable[[int, int], Array],
+    samples: int,
+    spp: int,
+    stop: Callable[[], bool],
+) -> tuple[Array, Array, float, float]:
+    """One direction of a line, in chunks of whole pixels with ``stop`` asked before each:
+    per pixel the mean error and command, and the error's sum of squares and largest size."""
+    step = spp * max(1, CHUNK_SAMPLES // spp)
+    error, command = np.empty(samples // spp), np.empty(samples // spp)
+    squares, largest = 0.0, 0.0
+    for a in range(0, samples, step):
+        if stop():
+            raise _StoppedError
+        b = min(samples, a + step)
+        out = loop.run(reference=np.full(b - a, setpoint_m), topography=topography(a, b))
+        error[a // spp : b // spp] = out[:, 1].reshape(-1, spp).mean(axis=1)
+        command[a // spp : b // spp] = out[:, 2].reshape(-1, spp).mean(axis=1)
+        squares += float(out[:, 1] @ out[:, 1])
+        largest = max(largest, float(np.abs(out[:, 1]).max()))
+    return error, command, squares, largest
+
+
 def raster_scan(
     loop: ZLoop,
     sample: Sample,
@@ -337,7 +249,9 @@ def raster_scan(
     should_stop: Callable[[], bool] | None = None,
 ) -> ScanResult:
     """Image ``sample`` with the loop (in contact mode, from rest): approach, then line by
-    line; ``should_stop`` is asked between lines (then the tube is retracted)."""
+    line. ``should_stop`` is asked every :data:`CHUNK_SAMPLES` loop samples and between the
+    rows of the true image (then the tube is retracted); the scan is bounded first
+    (:meth:`ScanSettings.check_budget`)."""
     if not loop.contact:
         message = "raster_scan needs a z loop in contact mode (ZLoop(..., contact=True))"
         raise DeviceError(message)
@@ -345,93 +259,115 @@ def raster_scan(
         message = f"static_gain_m_per_v must be finite and non-zero, got {static_gain_m_per_v!r}"
         raise DeviceError(message)
     fs = loop.sample_rate_hz
+    settings.check_budget(fs)
+    stop = should_stop or (lambda: False)
     spp = settings.samples_per_pixel(fs)
     px, rows = settings.pixels, settings.lines
     n = px * spp
     rate = fs / (2 * n)
     width, length = sample.size_m
     x = (np.arange(n) + 0.5) * width / n
+    x_back = x[::-1]
     low, high = loop.command_range_v
     middle = 0.5 * (low + high)
     g0 = static_gain_m_per_v
     centre = [(k + 0.5) * length / rows for k in range(rows)]
-    truth = np.stack([_pixels(sample.height(x, y), px) for y in centre])
-    offset = settings.setpoint_m - g0 * middle - float(truth.mean())
     empty = np.full((rows, px), np.nan)
     result = ScanResult(
         sample.name,
         settings,
         rate,
         sample.size_m,
-        truth,
+        empty.copy(),
         empty.copy(),
         empty.copy(),
         empty.copy(),
         empty.copy(),
         feature_m=sample.feature_m,
     )
-    reference = np.full(n, settings.setpoint_m)
-    first = sample.height(x[:1], centre[0])[0] + offset
-    # Approach: hold the first pixel until the deflection has stayed at the setpoint for a
-    # whole chunk (out of contact the error is only the setpoint, so a slow loop takes long).
-    chunk = max(1, int(settings.approach_s * fs))
-    settled = False
-    for _ in range(APPROACH_CHUNKS):
-        out = loop.run(
-            reference=np.full(chunk, settings.setpoint_m), topography=np.full(chunk, first)
-        )
-        if np.abs(out[chunk // 2 :, 1]).max() < 0.2 * settings.setpoint_m:
-            settled = True
-            break
-    if not settled:
-        result.events.append(
-            f"approach did not settle: deflection error {out[-1, 1] * 1e9:.2f} nm after "
-            f"{APPROACH_CHUNKS * settings.approach_s * 1e3:g} ms (command {out[-1, 2]:.1f} V)"
-        )
     start = loop.counters.as_dict()
-    errors: list[Array] = []
-    for k, y in enumerate(centre):
-        if should_stop is not None and should_stop():
-            result.cancelled = True
-            break
-        h = sample.height(x, y) + offset
-        before = loop.counters.as_dict()
-        trace = loop.run(reference=reference, topography=h)
-        retrace = loop.run(reference=reference, topography=h[::-1])
-        after = loop.counters.as_dict()
-        height_t = settings.setpoint_m - offset - g0 * trace[:, 2]
-        height_r = settings.setpoint_m - offset - g0 * retrace[::-1, 2]
-        line = LineResult(
-            k,
-            _pixels(height_t, px),
-            _pixels(height_r, px),
-            _pixels(trace[:, 1], px),
-            _pixels(retrace[::-1, 1], px),
-            after["contact_lost"] - before["contact_lost"],
-            after["command_limited"] - before["command_limited"],
-        )
-        if line.contact_lost and line.command_limited:
-            result.events.append(
-                f"line {k}: contact lost for {line.contact_lost} samples with the command at "
-                f"its limit for {line.command_limited}: the surface is beyond the z range"
+    squares, largest, counted = 0.0, 0.0, 0
+    try:
+        for k, y in enumerate(centre):  # the true image: its mean places the surface
+            if stop():
+                raise _StoppedError
+            result.topography[k] = _pixels(sample.height(x, y), px)
+        offset = settings.setpoint_m - g0 * middle - float(result.topography.mean())
+        first = sample.height(x[:1], centre[0])[0] + offset
+        _approach(loop, settings, first, result, stop)
+        start = loop.counters.as_dict()
+        for k, y in enumerate(centre):
+            before = loop.counters.as_dict()
+
+            def trace(a: int, b: int, y: float = y) -> Array:
+                return sample.height(x[a:b], y) + offset
+
+            def back(a: int, b: int, y: float = y) -> Array:
+                return sample.height(x_back[a:b], y) + offset
+
+            error_t, command_t, sq, peak = _run_pass(
+                loop, settings.setpoint_m, trace, n, spp, stop
             )
-        result.height_trace[k] = line.height_trace
-        result.height_retrace[k] = line.height_retrace
-        result.error_trace[k] = line.error_trace
-        result.error_retrace[k] = line.error_retrace
-        errors.append(trace[:, 1])
-        result.lines_done = k + 1
-        if on_line is not None:
-            on_line(line)
+            error_r, command_r, _, _ = _run_pass(loop, settings.setpoint_m, back, n, spp, stop)
+            after = loop.counters.as_dict()
+            squares, largest, counted = squares + sq, max(largest, peak), counted + n
+            line = LineResult(
+                k,
+                settings.setpoint_m - offset - g0 * command_t,
+                (settings.setpoint_m - offset - g0 * command_r)[::-1],
+                error_t,
+                error_r[::-1],
+                after["contact_lost"] - before["contact_lost"],
+                after["command_limited"] - before["command_limited"],
+                math.sqrt(squares / counted),
+                largest,
+            )
+            if line.contact_lost and line.command_limited:
+                result.events.append(
+                    f"line {k}: contact lost for {line.contact_lost} samples with the command "
+                    f"at its limit for {line.command_limited}: the surface is beyond the z range"
+                )
+            result.height_trace[k] = line.height_trace
+            result.height_retrace[k] = line.height_retrace
+            result.error_trace[k] = line.error_trace
+            result.error_retrace[k] = line.error_retrace
+            result.lines_done = k + 1
+            if on_line is not None:
+                on_line(line)
+    except _StoppedError:
+        result.cancelled = True
     end = loop.counters.as_dict()
     result.counters = {key: end[key] - start[key] for key in end}
-    if errors:
-        e = np.concatenate(errors)
-        result.tracking_rms_m = float(np.sqrt(np.mean(e**2)))
-        result.tracking_max_m = float(np.abs(e).max())
+    if counted:
+        result.tracking_rms_m = math.sqrt(squares / counted)
+        result.tracking_max_m = largest
     if result.cancelled:
         result.retracted_z_m = retract(loop)
     return result
+
+
+def _approach(
+    loop: ZLoop,
+    settings: ScanSettings,
+    first_m: float,
+    result: ScanResult,
+    stop: Callable[[], bool],
+) -> None:
+    """Hold the first pixel until the deflection has stayed at the setpoint for a whole
+    chunk (out of contact the error is only the setpoint, so a slow loop takes long)."""
+    chunk = max(1, int(settings.approach_s * loop.sample_rate_hz))
+    for _ in range(APPROACH_CHUNKS):
+        if stop():
+            raise _StoppedError
+        out = loop.run(
+            reference=np.full(chunk, settings.setpoint_m), topography=np.full(chunk, first_m)
+        )
+        if np.abs(out[chunk // 2 :, 1]).max() < 0.2 * settings.setpoint_m:
+            return
+    result.events.append(
+        f"approach did not settle: deflection error {out[-1, 1] * 1e9:.2f} nm after "
+        f"{APPROACH_CHUNKS * settings.approach_s * 1e3:g} ms (command {out[-1, 2]:.1f} V)"
+    )
 
 
 def retract(loop: ZLoop, rate_v_per_s: float = 10e3) -> float:
