@@ -3,6 +3,8 @@ with lines, images and status, cancel, refusals."""
 
 from __future__ import annotations
 
+import dataclasses
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -12,10 +14,11 @@ from suite_nodes import call_service, five_nodes
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.messages.bags import scan_from_bag
+from tube_modal_ros.messages.convert import frequency_response_to_msg
 from tube_modal_ros.nodes.bag_recorder import BagRecorderNode
 from tube_modal_ros.nodes.z_controller import ZControllerNode
 from tube_modal_ros.runtime import api
-from tube_modal_ros.runtime.interfaces import msg, sensor_msgs, srv
+from tube_modal_ros.runtime.interfaces import action, msg, sensor_msgs, srv
 
 NS = "zc"
 pytestmark = pytest.mark.xdist_group("z_controller")  # one graph, tests in order
@@ -126,6 +129,8 @@ def test_design_from_the_measurement_then_scan(suite: dict[str, Any]) -> None:
     assert np.ptp(heights) == pytest.approx(20e-9, rel=0.3)  # the grating's step shows
     counts = suite["recorder"].recorder.counts
     assert graph.spin_until(lambda: counts[f"/{NS}/scan_line"] >= 5, 10.0)
+    statuses = sum(s.scan_id == scan.scan_id for s in suite["seen"]["status"])
+    assert graph.spin_until(lambda: counts[f"/{NS}/scan_status"] >= statuses, 10.0)
     suite["recorder"].destroy_node()  # closes the bag
     recorded = scan_from_bag(suite["bag"], scan.scan_id)
     assert recorded.lines_recorded == 5 and recorded.status.state == msg.ScanStatus.DONE
@@ -178,6 +183,192 @@ def test_parameters_are_checked(suite: dict[str, Any]) -> None:
     assert not result.successful
     result = z.set_parameters([api.Parameter("design.gain_margin_db", value=8.0)])[0]
     assert result.successful and z.bounds.gain_margin_db == 8.0
+
+
+def _set_gains(suite: dict[str, Any], gains: Any) -> Any:
+    reply = _call(suite, srv.SetGains, "set_gains", srv.SetGains.Request(gains=list(gains)))
+    assert reply.success, reply.message
+    z = suite["z"]
+    assert suite["graph"].spin_until(lambda: np.allclose(z.gains, gains), 10.0)
+    return reply
+
+
+def test_a_set_gains_during_the_design_is_not_designed_for(suite: dict[str, Any]) -> None:
+    """The race: gains changed while the design runs; the controller is not applied (it was
+    designed for other gains) and a scan is refused until a design for the new gains."""
+    graph, z, client = suite["graph"], suite["z"], suite["client"]
+    if z.design_gains is None:
+        pytest.skip("needs the design of the test before")
+    designed = z.design_gains.copy()
+    designer = client.create_client(srv.DesignZLoop, "design_z_loop")
+    assert graph.spin_until(designer.service_is_ready, 10.0)
+    future = designer.call_async(srv.DesignZLoop.Request(structure="I+notch", apply=True))
+    assert graph.spin_until(lambda: z.state == "designing", 30.0)
+    _set_gains(suite, 0.5 * designed)
+    reply = graph.spin_until_future_complete(future, 120.0)
+    assert reply is not None and not reply.success
+    assert "changed during the design" in reply.message and "not applied" in reply.message
+    assert np.array_equal(z.design_gains, designed)
+    scan = _call(suite, srv.RunScan, "run_scan", srv.RunScan.Request(sample="grating"))
+    assert not scan.success and "changed since the controller was designed" in scan.message
+    _set_gains(suite, designed)
+
+
+def test_a_gain_change_under_a_scan_stops_it_with_the_reason(suite: dict[str, Any]) -> None:
+    z = suite["z"]
+    designed = z.design_gains.copy()
+    scan = _long_scan_under_way(suite, "grating")
+    _set_gains(suite, 0.5 * designed)
+    final = _final(suite, scan.scan_id)
+    assert final.state == msg.ScanStatus.FAILED, final.message
+    assert "section gains in force changed under the scan" in final.message
+    assert final.retracted_z_m == pytest.approx(_retracted_end(z) * 2.0, rel=0.05)
+    _set_gains(suite, designed)
+
+
+def test_a_second_writer_of_gains_or_response_is_refused(suite: dict[str, Any]) -> None:
+    """A forged latched section_gains ('retune (on trial)', 3 x the gains) and a forged
+    frequency_response (H x 0.5) change neither the z controller nor the optimizer."""
+    graph, z, optimizer = suite["graph"], suite["z"], suite["gain_optimizer"]
+    gains, source, response = z.gains.copy(), z.gains_source, z.response
+    forger = graph.node("forger", NS)
+    fake_gains = forger.create_publisher(msg.SectionGains, "section_gains", api.LATCHED)
+    fake_response = forger.create_publisher(
+        msg.FrequencyResponse, "frequency_response", api.LATCHED
+    )
+    rejected = z.health.counts.get("rejected_blocks", 0)
+    try:
+        assert graph.spin_until(lambda: z.count_publishers("section_gains") >= 2, 10.0)
+        assert graph.spin_until(lambda: z.count_publishers("frequency_response") >= 2, 10.0)
+        fake_gains.publish(msg.SectionGains(gains=list(3 * gains), source="retune (on trial)"))
+        forged = frequency_response_to_msg(
+            dataclasses.replace(response, h=0.5 * response.h), 99, "forger"
+        )
+        fake_response.publish(forged)
+        assert graph.spin_until(
+            lambda: z.health.counts.get("rejected_blocks", 0) >= rejected + 2, 10.0
+        )
+        assert "section_gains has 2 writers" in z.health.last_error or (
+            "frequency_response has 2 writers" in z.health.last_error
+        )
+        assert np.array_equal(z.gains, gains) and z.gains_source == source
+        assert z.response is response
+        assert not optimizer.gains_source.endswith("(on trial)")
+    finally:
+        forger.destroy_node()
+
+
+def test_the_measured_margins_are_enforced_against_a_lying_sole_writer(
+    suite: dict[str, Any],
+) -> None:
+    """A response that is the only one on its topic but halves the plant: the design's
+    controller is twice too strong; measured on the bench it misses the gain margin and is
+    not applied."""
+    graph, z = suite["graph"], suite["z"]
+    liar_ns = "liar"
+    lone = graph.add(ZControllerNode(context=graph.context, namespace=liar_ns))
+    liar = graph.node("liar", liar_ns)
+    try:
+        gains_pub = liar.create_publisher(msg.SectionGains, "section_gains", api.LATCHED)
+        response_pub = liar.create_publisher(
+            msg.FrequencyResponse, "frequency_response", api.LATCHED
+        )
+        gains_pub.publish(msg.SectionGains(gains=list(z.gains), source="retune"))
+        halved = dataclasses.replace(z.response, h=0.5 * z.response.h)
+        response_pub.publish(frequency_response_to_msg(halved, 7, "liar"))
+        assert graph.spin_until(lambda: lone.response is not None, 20.0)
+        reply = call_service(
+            graph,
+            liar,
+            srv.DesignZLoop,
+            "design_z_loop",
+            srv.DesignZLoop.Request(structure="I+notch", apply=True),
+            300.0,
+        )
+        assert reply is not None and not reply.success, reply
+        assert "measured on the bench, gain margin" in reply.message
+        assert reply.measured_gain_margin_db < 6.0 <= reply.gain_margin_db
+        assert lone.design is None and lone.loop is None
+    finally:
+        liar.destroy_node()
+        lone.destroy_node()
+
+
+def test_a_scan_is_bounded_before_it_starts(suite: dict[str, Any], tmp_path: Any) -> None:
+    z = suite["z"]
+
+    def refused(**fields: Any) -> str:
+        reply = _call(suite, srv.RunScan, "run_scan", srv.RunScan.Request(**fields))
+        assert not reply.success, fields
+        return reply.message
+
+    assert "16777216 pixels, more than the 4194304" in refused(pixels=4096, lines=4096)
+    assert "longer than the 3600 s a scan may take" in refused(line_rate_hz=1e-6, lines=10)
+    assert "more than 4194304: scan at 0.119 lines/s or faster" in refused(
+        line_rate_hz=0.01, lines=10
+    )
+    outside = refused(sample="/etc/passwd")
+    assert "outside scan.sample_root" in outside
+    assert refused(sample="/no/such/file.npy") == outside.replace(
+        "/etc/passwd", "/no/such/file.npy"
+    )
+    assert "outside scan.out_root" in refused(out_dir="/tmp/elsewhere-zc")
+    blocker = z.out_root / f"zc-file-{tmp_path.name}"
+    blocker.write_text("")
+    try:
+        assert "is a file, not a folder" in refused(out_dir=blocker.name)
+    finally:
+        blocker.unlink()
+    goal = action.Scan.Goal(pixels=4096, lines=4096)
+    assert z.on_scan_goal(goal) == api.GoalResponse.REJECT
+    assert z.on_scan_goal(action.Scan.Goal(pixels=32, lines=4)) == api.GoalResponse.ACCEPT
+    assert z.state == "idle"
+
+
+def test_a_long_scan_is_aborted_within_2_s_and_says_what_happened(
+    suite: dict[str, Any],
+) -> None:
+    """1024 lines of 1024 px at 0.3 lines/s (57 min of scanning, 1.7 M samples a line)."""
+    graph, z = suite["graph"], suite["z"]
+    start = time.time()
+    scan = _call(
+        suite,
+        srv.RunScan,
+        "run_scan",
+        srv.RunScan.Request(sample="grating", pixels=1024, lines=1024, line_rate_hz=0.3),
+    )
+    assert scan.success, scan.message
+    assert scan.scan_id >= int(start)  # ids from the start time: no repeat after a restart
+    assert graph.spin_until(lambda: z.state == "scanning", 10.0)
+    graph.spin_until(lambda: False, 3.0)  # well into it
+    asked = time.monotonic()
+    reply = _call(suite, srv.AbortScan, "abort_scan", srv.AbortScan.Request())
+    took = time.monotonic() - asked
+    assert reply.success, reply.message
+    assert took < 2.0, took
+    assert f"scan {scan.scan_id} ended CANCELLED" in reply.message
+    assert "the tube was retracted to z =" in reply.message
+    final = _final(suite, scan.scan_id)
+    assert final.state == msg.ScanStatus.CANCELLED and z.state == "idle"
+
+
+def test_scan_status_carries_the_tracking_figures_so_far(suite: dict[str, Any]) -> None:
+    scan = _call(
+        suite,
+        srv.RunScan,
+        "run_scan",
+        srv.RunScan.Request(sample="grating", pixels=32, lines=4, line_rate_hz=20.0),
+    )
+    assert scan.success, scan.message
+    final = _final(suite, scan.scan_id)
+    running = [
+        s
+        for s in suite["seen"]["status"]
+        if s.scan_id == scan.scan_id and s.state == msg.ScanStatus.RUNNING and s.lines_done
+    ]
+    assert [s.lines_done for s in running] == [1, 2, 3, 4]
+    assert all(0 < s.tracking_rms_m <= s.tracking_max_m for s in running)
+    assert running[-1].tracking_rms_m == pytest.approx(final.tracking_rms_m, rel=1e-9)
 
 
 def test_a_node_stopped_mid_scan_leaves_the_tube_retracted(suite: dict[str, Any]) -> None:

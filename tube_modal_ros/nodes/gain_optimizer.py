@@ -230,7 +230,12 @@ class GainOptimizerNode(SuiteNode):
             self.lock.notify_all()
 
     def on_gains(self, message: Any) -> None:
-        """The gains the amplifier has in force (to restore them if a retune fails)."""
+        """The gains the amplifier has in force (to restore them if a retune fails); a
+        second writer of section_gains is refused, as of every input."""
+        mixed = extra_writers(self, "section_gains")
+        if mixed:
+            self.health.reject("section_gains", InterfaceError(mixed))
+            return
         self.gains_in_force = np.asarray(message.gains, dtype=float)
         self.gains_source = str(message.source)
 

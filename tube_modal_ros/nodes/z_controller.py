@@ -32,7 +32,6 @@ plant_sim, amplifier and sensor parameters the suite's nodes run; default the pa
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 import threading
@@ -46,7 +45,7 @@ from ..config import default_config
 from ..errors import ConfigError, InterfaceError, TubeModalError, TuningError
 from ..messages.convert import frequency_response_from_msg
 from ..runtime import api
-from ..runtime.interfaces import action, msg, sensor_msgs, srv, std_msgs
+from ..runtime.interfaces import action, msg, sensor_msgs, srv
 from ..zloop.controller import STRUCTURES
 from ..zloop.design import Design, DesignBounds, design_controller, plant_variants
 from ..zloop.files import out_folder, sample_under
@@ -56,15 +55,13 @@ from ..zloop.scan import LineResult, ScanSettings, raster_scan, save_gwy, save_p
 from ..zloop.study import LOOP_FIT_ORDERS
 from .common import (
     SuiteNode,
-    copy_fields,
     declare,
-    end_goal,
     extra_writers,
     main_for,
-    now,
     serve_action,
     setter,
 )
+from .z_scans import STATE_NAMES, ScanOutputs, figures_into, same_gains
 
 __all__ = ["ZControllerNode", "main"]
 
@@ -86,7 +83,7 @@ def _bench(params_file: str) -> Any:
     return truth.bench(scanner, truth.model(scanner))
 
 
-class ZControllerNode(SuiteNode):
+class ZControllerNode(SuiteNode, ScanOutputs):
     """The z loop and imaging as a ROS 2 node."""
 
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
@@ -216,7 +213,11 @@ class ZControllerNode(SuiteNode):
             self.gains = gains
             self.gains_source = str(message.source)
             designed = self.design_gains
-            if self.state == "scanning" and designed is not None and not _same(designed, gains):
+            if (
+                self.state == "scanning"
+                and designed is not None
+                and not same_gains(designed, gains)
+            ):
                 self.stop_reason = (
                     f"the section gains in force changed under the scan "
                     f"({np.round(designed, 4).tolist()} -> {np.round(gains, 4).tolist()}, "
@@ -268,7 +269,7 @@ class ZControllerNode(SuiteNode):
                 self.state = "designing"
             try:
                 design, measured = self._design(structure, gains, measurement, bounds)
-                _figures(response, design, measured)
+                figures_into(response, design, measured)
                 short = measured.short_of(
                     bounds.gain_margin_db, bounds.phase_margin_deg, bounds.modulus_margin
                 )
@@ -279,7 +280,7 @@ class ZControllerNode(SuiteNode):
                     )
                     raise TuningError(message)
                 with self.lock:
-                    if not _same(self.gains, gains) or self.response is not measurement:
+                    if not same_gains(self.gains, gains) or self.response is not measurement:
                         message = (
                             "the section gains or the measurement changed during the design ("
                             f"{np.round(gains, 4).tolist()} -> {np.round(self.gains, 4).tolist()}"
@@ -353,7 +354,7 @@ class ZControllerNode(SuiteNode):
             message = "no z controller: call design_z_loop with apply: true first"
             raise TuningError(message)
         self._check_gains_usable()
-        if self.design_gains is not None and not _same(self.design_gains, self.gains):
+        if self.design_gains is not None and not same_gains(self.design_gains, self.gains):
             message = (
                 f"the section gains changed since the controller was designed "
                 f"({np.round(self.design_gains, 3).tolist()} -> "
@@ -483,125 +484,6 @@ class ZControllerNode(SuiteNode):
             with self.lock:
                 self.state = "idle"
 
-    def _line(self, scan_id: int, line: LineResult, settings: ScanSettings, sample: Any) -> None:
-        self.lines.publish(
-            msg.ScanLine(
-                header=std_msgs.Header(stamp=now(self), frame_id=self.get_fully_qualified_name()),
-                scan_id=scan_id,
-                line=line.index,
-                lines=settings.lines,
-                width_m=float(sample.size_m[0]),
-                height_trace=line.height_trace.tolist(),
-                height_retrace=line.height_retrace.tolist(),
-                error_trace=line.error_trace.tolist(),
-                error_retrace=line.error_retrace.tolist(),
-                contact_lost=int(line.contact_lost),
-                command_limited=int(line.command_limited),
-            )
-        )
-
-    def _image(self, image: np.ndarray, sample: Any) -> None:
-        if self.image is None:
-            return
-        rows, cols = image.shape
-        self.image.publish(
-            sensor_msgs.Image(
-                header=std_msgs.Header(stamp=now(self), frame_id=self.get_fully_qualified_name()),
-                height=rows,
-                width=cols,
-                encoding="32FC1",
-                is_bigendian=0,
-                step=4 * cols,
-                data=image.astype("<f4").tobytes(),
-            )
-        )
-
-    def _status(
-        self,
-        scan_id: int,
-        state: int,
-        done: int,
-        settings: ScanSettings,
-        sample: str,
-        text: str,
-        result: Any = None,
-    ) -> None:
-        """``result``: the scan's result at its end, or ``(rms, max)`` tracking so far."""
-        tracking = (math.nan, math.nan)
-        if isinstance(result, tuple):
-            tracking, result = result, None
-        elif result is not None:
-            tracking = (result.tracking_rms_m, result.tracking_max_m)
-        status = msg.ScanStatus(
-            header=std_msgs.Header(stamp=now(self), frame_id=self.get_fully_qualified_name()),
-            scan_id=scan_id,
-            state=state,
-            lines_done=done,
-            lines=settings.lines,
-            line_rate_hz=float(result.line_rate_hz if result else settings.line_rate_hz),
-            sample=sample,
-            message=text,
-            tracking_rms_m=float(tracking[0]),
-            tracking_max_m=float(tracking[1]),
-            retracted_z_m=float(result.retracted_z_m) if result else math.nan,
-        )
-        self.status.publish(status)
-        with self.scan_changed:
-            self.scan_states[scan_id] = status
-            for old in sorted(self.scan_states)[:-16]:
-                del self.scan_states[old]
-            self.scan_changed.notify_all()
-
-    def _scan_news(self, handle: Any, scan_id: int, shown: int, cancelling: bool) -> bool:
-        """Anything for the scan action to do: a new cancel, another line, the end."""
-        status = self.scan_states.get(scan_id)
-        return (bool(handle.is_cancel_requested) and not cancelling) or (
-            status is not None
-            and (status.state != msg.ScanStatus.RUNNING or status.lines_done != shown)
-        )
-
-    def execute_scan(self, handle: Any) -> Any:
-        """The ``scan`` action: start as ``run_scan``, a line of feedback per scanned line,
-        the end as the result; a cancel retracts the tube and holds it."""
-        reply = self.on_run_scan(
-            copy_fields(handle.request, srv.RunScan.Request()), srv.RunScan.Response()
-        )
-        if not reply.success:
-            handle.abort()
-            return action.Scan.Result(success=False, message=reply.message)
-        scan_id = reply.scan_id
-        shown = -1
-        cancelling = False
-        while True:
-            with self.scan_changed:
-                self.scan_changed.wait_for(
-                    functools.partial(self._scan_news, handle, scan_id, shown, cancelling),
-                    timeout=0.5,
-                )
-                status = self.scan_states.get(scan_id)
-            if handle.is_cancel_requested and not cancelling:
-                cancelling = True
-                self.cancel.set()
-            if status is None:
-                continue
-            if status.state != msg.ScanStatus.RUNNING:
-                break
-            if status.lines_done != shown:
-                shown = status.lines_done
-                handle.publish_feedback(
-                    action.Scan.Feedback(
-                        scan_id=scan_id,
-                        lines_done=status.lines_done,
-                        lines=status.lines,
-                        progress=status.lines_done / max(status.lines, 1),
-                        tracking_rms_m=status.tracking_rms_m,
-                        tracking_max_m=status.tracking_max_m,
-                    )
-                )
-        result = copy_fields(status, action.Scan.Result())
-        result.success = status.state == msg.ScanStatus.DONE
-        return end_goal(handle, result, cancelled=status.state == msg.ScanStatus.CANCELLED)
-
     def on_abort_scan(self, request: Any, response: Any) -> Any:
         with self.lock:
             running = self.state == "scanning"
@@ -626,7 +508,7 @@ class ZControllerNode(SuiteNode):
             return response
         retracted = math.isfinite(status.retracted_z_m)
         response.success = status.state == msg.ScanStatus.CANCELLED
-        response.message = f"scan {scan_id} ended {_STATE_NAMES.get(status.state, '?')} after " + (
+        response.message = f"scan {scan_id} ended {STATE_NAMES.get(status.state, '?')} after " + (
             f"{status.lines_done} lines; "
             + (
                 f"the tube was retracted to z = {status.retracted_z_m * 1e9:.0f} nm"
@@ -654,39 +536,6 @@ class ZControllerNode(SuiteNode):
         )
         self.health.values["gains_source"] = self.gains_source
         self.health.publish()
-
-
-_STATE_NAMES = {
-    msg.ScanStatus.DONE: "DONE",
-    msg.ScanStatus.FAILED: "FAILED",
-    msg.ScanStatus.CANCELLED: "CANCELLED",
-}
-
-
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    """The same gains, to the printed digits of section_gains' float64 (not a tolerance)."""
-    return a.shape == b.shape and bool(np.allclose(a, b, rtol=1e-12, atol=0.0))
-
-
-def _figures(response: Any, design: Design, measured: Any) -> None:
-    """Fill a design_z_loop response's figures: nominal, worst variant, measured."""
-    n, w, m = design.nominal, design.worst, measured
-    response.controller = design.controller.describe()
-    response.crossover_hz, response.minus3_hz = n.crossover_hz, n.minus3_hz
-    response.minus6_hz, response.peaking_db = n.minus6_hz, n.peaking_db
-    response.gain_margin_db, response.phase_margin_deg = n.gain_margin_db, n.phase_margin_deg
-    response.modulus_margin = n.modulus_margin
-    response.worst_gain_margin_db = w.gain_margin_db
-    response.worst_phase_margin_deg = w.phase_margin_deg
-    response.worst_modulus_margin = w.modulus_margin
-    response.worst_variant = design.worst_variant
-    response.measured_crossover_hz = m.crossover_hz
-    response.measured_minus3_hz, response.measured_minus6_hz = m.minus3_hz, m.minus6_hz
-    response.measured_peaking_db = m.peaking_db
-    response.measured_gain_margin_db = m.gain_margin_db
-    response.measured_phase_margin_deg = m.phase_margin_deg
-    response.measured_modulus_margin = m.modulus_margin
-    response.measured_mode2_loop_gain_db = m.mode2_loop_gain_db
 
 
 def main(args: list[str] | None = None) -> int:
