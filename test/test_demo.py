@@ -93,3 +93,37 @@ def test_demo_prints_what_the_readme_shows(tmp_path) -> None:
         alike = [got for got in printed if NUMBER.sub("#", got) == skeleton]
         assert alike, f"the demo no longer prints a line like: {line}"
         assert any(close(line, got) for got in alike), (line, alike)
+
+
+def test_the_demo_refuses_a_domain_where_a_suite_answers(tmp_path) -> None:
+    """Nodes started one by one (tube-modal run) hold no lease; the demo given their domain
+    probes it, refuses in one line naming the domain and the nodes, and starts nothing: the
+    running suite's next sweep is DONE."""
+    import os
+
+    from tube_modal_ros.runtime.testing import fresh_domain_id
+    from tube_modal_ros.suite import Suite, SuiteClient
+
+    domain = fresh_domain_id()  # held by this process: the demo below looks elsewhere for locks
+    env = {**os.environ, "TUBE_MODAL_DOMAIN_LOCKS": str(tmp_path / "locks")}
+    with Suite(default_config("pt130"), domain_id=domain, processes=True):
+        client = SuiteClient(domain_id=domain)
+        try:
+            client.sweep(per_section=False, duration_s=0.05, timeout_sec=120)  # the suite is up
+            done = run_cli(
+                "demo", "--domain-id", str(domain), "--out", str(tmp_path / "out"), env=env
+            )
+            assert done.returncode == 2, done.stderr
+            assert done.stdout == ""  # nothing started: not even the line that says so
+            lines = done.stderr.strip().splitlines()
+            assert len(lines) == 1, lines
+            assert lines[0].startswith(f"tube-modal demo: error: DDS domain {domain} is in use")
+            assert "/tube/amplifier" in lines[0] and "/tube/frf_identifier" in lines[0]
+            assert "--force" in lines[0]
+            assert not (tmp_path / "out").exists()
+            sweep, response = client.sweep(per_section=False, duration_s=0.05, timeout_sec=120)
+            assert sweep > 0 and response.h.size
+            names = client.node.get_node_names_and_namespaces()
+            assert names.count(("amplifier", "/tube")) == 1
+        finally:
+            client.close()

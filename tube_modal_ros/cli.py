@@ -282,15 +282,15 @@ def _demo(args: argparse.Namespace) -> int:
 
     scanner, path, _ = _load_scanner(args.params_file)
     params = args.params_file or str(default_config("pt130"))
-    from .runtime.domains import domain_holder, lease_domain
+    from .runtime.domains import domain_in_use, lease_domain
 
     if args.domain_id is not None:
         domain = _domain(args)
-        holder = domain_holder(domain)
-        if holder is not None:
+        # Nodes started with tube-modal run or ros2 run hold no lease: the probe finds them.
+        busy = "" if args.force else domain_in_use(domain)
+        if busy:
             message = (
-                f"DDS domain {domain} is held by another tube_modal_ros suite (process {holder});"
-                " choose another --domain-id or leave it out for a free one"
+                f"{busy}; choose another --domain-id, leave it out for a free one, or --force"
             )
             raise ConfigError(message)
         lease = lease_domain(domain, domain, probe=False)
@@ -745,6 +745,11 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, Callable[[argparse.Nam
     demo.add_argument("--out", default="demo_out", help="folder for figures (demo_out)")
     demo.add_argument("--processes", action="store_true", help="one process per node")
     demo.add_argument("--domain-id", type=int, help="DDS domain (default: a private one)")
+    demo.add_argument(
+        "--force",
+        action="store_true",
+        help="start on --domain-id even where other nodes answer there",
+    )
     demo.add_argument("--json", action="store_true", help="machine-readable output")
     handlers["demo"] = _demo
 

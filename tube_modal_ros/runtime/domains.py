@@ -24,7 +24,14 @@ from typing import IO, Any
 from ..errors import ConfigError
 from .dds.context import MAX_DOMAIN_ID, _domain
 
-__all__ = ["DomainLease", "domain_holder", "lease_domain", "participants_on"]
+__all__ = [
+    "DomainLease",
+    "domain_holder",
+    "domain_in_use",
+    "domain_occupants",
+    "lease_domain",
+    "participants_on",
+]
 
 LOW, HIGH = 1, 101
 """Leased domains: 0 is left to users' own default, and above 101 a domain's DDS ports
@@ -32,6 +39,9 @@ LOW, HIGH = 1, 101
 process's outgoing socket can take a port the domain needs; ROS 2 recommends 0-101 for that
 reason. Humble's rmw_cyclonedds then fails with "Failed to find a free participant index"."""
 PROBE_S = 0.3
+OCCUPANTS_PROBE_S = 1.5
+"""How long :func:`domain_occupants` listens: long enough for a node's ``ros_discovery_info``
+(transient local) to arrive after its participant is discovered."""
 _LEASES = itertools.count()
 
 
@@ -111,6 +121,49 @@ def participants_on(domain_id: int, probe_s: float = PROBE_S) -> int:
     finally:
         reader.__del__()
         probe.__del__()
+
+
+def domain_occupants(domain_id: int, probe_s: float = OCCUPANTS_PROBE_S) -> tuple[int, list[str]]:
+    """Who answers on ``domain_id``: the number of DDS participants other than the probe, and
+    the full names of the ROS 2 nodes they announce (sorted; a name twice is two nodes)."""
+    from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsParticipant
+
+    from .dds.context import Context
+
+    context = Context()
+    context.init([], domain_id=domain_id)
+    try:
+        probe = context.participant
+        reader: Any = BuiltinDataReader(probe, BuiltinTopicDcpsParticipant)
+        seen: set[Any] = set()
+        names: list[str] = []
+        deadline = time.monotonic() + probe_s
+        while time.monotonic() < deadline:
+            seen.update(s.key for s in reader.take(N=64) if hasattr(s, "key"))
+            names = sorted(
+                f"{namespace.rstrip('/')}/{name}"
+                for namespace, name, _, _ in context.graph_nodes()
+            )
+            time.sleep(0.05)
+        seen.discard(probe.guid)
+        reader.__del__()
+        return len(seen), names
+    finally:
+        context.shutdown()
+
+
+def domain_in_use(domain_id: int) -> str:
+    """ "" when nothing holds or answers on ``domain_id``, else one sentence that says what does
+    (a suite's lease on this machine, the nodes that answer, or bare DDS participants)."""
+    holder = domain_holder(domain_id)
+    if holder is not None:
+        return f"DDS domain {domain_id} is held by another tube_modal_ros suite (process {holder})"
+    count, names = domain_occupants(domain_id)
+    if not count and not names:
+        return ""
+    shown = ", ".join(names[:8]) + (f" and {len(names) - 8} more" if len(names) > 8 else "")
+    nodes = f"nodes {shown}" if names else "no ROS 2 nodes"
+    return f"DDS domain {domain_id} is in use: {count} participant(s) answer there ({nodes})"
 
 
 def lease_domain(
