@@ -4,9 +4,14 @@ An action ``name`` is three services and two topics under ``name/_action/``:
 ``send_goal`` (``goal_id`` and the goal -> ``accepted``, ``stamp``), ``cancel_goal``
 (``action_msgs/srv/CancelGoal``), ``get_result`` (``goal_id`` -> ``status`` and the result,
 answered once the goal has ended), ``feedback`` (``goal_id`` and the feedback) and
-``status`` (``action_msgs/msg/GoalStatusArray`` of every goal not yet expired; reliable,
-transient local, depth 1, as ``rcl_action_qos_profile_status_default``). A goal's result is
-kept ``result_timeout`` seconds after it ended (rclpy's default 900), then forgotten.
+``status`` (``action_msgs/msg/GoalStatusArray``; reliable, transient local, depth 1, as
+``rcl_action_qos_profile_status_default``). A goal's result is kept ``result_timeout``
+seconds after it ended (rclpy's default 900), then forgotten, by a timer of the server as
+rcl_action's expiry timer does, whether or not anyone asks for it; and at most
+:data:`MAX_ENDED_GOALS` ended goals are kept (the oldest forgotten first), so that a flood of
+goals costs bounded memory. ``status`` carries the live goals and the
+:data:`STATUS_ENDED_GOALS` that ended last (a client watching it sees each goal's end), not
+every goal kept: its size, and the cost of each status change, stay flat.
 
 Each accepted goal runs ``execute_callback(goal_handle)`` in a thread of its own, as
 rclpy's multithreaded executor would with a reentrant callback group; the callback ends the
@@ -16,7 +21,9 @@ active is aborted, as rclpy does).
 
 from __future__ import annotations
 
+import collections
 import enum
+import itertools
 import threading
 import time
 import traceback
@@ -40,6 +47,12 @@ STATUS_UNKNOWN, ACCEPTED, EXECUTING, CANCELING, SUCCEEDED, CANCELED, ABORTED = r
 _TERMINAL = {SUCCEEDED, CANCELED, ABORTED}
 # action_msgs/srv/CancelGoal return codes
 _ERROR_NONE, _ERROR_REJECTED, _ERROR_UNKNOWN_GOAL_ID, _ERROR_GOAL_TERMINATED = range(4)
+
+MAX_ENDED_GOALS = 1000
+"""Ended goals whose results are kept (besides ``result_timeout``)."""
+STATUS_ENDED_GOALS = 8
+"""Ended goals that ``status`` still lists, the latest first to go."""
+EXPIRY_PERIOD_S = 1.0
 
 STATUS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -161,6 +174,7 @@ class ActionServer:
         self.result_timeout = float(result_timeout)
         group = callback_group or ReentrantCallbackGroup()
         self._goals: dict[bytes, ServerGoalHandle] = {}
+        self._ended: collections.OrderedDict[bytes, None] = collections.OrderedDict()
         self._lock = threading.Lock()
         self._status_type = dds_interfaces.message("action_msgs/msg/GoalStatusArray")
         self._goal_status = dds_interfaces.message("action_msgs/msg/GoalStatus")
@@ -195,6 +209,7 @@ class ActionServer:
             ),
         ]
         self._threads: list[threading.Thread] = []
+        self._timer = node.create_timer(EXPIRY_PERIOD_S, self._expire, callback_group=group)
         self._publish_status()
 
     # protocol -----------------------------------------------------------------------------
@@ -226,7 +241,9 @@ class ActionServer:
         thread = threading.Thread(
             target=self._execute, args=(handle,), name=f"goal {self.action_name}", daemon=True
         )
-        self._threads.append(thread)
+        with self._lock:  # threads of ended goals are done: forget them
+            self._threads = [t for t in self._threads if t.is_alive()]
+            self._threads.append(thread)
         thread.start()
         return response
 
@@ -252,6 +269,10 @@ class ActionServer:
             handle.result = result
             handle.ended_at = time.monotonic()
             waiting, handle.waiting = handle.waiting, []
+            self._ended[bytes(handle.goal_id.uuid)] = None
+            while len(self._ended) > MAX_ENDED_GOALS:
+                oldest, _ = self._ended.popitem(last=False)
+                self._goals.pop(oldest, None)
         for deferred in waiting:
             deferred.send(self._result_response(handle))
 
@@ -324,19 +345,22 @@ class ActionServer:
     def _expire(self) -> None:
         now = time.monotonic()
         with self._lock:
-            gone = [
-                k
-                for k, h in self._goals.items()
-                if h.ended_at is not None and now - h.ended_at > self.result_timeout
-            ]
+            gone = []
+            for key in self._ended:  # in the order they ended
+                handle = self._goals.get(key)
+                if handle is not None and now - (handle.ended_at or now) <= self.result_timeout:
+                    break
+                gone.append(key)
             for key in gone:
-                del self._goals[key]
+                del self._ended[key]
+                self._goals.pop(key, None)
         if gone:
             self._publish_status()
 
     def _publish_status(self) -> None:
         with self._lock:
-            goals = list(self._goals.values())
+            recent = set(itertools.islice(reversed(self._ended), STATUS_ENDED_GOALS))
+            goals = [h for k, h in self._goals.items() if h.ended_at is None or k in recent]
         self._status.publish(
             self._status_type(
                 status_list=[
@@ -351,6 +375,7 @@ class ActionServer:
 
     def destroy(self) -> None:
         """Remove the services and topics; running goals are the node's to end."""
+        self.node.destroy_timer(self._timer)
         for service in self._services:
             self.node.destroy_service(service)
         self.node.destroy_publisher(self._feedback)
