@@ -1,12 +1,8 @@
-"""The z-loop commands of ``tube-modal``: ``loop`` (design from the measurement and measure
-on the bench), ``scan`` (image a sample through the loop) and ``loop-report`` (the tables
-and images of docs/zloop.md)."""
+"""``tube-modal loop-report``: the tables and images of docs/zloop.md."""
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -15,219 +11,21 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
-
-DRIVES = ("uniform", "modal (paper)", "modal (stroke)")
-DRIVE_NAMES = {"uniform": "uniform", "paper": "modal (paper)", "stroke": "modal (stroke)"}
+from .loop_bench import DRIVES, LoopBench, design_for, load_bench, static_gain
+from .verb import VerbExtension
 
 
-@dataclasses.dataclass
-class LoopBench:
-    """A scanner's bench as its parameter file describes it, and its measurement."""
+class LoopReportVerb(VerbExtension):
+    """write docs/zloop.md: tables and images"""
 
-    name: str
-    bench: Any
-    nominal: Any
-    measurement: Any
-    drives: dict[str, Any]
+    name = "loop-report"
+    help = "write docs/zloop.md: tables and images"
 
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--out", default="docs", help="folder (zloop.md and zloop/*.png)")
 
-def load_bench(params_file: str | None, sensor_bandwidth_hz: float | None = None) -> LoopBench:
-    """The bench the suite's nodes would simulate with ``params_file`` (the plant_sim,
-    amplifier and sensor parameters), identified as the suite identifies it."""
-    from .config import default_config
-    from .devices.bench import truth_from_file
-    from .physics.models import modal_model
-    from .physics.scanner import Scanner
-    from .zloop.study import identify, retuned_drives
-
-    path = params_file or str(default_config("pt130"))
-    scanner = Scanner.from_file(path)
-    truth = truth_from_file(path)
-    if sensor_bandwidth_hz is not None:
-        truth = dataclasses.replace(truth, sensor={"bandwidth_hz": float(sensor_bandwidth_hz)})
-    bench = truth.bench(scanner, truth.model(scanner))
-    measurement = identify(bench)
-    return LoopBench(
-        scanner.name,
-        bench,
-        modal_model(scanner, n_modes=30, channels=True),
-        measurement,
-        retuned_drives(measurement),
-    )
-
-
-def _drive(name: str) -> str:
-    if name not in DRIVE_NAMES:
-        message = f"drive {name!r} is not one of {', '.join(DRIVE_NAMES)}"
-        raise ConfigError(message)
-    return DRIVE_NAMES[name]
-
-
-def _design(setup: LoopBench, drive: str, structure: str, delay: int = 1) -> Any:
-    from .zloop.design import design_controller
-
-    m = setup.measurement
-    return design_controller(
-        m.fit,
-        setup.drives[drive],
-        m.band_hz,
-        structure,
-        sample_rate_hz=setup.bench.sample_rate_hz,
-        delay_samples=delay,
-    )
-
-
-def static_gain(setup: LoopBench, gains: Any) -> float:
-    """Identified static gain (m/V) of the drive, at the lowest measured line."""
-    m = setup.measurement
-    return float((np.asarray(gains) @ m.fit.frequency_response([m.band_hz[0]])[0]).real[0])
-
-
-def _loop(args: argparse.Namespace) -> int:
-    from .zloop.loop import ZLoop
-    from .zloop.measure import closed_loop_sweep, step_response
-
-    setup = load_bench(args.params_file, args.sensor_bandwidth_hz)
-    drive = _drive(args.drive)
-    design = _design(setup, drive, args.structure, args.delay_samples)
-    gains = setup.drives[drive]
-    setup.bench.reset()
-    loop = ZLoop(setup.bench, gains, design.controller)
-    loop.run(samples=50_000)
-    sweep = closed_loop_sweep(loop, mode2_hz=setup.measurement.fit.modes[1].natural_frequency_hz)
-    setup.bench.reset()
-    step = step_response(ZLoop(setup.bench, gains, design.controller))
-    m = sweep.figures
-    if args.json:
-        print(
-            json.dumps(
-                {
-                    "scanner": setup.name,
-                    "drive": drive,
-                    "gains": [float(g) for g in gains],
-                    "controller": design.controller.describe(),
-                    "design": dataclasses.asdict(design.nominal),
-                    "design_worst": dataclasses.asdict(design.worst),
-                    "measured": dataclasses.asdict(m),
-                    "step": dataclasses.asdict(step),
-                },
-                indent=2,
-            )
-        )
-        return 0
-    print(f"{setup.name}, {drive} drive, gains {np.round(gains, 3).tolist()}")
-    for line in design.lines():
-        print(line)
-    print(
-        f"measured: crossover {m.crossover_hz / 1e3:.2f} kHz, -3 dB {m.minus3_hz / 1e3:.2f} "
-        f"kHz, -6 dB {m.minus6_hz / 1e3:.2f} kHz, peaking {m.peaking_db:.1f} dB; "
-        f"{m.margins_text()}; loop gain at mode 2 {m.mode2_loop_gain_db:.1f} dB"
-    )
-    print(
-        f"step of 20 nm: settles to {step.band:.0%} in {step.settling_s * 1e6:.0f} us, "
-        f"overshoot {step.overshoot:.0%}"
-    )
-    return 0
-
-
-def _scan(args: argparse.Namespace) -> int:
-    from .zloop.loop import ZLoop
-    from .zloop.scan import ScanSettings, raster_scan, sample_from_spec, save_gwy, save_png
-
-    sample = sample_from_spec(args.sample)
-    settings = ScanSettings(
-        pixels=args.pixels,
-        lines=args.lines,
-        line_rate_hz=args.line_rate,
-        setpoint_m=args.setpoint_nm * 1e-9,
-    )
-    setup = load_bench(args.params_file)
-    drive = _drive(args.drive)
-    design = _design(setup, drive, args.structure)
-    gains = setup.drives[drive]
-    setup.bench.reset()
-    loop = ZLoop(setup.bench, gains, design.controller, contact=True)
-    if not args.json:
-        print(f"{setup.name}, {drive} drive; {design.controller.describe()}")
-
-    def line_done(line: Any) -> None:
-        if not args.json:
-            print(f"\rline {line.index + 1}/{settings.lines}", end="", flush=True)
-
-    started = time.monotonic()
-    result = raster_scan(loop, sample, settings, static_gain(setup, gains), on_line=line_done)
-    if not args.json:
-        print()
-    out = Path(args.out)
-    png = save_png(result, out / "scan.png")
-    gwy = save_gwy(result, out / "scan.gwy")
-    wall = time.monotonic() - started
-    if args.json:
-        print(
-            json.dumps(
-                {
-                    "summary": result.summary(),
-                    "png": str(png),
-                    "gwy": str(gwy),
-                    "tracking_rms_m": result.tracking_rms_m,
-                    "tracking_max_m": result.tracking_max_m,
-                    "height_error_rms_m": result.height_error_rms_m,
-                    "step_height_m": result.step_height_m(),
-                    "counters": result.counters,
-                    "events": result.events,
-                    "wall_s": wall,
-                },
-                indent=2,
-            )
-        )
-        return 0
-    print(result.summary())
-    for event in result.events[:10]:
-        print(event)
-    step = result.step_height_m()
-    if math.isfinite(step):
-        print(
-            f"step height in the image: {step * 1e9:.2f} nm "
-            f"(sample: {sample.feature_m * 1e9:.3g} nm)"
-        )
-    print(f"wrote {png} and {gwy} ({wall:.1f} s)")
-    return 0
-
-
-def add_commands(commands: Any, handlers: dict[str, Callable[[argparse.Namespace], int]]) -> None:
-    """Register ``loop``, ``scan`` and ``loop-report``."""
-    from .zloop.controller import STRUCTURES
-
-    loop = commands.add_parser("loop", help="design the z loop from the measurement, measure it")
-    scan = commands.add_parser("scan", help="image a sample through the z loop")
-    for sub in (loop, scan):
-        sub.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
-        sub.add_argument("--structure", choices=STRUCTURES, default="I+notch")
-        sub.add_argument(
-            "--drive",
-            choices=list(DRIVE_NAMES),
-            default="stroke",
-            help="section gains: uniform, or retuned for mode 2 (paper, stroke)",
-        )
-        sub.add_argument("--json", action="store_true", help="machine-readable output")
-    loop.add_argument("--sensor-bandwidth-hz", type=float, help="another sensor bandwidth")
-    loop.add_argument("--delay-samples", type=int, default=1, help="computation delay")
-    handlers["loop"] = _loop
-    scan.add_argument(
-        "--sample",
-        default="grating",
-        help="grating[:pitch_m=..,step_m=..], terraces[:..], or a .npy/.png/.gwy",
-    )
-    scan.add_argument("--pixels", type=int, default=256)
-    scan.add_argument("--lines", type=int, default=256)
-    scan.add_argument("--line-rate", type=float, default=10.0, help="lines per second")
-    scan.add_argument("--setpoint-nm", type=float, default=10.0, help="deflection setpoint")
-    scan.add_argument("--out", default="scan_out", help="folder for scan.png and scan.gwy")
-    handlers["scan"] = _scan
-    report = commands.add_parser("loop-report", help="write docs/zloop.md: tables and images")
-    report.add_argument("--out", default="docs", help="folder (zloop.md and zloop/*.png)")
-    handlers["loop-report"] = _loop_report
+    def main(self, *, args: argparse.Namespace) -> int:
+        return _loop_report(args)
 
 
 def _loop_report(args: argparse.Namespace) -> int:
@@ -253,8 +51,14 @@ def rates_table(rows: Sequence[tuple[str, str, float, Any]]) -> list[str]:
 
 
 REPORT_RATES = (2.0, 5.0, 10.0, 30.0, 100.0)
+
+
 REPORT_STRUCTURES = ("I", "I+notch", "IRC")
+
+
 WITHIN = 0.05  # tracking error rms, fraction of the step, for "the fastest line rate"
+
+
 STRESS = (
     ("as it is", 1.0, 1.0),
     ("damping x0.25", 1.0, 0.25),
@@ -329,11 +133,11 @@ def _findings(rows: Sequence[Any], stress: Sequence[tuple[str, str, str, Any]]) 
 
 def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
     """Measure everything docs/zloop.md shows and write it (with its images)."""
-    from .config import default_config
-    from .zloop.loop import ZLoop
-    from .zloop.measure import closed_loop_sweep, modified_bench, step_response
-    from .zloop.scan import Grating, ScanSettings, raster_scan, save_png
-    from .zloop.study import loop_table, table_lines
+    from ..config import default_config
+    from ..zloop.loop import ZLoop
+    from ..zloop.measure import closed_loop_sweep, modified_bench, step_response
+    from ..zloop.scan import Grating, ScanSettings, raster_scan, save_png
+    from ..zloop.study import loop_table, table_lines
 
     images = out / "zloop"
     images.mkdir(parents=True, exist_ok=True)
@@ -397,7 +201,7 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
     compared = ("uniform", "modal (stroke)")
     static = {d: static_gain(setup, setup.drives[d]) for d in compared}
     designs = {
-        (d, s): _design(setup, d, s)
+        (d, s): design_for(setup, d, s)
         for d in ("uniform", "modal (stroke)")
         for s in REPORT_STRUCTURES
     }
