@@ -195,7 +195,7 @@ def test_a_restarted_identifier_is_not_confused_with_the_old_one(suite) -> None:
     # must not stand in for its sweep.
     optimizer = nodes["gain_optimizer"]
     stale = _stale_estimate(client, new.next_id)
-    assert graph.spin_until(lambda: new.next_id in optimizer.responses, 10)
+    assert graph.spin_until(lambda: new.next_id in optimizer.sweeps.responses, 10)
     client.destroy_publisher(stale)
     assert graph.spin_until(lambda: optimizer.count_publishers("frequency_response") == 1, 10)
     reply = _call(

@@ -17,32 +17,29 @@ from __future__ import annotations
 
 import math
 import threading
-import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from ..errors import CancelledError, InterfaceError, TubeModalError, TuningError
 from ..identification.frf import FrequencyResponse
-from ..messages.convert import frequency_response_from_msg
 from ..physics.models import modal_model
 from ..runtime import api
 from ..runtime.interfaces import action, msg, srv
 from ..tuning.gains import PAPER_CASES, TuningCase, optimize_gains, suppression_summary
-from ..tuning.retune import OBJECTIVES, RobustSettings, gains_from_measurement, run_retune
+from ..tuning.retune import RobustSettings, gains_from_measurement, run_retune
 from .common import (
     SuiteNode,
     copy_fields,
-    declare,
     end_goal,
     extra_writers,
     main_for,
     scanner_parameters,
     serve_action,
-    setter,
     wait_for,
 )
+from .retune_parameters import check_objective, declare_retune_parameters
+from .sweep_client import SweepClient
 
 __all__ = ["GainOptimizerNode", "main"]
 
@@ -56,131 +53,16 @@ class GainOptimizerNode(SuiteNode):
     def __init__(self, *, context: Any = None, namespace: str | None = None) -> None:
         super().__init__("gain_optimizer", "gain_optimizer", namespace=namespace, context=context)
         self.scanner = scanner_parameters(self)
-        self.sweep_timeout = declare(
-            self,
-            "retune.sweep_timeout_s",
-            120.0,
-            "wall time allowed per sweep",
-            low=1.0,
-            high=36000.0,
-            apply=setter(self, "sweep_timeout"),
-        )
-        self.service_timeout = declare(
-            self,
-            "retune.service_timeout_s",
-            10.0,
-            "wall time allowed per service call",
-            low=0.1,
-            high=3600.0,
-            apply=setter(self, "service_timeout"),
-        )
-        self.max_mode1_shift = declare(
-            self,
-            "retune.max_mode1_shift",
-            0.005,
-            "largest relative move of mode 1 that a retune may cause (else it is undone)",
-            low=0.0,
-            high=0.5,
-            apply=setter(self, "max_mode1_shift"),
-        )
-        self.min_static_ratio = declare(
-            self,
-            "retune.min_static_ratio",
-            0.25,
-            "smallest static gain after a retune, over the one before (else it is undone)",
-            low=0.0,
-            high=1.0,
-            apply=setter(self, "min_static_ratio"),
-        )
-        self.objective = declare(
-            self,
-            "retune.objective",
-            "stroke",
-            "gains by: " + " or ".join(OBJECTIVES) + " (stroke: the most static gain that "
-            "suppresses the modes and keeps the others retune.margin_db below their level)",
-            apply=setter(self, "objective", _check_objective),
-        )
-        self.margin_db = declare(
-            self,
-            "retune.margin_db",
-            1.0,
-            "how far below the suppressed modes' peak with uniform drive every other mode "
-            "but mode 1 must end, in dB (else the retune is undone)",
-            low=-20.0,
-            high=40.0,
-            apply=setter(self, "margin_db"),
-        )
-        self.stroke_span_v = declare(
-            self,
-            "retune.stroke_span_v",
-            160.0,
-            "amplifier output span (limit_high_v - limit_low_v) the usable stroke is given for",
-            low=1e-3,
-            high=1e5,
-            apply=setter(self, "stroke_span_v"),
-        )
-        self.robust_width = declare(
-            self,
-            "retune.robust_width",
-            0.01,
-            "robust objective: how far either side of a suppressed mode its response is kept "
-            "down, relative to the mode's frequency (the drift it survives)",
-            low=1e-4,
-            high=0.05,
-            apply=setter(self, "robust_width"),
-        )
-        self.robust_depth_db = declare(
-            self,
-            "retune.robust_depth_db",
-            30.0,
-            "robust objective: how far that response is kept below the mode's peak with "
-            "uniform drive, in dB (then 1 dB less at a time down to 20 dB where no gains can)",
-            low=20.0,
-            high=60.0,
-            apply=setter(self, "robust_depth_db"),
-        )
-        self.robust_negative_gain = declare(
-            self,
-            "retune.robust_negative_gain",
-            30.0 / 130.0,
-            "robust objective: lowest gain of a channel, as a fraction of the largest, unless "
-            "the request asks for positive gains (30/130: a -30..130 V amplifier keeps its span)",
-            low=0.0,
-            high=1.0,
-            apply=setter(self, "robust_negative_gain"),
-        )
-        self.trial_s = declare(
-            self,
-            "retune.trial_s",
-            10.0,
-            "trial of a retune's unverified gains, renewed every quarter of it while verifying",
-            low=1.0,
-            high=120.0,
-            apply=setter(self, "trial_s"),
-        )
+        declare_retune_parameters(self)
         self.calls = api.ReentrantCallbackGroup()
         self.events = api.ReentrantCallbackGroup()
-        self.lock = threading.Condition()
-        # By sweep id: (monotonic receive time, value); a sweep's answer counts only if it
-        # arrived after the request, so a restarted frf_identifier cannot be mistaken.
-        self.responses: dict[int, tuple[float, FrequencyResponse]] = {}
-        self.states: dict[int, tuple[float, Any]] = {}
         # One operation that changes the amplifier at a time; others are refused as busy.
         self.busy = threading.Lock()
         self.gains_in_force: np.ndarray | None = None
         self.gains_source = ""
         self.latest_per_section: FrequencyResponse | None = None
         self.model: Any = None
-        self.create_subscription(
-            msg.FrequencyResponse,
-            "frequency_response",
-            self.on_response,
-            api.LATCHED,
-            callback_group=self.events,
-        )
-        self.create_subscription(
-            msg.SweepStatus, "sweep_status", self.on_status, 50, callback_group=self.events
-        )
+        self.sweeps = SweepClient(self, self.events, self._keep_per_section)
         self.create_subscription(
             msg.SectionGains,
             "section_gains",
@@ -188,7 +70,6 @@ class GainOptimizerNode(SuiteNode):
             api.LATCHED,
             callback_group=self.events,
         )
-        self.run_sweep = self.create_client(srv.RunSweep, "run_sweep", callback_group=self.events)
         self.set_gains = self.create_client(srv.SetGains, "set_gains", callback_group=self.events)
         self.create_service(
             srv.OptimizeGains,
@@ -197,9 +78,6 @@ class GainOptimizerNode(SuiteNode):
             callback_group=self.calls,
         )
         self.create_service(srv.Retune, "retune", self.on_retune, callback_group=self.calls)
-        self.abort_sweep = self.create_client(
-            srv.AbortSweep, "abort_sweep", callback_group=self.events
-        )
         self.progress: _Progress | None = None  # of the retune action running now
         self.retune_action = serve_action(
             self, action.Retune, "retune", self.execute_retune, self.calls, self._retune_goal
@@ -208,26 +86,10 @@ class GainOptimizerNode(SuiteNode):
         self.refuse_unknown("retune.")
 
     # events -----------------------------------------------------------------------------
-    def on_response(self, message: Any) -> None:
-        """Keep measured responses by sweep id (and the latest per-section one)."""
-        try:
-            response = frequency_response_from_msg(message)
-        except TubeModalError as exc:
-            self.health.reject("frequency_response", exc)
-            return
-        with self.lock:
-            self.responses[message.sweep_id] = (time.monotonic(), response)
-            if len(response.inputs) == self.scanner.n_channels:
-                self.latest_per_section = response
-            self._forget_old()
-            self.lock.notify_all()
-
-    def on_status(self, message: Any) -> None:
-        """Track sweep states."""
-        with self.lock:
-            self.states[message.sweep_id] = (time.monotonic(), message)
-            self._forget_old()
-            self.lock.notify_all()
+    def _keep_per_section(self, response: FrequencyResponse) -> None:
+        """The latest per-section measurement (called holding the sweeps' lock)."""
+        if len(response.inputs) == self.scanner.n_channels:
+            self.latest_per_section = response
 
     def on_gains(self, message: Any) -> None:
         """The gains the amplifier has in force (to restore them if a retune fails); a
@@ -239,111 +101,13 @@ class GainOptimizerNode(SuiteNode):
         self.gains_in_force = np.asarray(message.gains, dtype=float)
         self.gains_source = str(message.source)
 
-    def _forget_old(self, keep: int = 64) -> None:
-        for table in (self.responses, self.states):
-            while len(table) > keep:
-                del table[min(table, key=lambda k: table[k][0])]
-
     def on_stop(self) -> None:
         """Wake the sweeps being waited for; they end at once."""
-        with self.lock:
-            self.lock.notify_all()
+        self.sweeps.wake()
 
     # helpers ----------------------------------------------------------------------------
     def _sweep(self, per_section: bool, duration_s: float = 0.0) -> tuple[int, FrequencyResponse]:
-        request = srv.RunSweep.Request(per_section=per_section, duration_s=float(duration_s))
-        if not self.run_sweep.wait_for_service(timeout_sec=self.service_timeout):
-            message = "run_sweep is not available"
-            raise InterfaceError(message)
-        asked = time.monotonic()
-        reply = wait_for(
-            self.run_sweep.call_async(request), self.service_timeout, "run_sweep", self.stopping
-        )
-        if not reply.success:
-            message = f"run_sweep refused: {reply.message}"
-            raise InterfaceError(message)
-        sweep = reply.sweep_id
-        done = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
-
-        def fresh(table: dict[int, tuple[float, Any]]) -> Any:
-            entry = table.get(sweep)
-            return entry[1] if entry is not None and entry[0] >= asked else None
-
-        def ended() -> bool:
-            state = fresh(self.states)
-            return (
-                fresh(self.responses) is not None
-                or (state is not None and state.state in done)
-                or self.stopping.is_set()
-            )
-
-        progress = self.progress
-        if progress is not None:
-            progress.sweep_started(per_section, sweep)
-        with self.lock:
-            finished = self._wait_for_sweep(sweep, ended, fresh, progress)
-            if self.stopping.is_set():
-                message = f"sweep {sweep} abandoned: the node is shutting down"
-                raise InterfaceError(message)
-            if not finished:
-                message = f"sweep {sweep} did not finish within {self.sweep_timeout} s"
-                raise InterfaceError(message)
-            if fresh(self.responses) is None:
-                self.lock.wait_for(lambda: fresh(self.responses) is not None, timeout=1.0)
-            result = fresh(self.responses)
-            if result is None:
-                message = f"sweep {sweep} ended without a result: {fresh(self.states).message}"
-                raise InterfaceError(message)
-            mixed = extra_writers(self, "frequency_response")
-            if mixed:
-                message = f"sweep {sweep} is not usable: {mixed}"
-                raise InterfaceError(message)
-            state = fresh(self.states)
-            if state is not None and "drive distorted" in state.message:
-                message = f"sweep {sweep} is not usable: {state.message}"
-                raise InterfaceError(message)
-            return sweep, result
-
-    def _wait_for_sweep(
-        self,
-        sweep: int,
-        ended: Callable[[], bool],
-        fresh: Callable[[dict[int, tuple[float, Any]]], Any],
-        progress: _Progress | None,
-    ) -> bool:
-        """Wait (holding ``self.lock``) until ``ended()`` or ``retune.sweep_timeout_s``; with
-        a retune action, its feedback meanwhile, and a cancel aborts the sweep."""
-        deadline = time.monotonic() + self.sweep_timeout
-        finished = False
-        while not finished and time.monotonic() < deadline:
-            finished = self.lock.wait_for(
-                ended, timeout=min(0.25, max(deadline - time.monotonic(), 0.0))
-            )
-            if progress is None:
-                continue
-            if not finished:
-                state = fresh(self.states)
-                progress.sweep_progress(0.0 if state is None else float(state.progress))
-            if progress.cancel_requested():
-                if not finished:
-                    self.lock.release()
-                    try:
-                        self._abort(sweep)
-                    finally:
-                        self.lock.acquire()
-                message = f"cancelled during sweep {sweep}"
-                raise CancelledError(message)
-        return finished
-
-    def _abort(self, sweep: int) -> None:
-        """Abort ``sweep`` at frf_identifier (a cancelled retune's)."""
-        if self.abort_sweep.wait_for_service(timeout_sec=self.service_timeout):
-            wait_for(
-                self.abort_sweep.call_async(srv.AbortSweep.Request(sweep_id=sweep)),
-                self.service_timeout,
-                "abort_sweep",
-                self.stopping,
-            )
+        return self.sweeps.sweep(per_section, duration_s, self.progress)
 
     def _apply(self, gains: np.ndarray, source: str, trial_s: float = 0.0, token: str = "") -> str:
         """``set_gains``; returns the trial's token (give it to renew or confirm the trial)."""
@@ -414,7 +178,7 @@ class GainOptimizerNode(SuiteNode):
                     self.model.frequency_response, self.model.natural_frequency_hz, case
                 )
             else:
-                with self.lock:
+                with self.sweeps.lock:
                     measured = self.latest_per_section
                 if measured is None:
                     message = "no per-section frequency_response received yet"
@@ -464,7 +228,7 @@ class GainOptimizerNode(SuiteNode):
             return response
         objective = getattr(request, "objective", "") or self.objective
         try:
-            _check_objective(objective)
+            check_objective(objective)
         except TuningError as exc:
             response.success = False
             response.message = str(exc)
@@ -549,7 +313,7 @@ class GainOptimizerNode(SuiteNode):
         self.health.count("retunes_undone")
         response.message = f"verification failed: {check.reason}"
         if previous is not None:
-            response.message += self._restore(previous)
+            response.message += self._restore(previous, trial.token)
         else:
             response.message += "; no earlier gains known to restore"
         return response
@@ -699,12 +463,6 @@ class _Trial:
             self.thread.join()
         if self.node.gains_source.startswith("restored"):
             self.ended = self.ended or self.node.gains_source
-
-
-def _check_objective(value: str) -> None:
-    if value not in OBJECTIVES:
-        message = f"retune objective {value!r} must be one of {', '.join(OBJECTIVES)}"
-        raise TuningError(message)
 
 
 def main(args: list[str] | None = None) -> int:
