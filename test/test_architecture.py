@@ -156,3 +156,30 @@ def test_no_two_modules_import_each_other() -> None:
         for target in targets:
             back = graph.get(target, set())
             assert module not in back or module == target, f"{module} <-> {target}"
+
+
+MAX_MODULE_LINES = 650
+MAX_README_LINES = 250
+
+
+def test_no_module_is_longer_than_650_lines() -> None:
+    """Short modules, each with one job: a module past the bound is split, not grown."""
+    long = {
+        str(path.relative_to(ROOT)): n
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES
+    }
+    assert not long, f"modules over {MAX_MODULE_LINES} lines: {long}"
+
+
+def test_the_readme_is_a_front_page_of_at_most_250_lines() -> None:
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= MAX_README_LINES, len(lines)
+    assert lines[2:6] == [
+        "```bash",
+        "bash tools/demo.sh    # installs into .venv, starts the five nodes, sweeps, retunes, "
+        "writes demo_out/",
+        "bash tools/test.sh    # installs (Debian packages, .venv) and runs the tests, with those "
+        "under real ROS 2",
+        "```",
+    ]
