@@ -461,3 +461,61 @@ def test_two_nodes_of_one_name_are_reported() -> None:
     finally:
         client.close()
         graph.close()
+
+
+def test_a_recorder_stalled_past_its_lease_is_reported_by_the_writers(tmp_path: Path) -> None:
+    """SIGSTOP of the recorder for 20 s mid-sweep, longer than its participant's lease (10 s):
+    the writers wait for it until DDS declares it gone, then go on without it. The sweep ends
+    DONE, and the loss is not silent: the sensor's /diagnostics counts the reader it lost on
+    measured_displacement (with a warning that names the topic and the block), and the bag
+    is refused for that sweep, naming the blocks it misses."""
+    from tube_modal_ros.errors import BagError
+    from tube_modal_ros.messages.bags import sweep_from_bag
+
+    graph = Graph()
+    patient = ("-p", "sweep.timeout_s:=60.0", "-p", f"sweep.block_samples:={FINE}")
+    for name in NODES:
+        graph.start(name, *(patient if name == "frf_identifier" else ()))
+    client = SuiteClient(domain_id=graph.domain)
+    statuses: list = []
+    client.on_progress = statuses.append
+    sensor: list = []
+    client.node.create_subscription(
+        diagnostic_msgs.DiagnosticArray,
+        "/diagnostics",
+        lambda a: sensor.extend(s for s in a.status if s.hardware_id.endswith("/sensor")),
+        10,
+    )
+    bag = tmp_path / "stalled"
+    try:
+        recorder = RecorderReports(client).start(graph, "-p", f"bag.path:={bag}")
+        sweep = _sweep_under_way(client, statuses, progress=0.1)
+        recorder.send_signal(signal.SIGSTOP)
+        stopped = time.monotonic()
+        try:
+            _wait_ended(sweep, statuses, timeout=60)
+        finally:
+            time.sleep(max(0.0, 20.0 - (time.monotonic() - stopped)))
+            recorder.send_signal(signal.SIGCONT)
+        final = [s for s in statuses if s.sweep_id == sweep][-1]
+        assert final.state == msg.SweepStatus.DONE, final.message
+
+        def lost() -> dict:
+            for status in reversed(sensor):
+                values = {v.key: v.value for v in status.values}
+                if "readers_lost.measured_displacement" in values:
+                    return values
+            return {}
+
+        _until(lambda: bool(lost()), 10, "the sensor never reported the reader it lost")
+        values = lost()
+        assert int(values["readers_lost.measured_displacement"]) >= 1
+        assert "went away before block" in values["last_error"], values["last_error"]
+        assert "measured_displacement" in values["last_error"]
+        time.sleep(1.0)
+        graph.term("bag_recorder")
+    finally:
+        client.close()
+        graph.close()
+    with pytest.raises(BagError, match=f"no complete sweep with id {sweep}|missing"):
+        sweep_from_bag(bag, sweep)

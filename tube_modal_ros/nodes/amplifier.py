@@ -39,6 +39,7 @@ from ..errors import ParameterError, TubeModalError
 from ..runtime import api
 from ..runtime.interfaces import msg, srv
 from .common import DeviceNode, declare, main_for, now, scanner_parameters
+from .streams import SignalWriter
 
 __all__ = ["AmplifierNode", "main"]
 
@@ -178,7 +179,7 @@ class AmplifierNode(DeviceNode):
             )
         )
         self.group = api.MutuallyExclusiveCallbackGroup()
-        self.voltages = self.create_publisher(msg.SignalBlock, "section_voltages", api.SIGNAL)
+        self.voltages = SignalWriter(self, msg.SignalBlock, "section_voltages")
         self.drive_status = self.create_publisher(msg.DriveStatus, "drive_status", 50)
         self._distorted = (0, 0)
         self.gains_publisher = self.create_publisher(

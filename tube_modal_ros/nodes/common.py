@@ -196,6 +196,12 @@ class Health:
         self.warned_at = time.monotonic()
         self.node.get_logger().warning(f"rejected {what}: {error}")
 
+    def warn(self, what: str, text: str) -> None:
+        """Log and report something that went wrong outside this node; nothing refused."""
+        self.last_error = f"{what}: {text}"
+        self.warned_at = time.monotonic()
+        self.node.get_logger().warning(f"{what}: {text}")
+
     def fault(self, what: str, error: BaseException) -> None:
         """Count and log an unexpected error in a callback; the node goes on."""
         self.count("callback_errors")
@@ -226,11 +232,8 @@ class Health:
         with self._lock:
             values = {**self.counts, **self.values, "last_error": self.last_error}
         values["duplicate_name"] = self._duplicated()
-        for publisher in list(getattr(self.node, "publishers", [])):
-            # time a keep-all writer waited for a slow reader (DDS runtime)
-            if getattr(publisher, "blocked_writes", 0):
-                short = publisher.topic_name.rsplit("/", 1)[-1]
-                values[f"waited_for_readers_s.{short}"] = round(publisher.blocked_s, 3)
+        for writer in list(getattr(self.node, "signal_writers", [])):
+            values.update(writer.report())  # waits for readers, readers lost mid-stream
         # A refusal or fault warns for warn_hold_s, then the level is OK again (the counts
         # and last_error stay); a failed write and a duplicate name warn while they last.
         since = None if self.warned_at is None else time.monotonic() - self.warned_at

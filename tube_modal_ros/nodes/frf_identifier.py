@@ -35,6 +35,7 @@ from .common import (
     serve_action,
     setter,
 )
+from .streams import SignalWriter
 
 __all__ = ["FrfIdentifierNode", "main"]
 
@@ -122,10 +123,8 @@ class FrfIdentifierNode(SuiteNode):
         self.next_id = max(1, int((time.time() - _ID_EPOCH_S) * 10) % 2**32)
         self.last_progress = 0.0
         self.reported = -1.0
-        self.section_command = self.create_publisher(
-            msg.SignalBlock, "section_command", api.SIGNAL
-        )
-        self.command = self.create_publisher(msg.SignalBlock, "command", api.SIGNAL)
+        self.section_command = SignalWriter(self, msg.SignalBlock, "section_command")
+        self.command = SignalWriter(self, msg.SignalBlock, "command")
         self.status = self.create_publisher(msg.SweepStatus, "sweep_status", 50)
         self.response = self.create_publisher(
             msg.FrequencyResponse, "frequency_response", api.LATCHED

@@ -22,6 +22,7 @@ from ..physics.models import modal_model
 from ..runtime import api
 from ..runtime.interfaces import msg
 from .common import DeviceNode, declare, main_for, now, scanner_parameters, setter
+from .streams import SignalWriter
 
 __all__ = ["METHODS", "PlantSimNode", "main"]
 
@@ -82,7 +83,7 @@ class PlantSimNode(DeviceNode):
             "scanner": scanner.name,
             "piezo_factors": "" if factors is None else ",".join(f"{f:.4f}" for f in factors),
         }
-        self.displacement = self.create_publisher(msg.SignalBlock, "displacement", api.SIGNAL)
+        self.displacement = SignalWriter(self, msg.SignalBlock, "displacement")
         self.modes = self.create_publisher(msg.ModalSummary, "modes", api.LATCHED)
         self.create_subscription(msg.SignalBlock, "section_voltages", self.on_voltages, api.SIGNAL)
         self.create_timer(1.0, self.health.publish)

@@ -18,6 +18,7 @@ from ..devices.sensor import Sensor, SensorConfig
 from ..runtime import api
 from ..runtime.interfaces import msg
 from .common import DeviceNode, declare, main_for
+from .streams import SignalWriter
 
 __all__ = ["SensorNode", "main"]
 
@@ -52,7 +53,7 @@ class SensorNode(DeviceNode):
         config = SensorConfig(sample_rate_hz=self.sample_rate_hz, **settings)
         self.pending: SensorConfig | None = None
         self.device: Sensor = Sensor(config)
-        self.measured = self.create_publisher(msg.SignalBlock, "measured_displacement", api.SIGNAL)
+        self.measured = SignalWriter(self, msg.SignalBlock, "measured_displacement")
         self.create_subscription(msg.SignalBlock, "displacement", self.on_displacement, api.SIGNAL)
         self.create_timer(1.0, self.publish_health)
         self.refuse_unknown("sensor.")
