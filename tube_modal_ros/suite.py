@@ -105,6 +105,9 @@ class Suite:
         Also run a ``bag_recorder`` writing one bag per sweep into this folder.
     zloop
         Also run the ``z_controller`` (its bench from the same parameter file).
+    scan_root
+        The folder the ``z_controller`` may write scan images under (``scan.out_root``;
+        default its working directory).
     """
 
     def __init__(
@@ -116,9 +119,11 @@ class Suite:
         processes: bool = False,
         record: str | Path | None = None,
         zloop: bool = False,
+        scan_root: str | Path | None = None,
     ) -> None:
         self.params_file = str(params_file)
         self.zloop = zloop
+        self.scan_root = None if scan_root is None else Path(scan_root).resolve()
         self.namespace = namespace
         self.domain_id = domain_id
         self.processes = processes
@@ -134,7 +139,10 @@ class Suite:
         return ["-p", f"bag.path:={self.record}", "-p", "bag.per_sweep:=true"]
 
     def _bench(self) -> list[str]:
-        return ["-p", f"bench.params_file:={self.params_file}"] if self.zloop else []
+        if not self.zloop:
+            return []
+        root = [] if self.scan_root is None else ["-p", f"scan.out_root:={self.scan_root}"]
+        return ["-p", f"bench.params_file:={self.params_file}", *root]
 
     def start(self) -> Suite:
         """Start every node."""

@@ -60,7 +60,12 @@ def _run_suite(
     from ..suite import Suite, SuiteClient
 
     with Suite(
-        params, domain_id=domain, processes=args.processes, record=out / "bags", zloop=True
+        params,
+        domain_id=domain,
+        processes=args.processes,
+        record=out / "bags",
+        zloop=True,
+        scan_root=out,
     ) as suite:
         client = SuiteClient(domain_id=domain, context=None)
         if not args.json:

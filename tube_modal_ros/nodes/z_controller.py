@@ -535,6 +535,8 @@ class ZControllerNode(SuiteNode, ScanOutputs):
             self.design.controller.describe() if self.design else "none"
         )
         self.health.values["gains_source"] = self.gains_source
+        if self.image is None:
+            self.health.values["scan_image"] = "absent: sensor_msgs is not installed"
         self.health.publish()
 
 
