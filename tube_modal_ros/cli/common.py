@@ -48,3 +48,11 @@ def node_with(name: str, args: argparse.Namespace, parameters: dict[str, str]) -
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     extra = [item for key, value in parameters.items() for item in ("-p", f"{key}:={value}")]
     return node_main(name)(ros_arguments(None, args.namespace) + extra)
+
+
+def add_client_arguments(parser: argparse.ArgumentParser) -> None:
+    """What the clients of a running suite (``sweep``, ``retune``) take."""
+    parser.add_argument("--namespace", default="tube", help="suite namespace (tube)")
+    parser.add_argument("--domain-id", type=int, help="DDS domain (default: ROS_DOMAIN_ID)")
+    parser.add_argument("--duration", type=float, default=0.0, help="sweep length in s")
+    parser.add_argument("--json", action="store_true", help="machine-readable output")

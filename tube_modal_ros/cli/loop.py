@@ -8,8 +8,7 @@ import json
 
 import numpy as np
 
-from ..zloop.controller import STRUCTURES
-from .loop_bench import DRIVE_NAMES, design_for, drive_of, load_bench
+from .loop_bench import add_loop_arguments, design_for, drive_of, load_bench
 from .verb import VerbExtension
 
 
@@ -20,15 +19,7 @@ class LoopVerb(VerbExtension):
     help = "design the z loop from the measurement, measure it"
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
-        parser.add_argument("--structure", choices=STRUCTURES, default="I+notch")
-        parser.add_argument(
-            "--drive",
-            choices=list(DRIVE_NAMES),
-            default="stroke",
-            help="section gains: uniform, or retuned for mode 2 (paper, stroke)",
-        )
-        parser.add_argument("--json", action="store_true", help="machine-readable output")
+        add_loop_arguments(parser)
         parser.add_argument("--sensor-bandwidth-hz", type=float, help="another sensor bandwidth")
         parser.add_argument("--delay-samples", type=int, default=1, help="computation delay")
 

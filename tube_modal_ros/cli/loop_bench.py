@@ -3,6 +3,7 @@ file's bench, identified as the suite identifies it, and its drives."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from typing import Any
 
@@ -75,3 +76,18 @@ def static_gain(setup: LoopBench, gains: Any) -> float:
     """Identified static gain (m/V) of the drive, at the lowest measured line."""
     m = setup.measurement
     return float((np.asarray(gains) @ m.fit.frequency_response([m.band_hz[0]])[0]).real[0])
+
+
+def add_loop_arguments(parser: argparse.ArgumentParser) -> None:
+    """What ``loop`` and ``scan`` both take: the bench's file, the structure, the drive."""
+    from ..zloop.controller import STRUCTURES
+
+    parser.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
+    parser.add_argument("--structure", choices=STRUCTURES, default="I+notch")
+    parser.add_argument(
+        "--drive",
+        choices=list(DRIVE_NAMES),
+        default="stroke",
+        help="section gains: uniform, or retuned for mode 2 (paper, stroke)",
+    )
+    parser.add_argument("--json", action="store_true", help="machine-readable output")

@@ -7,7 +7,7 @@ import json
 import math
 from typing import Any
 
-from .common import domain_of, show_progress
+from .common import add_client_arguments, domain_of, show_progress
 from .verb import VerbExtension
 
 
@@ -18,10 +18,7 @@ class RetuneVerb(VerbExtension):
     help = "retune the gains of a running suite"
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--namespace", default="tube", help="suite namespace (tube)")
-        parser.add_argument("--domain-id", type=int, help="DDS domain (default: ROS_DOMAIN_ID)")
-        parser.add_argument("--duration", type=float, default=0.0, help="sweep length in s")
-        parser.add_argument("--json", action="store_true", help="machine-readable output")
+        add_client_arguments(parser)
         parser.add_argument(
             "--modes", type=int, nargs="+", default=[2], help="modes to suppress (default: 2)"
         )

@@ -9,8 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..zloop.controller import STRUCTURES
-from .loop_bench import DRIVE_NAMES, design_for, drive_of, load_bench, static_gain
+from .loop_bench import add_loop_arguments, design_for, drive_of, load_bench, static_gain
 from .verb import VerbExtension
 
 
@@ -21,15 +20,7 @@ class ScanVerb(VerbExtension):
     help = "image a sample through the z loop"
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
-        parser.add_argument("--structure", choices=STRUCTURES, default="I+notch")
-        parser.add_argument(
-            "--drive",
-            choices=list(DRIVE_NAMES),
-            default="stroke",
-            help="section gains: uniform, or retuned for mode 2 (paper, stroke)",
-        )
-        parser.add_argument("--json", action="store_true", help="machine-readable output")
+        add_loop_arguments(parser)
         parser.add_argument(
             "--sample",
             default="grating",

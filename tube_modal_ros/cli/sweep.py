@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from .common import domain_of, show_progress
+from .common import add_client_arguments, domain_of, show_progress
 from .verb import VerbExtension
 
 
@@ -16,10 +16,7 @@ class SweepVerb(VerbExtension):
     help = "run a sweep on a running suite"
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--namespace", default="tube", help="suite namespace (tube)")
-        parser.add_argument("--domain-id", type=int, help="DDS domain (default: ROS_DOMAIN_ID)")
-        parser.add_argument("--duration", type=float, default=0.0, help="sweep length in s")
-        parser.add_argument("--json", action="store_true", help="machine-readable output")
+        add_client_arguments(parser)
         parser.add_argument(
             "--command",
             dest="drive_command",
