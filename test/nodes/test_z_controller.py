@@ -339,8 +339,9 @@ def test_a_long_scan_is_aborted_within_2_s_and_says_what_happened(
     )
     assert scan.success, scan.message
     assert scan.scan_id >= int(start)  # ids from the start time: no repeat after a restart
-    assert graph.spin_until(lambda: z.state == "scanning", 10.0)
-    graph.spin_until(lambda: False, 3.0)  # well into it
+    assert graph.spin_until(  # into the lines: the next one is 3.3 M loop samples long
+        lambda: any(m.scan_id == scan.scan_id for m in suite["seen"]["lines"]), 120.0
+    )
     asked = time.monotonic()
     reply = _call(suite, srv.AbortScan, "abort_scan", srv.AbortScan.Request())
     took = time.monotonic() - asked

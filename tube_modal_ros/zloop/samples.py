@@ -77,6 +77,10 @@ class Grating:
         """The feature height the tracking error is compared with."""
         return self.step_m
 
+    def row(self, y: float) -> int:
+        """Which row of the sample ``y`` falls on: lines on one row have one profile."""
+        return 0  # the same profile at every y
+
     def height(self, x: Array, y: float) -> Array:
         phase = np.mod(x, self.pitch_m) / self.pitch_m
         return np.where(phase < self.duty, self.step_m, 0.0)
@@ -104,6 +108,10 @@ class Terraces:
     @property
     def feature_m(self) -> float:
         return self.step_m
+
+    def row(self, y: float) -> int:
+        """Which row of the sample ``y`` falls on: lines on one row have one profile."""
+        return 0
 
     def height(self, x: Array, y: float) -> Array:
         k = np.clip(np.floor(x / self.width_m * self.steps), 0, self.steps - 1)
@@ -135,10 +143,15 @@ class HeightMap:
         a = np.asarray(self.data)
         return float(np.percentile(a, 95) - np.percentile(a, 5)) or float(np.ptp(a)) or 1e-9
 
+    def row(self, y: float) -> int:
+        """Which row of the map ``y`` falls on: lines on one row have one profile."""
+        rows = np.asarray(self.data).shape[0]
+        return int(np.clip(round(y / self.length_m * rows - 0.5), 0, rows - 1))
+
     def height(self, x: Array, y: float) -> Array:
         a = np.asarray(self.data)
-        rows, cols = a.shape
-        r = int(np.clip(round(y / self.length_m * rows - 0.5), 0, rows - 1))
+        r = self.row(y)
+        cols = a.shape[1]
         c = np.clip(x / self.width_m * cols - 0.5, 0, cols - 1)
         return np.interp(c, np.arange(cols), a[r])
 

@@ -288,10 +288,14 @@ def raster_scan(
     start = loop.counters.as_dict()
     squares, largest, counted = 0.0, 0.0, 0
     try:
+        profiles: dict[int, Array] = {}  # lines on one row of the sample share a profile
         for k, y in enumerate(centre):  # the true image: its mean places the surface
             if stop():
                 raise _StoppedError
-            result.topography[k] = _pixels(sample.height(x, y), px)
+            row = sample.row(y)
+            if row not in profiles:
+                profiles[row] = _pixels(sample.height(x, y), px)
+            result.topography[k] = profiles[row]
         offset = settings.setpoint_m - g0 * middle - float(result.topography.mean())
         first = sample.height(x[:1], centre[0])[0] + offset
         _approach(loop, settings, first, result, stop)
