@@ -120,7 +120,13 @@ def test_design_from_the_measurement_then_scan(suite: dict[str, Any]) -> None:
     lines = [m for m in suite["seen"]["lines"] if m.scan_id == scan.scan_id]
     assert [m.line for m in lines] == [0, 1, 2, 3, 4]
     assert all(len(m.height_trace) == 32 and len(m.error_retrace) == 32 for m in lines)
-    assert graph.spin_until(lambda: bool(suite["seen"]["image"]), 10.0)
+    def whole() -> bool:  # scan_image comes at most once a second, and at the end
+        images = suite["seen"]["image"]
+        return bool(images) and bool(
+            np.isfinite(np.frombuffer(bytes(images[-1].data), dtype="<f4")).all()
+        )
+
+    assert graph.spin_until(whole, 10.0)
     image = suite["seen"]["image"][-1]
     assert (image.encoding, image.height, image.width, image.step) == ("32FC1", 5, 32, 128)
     pixels = np.frombuffer(bytes(image.data), dtype="<f4").reshape(5, 32)
