@@ -164,3 +164,34 @@ def test_scan_needs_contact_mode(bench: Bench, notch_design: Design) -> None:
     loop = ZLoop(bench, np.ones(5), notch_design.controller)
     with pytest.raises(DeviceError, match="contact mode"):
         raster_scan(loop, Grating(), ScanSettings(), 1e-8)
+
+
+def test_a_height_map_file_is_bounded_before_it_is_decoded(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Headers that promise more pixels than allowed are refused from the header alone (a
+    78 KB PNG of 9000 x 9000 px decodes to gigabytes); a .gwy is bounded by its size."""
+    import struct
+    import zlib
+
+    from tube_modal_ros.zloop.samples import MAX_MAP_PIXELS
+
+    npy = tmp_path / "huge.npy"
+    with npy.open("wb") as handle:  # a header for 3000 x 3000 doubles, and no data at all
+        np.lib.format.write_array_header_1_0(
+            handle, {"descr": "<f8", "fortran_order": False, "shape": (3000, 3000)}
+        )
+    with pytest.raises(ConfigError, match=f"has 9000000 pixels, more than the {MAX_MAP_PIXELS}"):
+        sample_from_spec(str(npy))
+    png = tmp_path / "huge.png"
+    ihdr = struct.pack(">IIBBBBB", 9000, 9000, 8, 0, 0, 0, 0)
+    chunk = struct.pack(">I", len(ihdr)) + b"IHDR" + ihdr
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr)))
+    with pytest.raises(ConfigError, match="has 81000000 pixels"):
+        sample_from_spec(str(png))
+    gwy = tmp_path / "huge.gwy"
+    with gwy.open("wb") as handle:
+        handle.truncate(8 * MAX_MAP_PIXELS + 8 * 4096)  # sparse: no disk, no time
+    with pytest.raises(ConfigError, match=r"pixels \(from its size\), more than"):
+        sample_from_spec(str(gwy))
+    (tmp_path / "fake.png").write_bytes(b"not a png at all, longer than 24 bytes")
+    with pytest.raises(ConfigError, match="is not a PNG file"):
+        sample_from_spec(str(tmp_path / "fake.png"))
