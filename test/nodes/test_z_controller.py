@@ -120,6 +120,7 @@ def test_design_from_the_measurement_then_scan(suite: dict[str, Any]) -> None:
     lines = [m for m in suite["seen"]["lines"] if m.scan_id == scan.scan_id]
     assert [m.line for m in lines] == [0, 1, 2, 3, 4]
     assert all(len(m.height_trace) == 32 and len(m.error_retrace) == 32 for m in lines)
+
     def whole() -> bool:  # scan_image comes at most once a second, and at the end
         images = suite["seen"]["image"]
         return bool(images) and bool(
