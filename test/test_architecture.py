@@ -183,3 +183,13 @@ def test_the_readme_is_a_front_page_of_at_most_250_lines() -> None:
         "under real ROS 2",
         "```",
     ]
+
+
+def test_instruments_sit_below_the_runtime_and_the_nodes() -> None:
+    """Drivers talk to devices with the vendors' clients; messages and middleware are the
+    nodes' business."""
+    for path in sorted((PACKAGE / "instruments").rglob("*.py")):
+        bad = _package_imports(path) & {"runtime", "messages", "nodes", "suite", "cli"}
+        assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+        text = path.read_text()
+        assert "import rclpy" not in text and "cyclonedds" not in text, path

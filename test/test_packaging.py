@@ -22,6 +22,7 @@ ROSDEP = {
     "numba": None,
     "gwyfile": None,
     "cyclonedds": None,
+    "nidaqmx": None,
 }
 
 

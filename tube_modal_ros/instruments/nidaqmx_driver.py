@@ -1,0 +1,262 @@
+"""NI-DAQmx through the real ``nidaqmx`` client: continuous hardware-timed AO with
+regeneration off and continuous AI on one sample clock with a shared start trigger.
+
+The same code runs on the local driver (NI-DAQmx installed on this PC; ``address`` empty)
+and on NI's gRPC Device Server (``address`` ``host:port``): only the session options differ.
+AO takes its sample clock from AI's and starts on ``/<device>/ai/StartTrigger``, so sample k
+of AO and of AI are the same instant. Blocks go through the stream writer and reader (two
+RPCs per block on gRPC). The index of every block comes from the device's counters: the
+write position for AO, the read position for AI. NI's errors become the typed errors of
+:mod:`.base` with NI's code: -200290 (output underrun), -200279 (input overrun), -200170
+(no such channel); a lost gRPC connection is :class:`~.base.DeviceLostError`.
+"""
+
+from __future__ import annotations
+
+import uuid
+from typing import Any
+
+import numpy as np
+
+from ..arrays import Array
+from .base import (
+    Capabilities,
+    DeviceLostError,
+    DiscontinuityError,
+    Instrument,
+    InstrumentError,
+    OverrunError,
+    SettingRefusedError,
+    Settings,
+    UnderrunError,
+    check_block,
+)
+
+__all__ = ["NiDaqmxInstrument"]
+
+UNDERRUN_CODES = (-200290, -200621, -200018)
+OVERRUN_CODES = (-200279, -200010, -200141)
+REFUSED_CODES = (-200170, -200077, -200265, -200431, -200432, -200561)
+
+
+def _typed(error: Exception, what: str, sample: int | None = None) -> InstrumentError:
+    """NI's error as one of ours, with NI's code and message."""
+    import nidaqmx.errors
+
+    code = int(getattr(error, "error_code", 0) or 0)
+    text = f"{what}: NI-DAQmx error {code}: {error}" if code else f"{what}: {error}"
+    if isinstance(error, nidaqmx.errors.RpcError):
+        return DeviceLostError(text, code, sample)
+    kind: type[InstrumentError] = InstrumentError
+    if code in UNDERRUN_CODES:
+        kind = UnderrunError
+    elif code in OVERRUN_CODES:
+        kind = OverrunError
+    elif code in REFUSED_CODES:
+        kind = SettingRefusedError
+    return kind(text, code, sample)
+
+
+class NiDaqmxInstrument(Instrument):
+    """The five amplifier inputs on ``ao`` and the sensor on ``ai`` of ``device``.
+
+    Parameters
+    ----------
+    address
+        ``host:port`` of NI's gRPC Device Server, or ``""`` for the local driver.
+    device, ao, ai
+        Device name and physical channels (``Dev1``, ``ao0:4``, ``ai0``).
+    range_v
+        Output and input range, +- volts.
+    """
+
+    def __init__(
+        self,
+        address: str = "",
+        *,
+        device: str = "Dev1",
+        ao: str = "ao0:4",
+        ai: str = "ai0",
+        outputs: int = 5,
+        range_v: float = 10.0,
+    ) -> None:
+        self.address = address
+        self.device = device
+        self.ao_channels = f"{device}/{ao}"
+        self.ai_channels = f"{device}/{ai}"
+        self.outputs = int(outputs)
+        self.range_v = float(range_v)
+        self._channel: Any = None
+        self._ao: Any = None
+        self._ai: Any = None
+        self._writer: Any = None
+        self._reader: Any = None
+        self._settings: Settings | None = None
+        self._running = False
+        self._last: Array | None = None  # the last output sample written
+        self.ramp_samples = 2000
+
+    @property
+    def capabilities(self) -> Capabilities:
+        return Capabilities(
+            outputs=tuple(f"{self.ao_channels}[{k}]" for k in range(self.outputs)),
+            inputs=(self.ai_channels,),
+            output_range_v=(-self.range_v, self.range_v),
+            input_range_v=(-self.range_v, self.range_v),
+            max_rate_hz=2e6,
+            streaming=True,
+        )
+
+    def _task(self, kind: str) -> Any:
+        import nidaqmx
+
+        name = f"tube_modal_{kind}_{uuid.uuid4().hex[:12]}"  # unique: AUTO would attach
+        if not self.address:
+            return nidaqmx.Task(name)
+        import grpc
+
+        if self._channel is None:
+            self._channel = grpc.insecure_channel(
+                self.address, options=[("grpc.enable_http_proxy", 0)]
+            )
+        return nidaqmx.Task(name, grpc_options=nidaqmx.GrpcSessionOptions(self._channel, ""))
+
+    def configure(self, rate_hz: float, buffer_samples: int) -> Settings:
+        from nidaqmx.constants import AcquisitionType, RegenerationMode
+        from nidaqmx.stream_readers import AnalogSingleChannelReader
+        from nidaqmx.stream_writers import AnalogMultiChannelWriter
+
+        self.close()
+        continuous = AcquisitionType.CONTINUOUS
+        try:
+            self._ao, self._ai = self._task("ao"), self._task("ai")
+            self._ao.ao_channels.add_ao_voltage_chan(
+                self.ao_channels, min_val=-self.range_v, max_val=self.range_v
+            )
+            count = len(self._ao.ao_channels.channel_names)
+            if count != self.outputs:
+                message = f"{self.ao_channels} has {count} channels, {self.outputs} are needed"
+                raise SettingRefusedError(message)
+            self._ai.ai_channels.add_ai_voltage_chan(
+                self.ai_channels, min_val=-self.range_v, max_val=self.range_v
+            )
+            self._ai.timing.cfg_samp_clk_timing(
+                rate_hz, sample_mode=continuous, samps_per_chan=int(buffer_samples)
+            )
+            self._ao.timing.cfg_samp_clk_timing(
+                rate_hz,
+                source=f"/{self.device}/ai/SampleClock",
+                sample_mode=continuous,
+                samps_per_chan=int(buffer_samples),
+            )
+            self._ao.triggers.start_trigger.cfg_dig_edge_start_trig(
+                f"/{self.device}/ai/StartTrigger"
+            )
+            self._ao.out_stream.regen_mode = RegenerationMode.DONT_ALLOW_REGENERATION
+            self._writer = AnalogMultiChannelWriter(self._ao.out_stream, auto_start=False)
+            self._reader = AnalogSingleChannelReader(self._ai.in_stream)
+            rate = float(self._ai.timing.samp_clk_rate)
+        except InstrumentError:
+            self.close()
+            raise
+        except Exception as exc:
+            self.close()
+            raise _typed(exc, "configuring the device") from None
+        self._settings = Settings(
+            rate_hz=rate,
+            outputs=self.capabilities.outputs,
+            inputs=self.capabilities.inputs,
+            output_range_v=(-self.range_v, self.range_v),
+            input_range_v=(-self.range_v, self.range_v),
+            buffer_samples=int(buffer_samples),
+        )
+        return self._settings
+
+    def _check(self, block: Array) -> Array:
+        return check_block(block, self.outputs, (-self.range_v, self.range_v))
+
+    def start(self, first_block: Array) -> None:
+        if self._settings is None:
+            message = "configure the instrument before starting it"
+            raise SettingRefusedError(message)
+        data = self._check(first_block)
+        try:
+            self._writer.write_many_sample(np.ascontiguousarray(data.T))
+            self._last = data[-1].copy()
+            self._ao.start()  # armed: it starts with AI's start trigger
+            self._ai.start()
+        except Exception as exc:
+            self.stop()
+            raise _typed(exc, "starting the device", 0) from None
+        self._running = True
+
+    def write(self, first_sample: int, block: Array) -> None:
+        data = self._check(block)
+        try:
+            position = int(self._ao.out_stream.curr_write_pos)
+        except Exception as exc:
+            raise _typed(exc, "reading the AO write position", first_sample) from None
+        if position != first_sample:
+            message = (
+                f"an output block for sample {first_sample}, but the device's write position "
+                f"is {position}"
+            )
+            raise DiscontinuityError(message, 0, first_sample)
+        try:
+            self._writer.write_many_sample(np.ascontiguousarray(data.T))
+        except Exception as exc:
+            raise _typed(
+                exc, f"writing the block at sample {first_sample}", first_sample
+            ) from None
+        self._last = data[-1].copy()
+
+    def read(self, count: int) -> tuple[int, Array]:
+        buffer = np.empty(int(count))
+        try:
+            first = int(self._ai.in_stream.curr_read_pos)
+            self._reader.read_many_sample(buffer, int(count), timeout=10.0)
+        except Exception as exc:
+            raise _typed(exc, f"reading {count} input samples") from None
+        return first, buffer.reshape(-1, 1)
+
+    def stop(self) -> None:
+        """Outputs to 0 V, then stop both tasks (never raises: it is the way out). A running
+        AO is ramped from its last value to 0 V over :attr:`ramp_samples` and played out (a
+        stopped AO channel holds its last value) before the tasks stop."""
+        if self._running and self._last is not None:
+            try:
+                ramp = np.linspace(1.0, 0.0, self.ramp_samples)[:, None] * self._last[None, :]
+                tail = np.zeros((self.ramp_samples, self.outputs))
+                self._writer.write_many_sample(np.ascontiguousarray(np.vstack([ramp, tail]).T))
+                target = int(self._ao.out_stream.curr_write_pos)
+                for _ in range(64):  # the device plays what was written as input is read
+                    if int(self._ao.out_stream.total_samp_per_chan_generated) >= target:
+                        break
+                    self._reader.read_many_sample(
+                        np.empty(self.ramp_samples), self.ramp_samples, timeout=2.0
+                    )
+            except Exception:  # an underrun or a lost device: stop is all that is left
+                pass
+        for task in (self._ao, self._ai):
+            if task is None:
+                continue
+            try:
+                task.stop()
+            except Exception:  # a lost connection: nothing more can reach the device
+                continue
+        self._running = False
+        self._last = None
+
+    def close(self) -> None:
+        self.stop()
+        for task in (self._ao, self._ai):
+            if task is not None:
+                try:
+                    task.close()
+                except Exception:
+                    pass
+        self._ao = self._ai = self._writer = self._reader = None
+        self._settings = None
+        if self._channel is not None:
+            self._channel.close()
+            self._channel = None
