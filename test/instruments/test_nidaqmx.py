@@ -165,3 +165,66 @@ def test_an_output_underrun_is_a_typed_error_with_nis_code(device) -> None:
         with pytest.raises(UnderrunError, match="NI-DAQmx error -200290") as raised:
             instrument.write(BLOCK, _drive(1))
         assert raised.value.code == -200290
+
+
+def test_tube_modal_emulate_serves_the_bench_until_sigterm() -> None:
+    """The command a user runs: its first line names the address; the real client streams
+    through it; SIGTERM ends it at once with status 0."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    child = subprocess.Popen(
+        [sys.executable, "-m", "tube_modal_ros.cli", "emulate", "nidaqmx"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert child.stdout is not None
+        line = child.stdout.readline().strip()
+        assert line.startswith("nidaqmx gRPC device server on 127.0.0.1:"), line
+        address = line.rsplit(" ", 1)[1]
+        with NiDaqmxInstrument(address) as instrument:
+            instrument.configure(RATE, 100_000)
+            instrument.start(_drive(0))
+            firsts = []
+            for k in range(1, 9):
+                instrument.write(k * BLOCK, _drive(k))
+                firsts.append(instrument.read(BLOCK)[0])
+        assert firsts == [k * BLOCK for k in range(8)]
+        asked = time.monotonic()
+        child.send_signal(signal.SIGTERM)
+        assert child.wait(timeout=10) == 0, child.stderr.read() if child.stderr else ""
+        assert time.monotonic() - asked < 5
+    finally:
+        if child.poll() is None:
+            child.kill()
+
+
+def test_on_the_wall_clock_a_late_reader_overruns_and_a_late_writer_underruns() -> None:
+    """With the device on real time: AI not read for longer than its buffer is an input
+    overrun (-200279); AO not written for long is an output underrun (-200290)."""
+    import time
+
+    from tube_modal_ros.instruments import OverrunError
+
+    daq = VirtualDaq(_bench(), clock="wall")
+    server, port, _ = serve(daq)
+    try:
+        with NiDaqmxInstrument(f"127.0.0.1:{port}") as instrument:
+            instrument.configure(100e3, 5000)  # 50 ms of buffer
+            instrument.start(np.zeros((20_000, 5)))
+            time.sleep(0.15)  # 15 000 samples made, 5 000 kept
+            with pytest.raises(OverrunError, match="NI-DAQmx error -200279") as raised:
+                instrument.read(1000)
+            assert raised.value.code == -200279
+        with NiDaqmxInstrument(f"127.0.0.1:{port}") as instrument:
+            instrument.configure(100e3, 100_000)
+            instrument.start(np.zeros((1000, 5)))  # 10 ms written
+            time.sleep(0.1)
+            with pytest.raises(UnderrunError, match="NI-DAQmx error -200290"):
+                instrument.write(1000, np.zeros((1000, 5)))
+    finally:
+        server.stop(0)

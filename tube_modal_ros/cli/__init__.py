@@ -6,7 +6,7 @@ parser from the table and dispatches. Verbs: ``demo`` (the main job: start the n
 retune, the z loop, report), ``run NODE`` (one node, as ``ros2 run``), ``sweep`` and
 ``retune`` (clients of a running suite), ``record``, ``play``, ``analyze`` and ``reindex``
 (bags), ``model``, ``optimize`` and ``report`` (the models, no nodes), ``interfaces``, and
-the z loop's ``loop``, ``scan`` and ``loop-report``.
+the z loop's ``loop``, ``scan`` and ``loop-report``, and ``emulate`` (a virtual instrument).
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ VERBS = {
     "loop": "loop:LoopVerb",
     "scan": "scan:ScanVerb",
     "loop-report": "loop_report:LoopReportVerb",
+    "emulate": "emulate:EmulateVerb",
 }
 """Verb name -> ``module:class`` in this package, in the order ``--help`` lists them."""
 
