@@ -336,7 +336,9 @@ def test_a_long_scan_is_aborted_within_2_s_and_says_what_happened(
     suite: dict[str, Any],
 ) -> None:
     """1024 lines of 1024 px at 0.3 lines/s (57 min of scanning, 1.7 M samples a line)."""
-    graph, z = suite["graph"], suite["z"]
+    graph, z, client = suite["graph"], suite["z"], suite["client"]
+    aborter = client.create_client(srv.AbortScan, "abort_scan")  # matched before the clock runs
+    assert graph.spin_until(aborter.service_is_ready, 10.0)
     start = time.time()
     scan = _call(
         suite,
@@ -350,8 +352,9 @@ def test_a_long_scan_is_aborted_within_2_s_and_says_what_happened(
         lambda: any(m.scan_id == scan.scan_id for m in suite["seen"]["lines"]), 120.0
     )
     asked = time.monotonic()
-    reply = _call(suite, srv.AbortScan, "abort_scan", srv.AbortScan.Request())
+    reply = graph.spin_until_future_complete(aborter.call_async(srv.AbortScan.Request()), 30.0)
     took = time.monotonic() - asked
+    assert reply is not None
     assert reply.success, reply.message
     assert took < 2.0, took
     assert f"scan {scan.scan_id} ended CANCELLED" in reply.message

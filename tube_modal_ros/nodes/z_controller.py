@@ -17,7 +17,7 @@ plant_sim, amplifier and sensor parameters the suite's nodes run; default the pa
   height image so far on ``scan_image`` (``sensor_msgs/Image``, 32FC1, metres; at most once
   a second, and at the end), progress with the tracking figures so far on ``scan_status``;
   ``abort_scan`` cancels (the tube is retracted), so does stopping the node, each within a
-  chunk of the loop (65 ms of scanning). A change of the gains in force under a scan stops
+  chunk of the loop (33 ms of scanning). A change of the gains in force under a scan stops
   it (FAILED, retracted, the reason in its status). A scan is bounded before it starts
   (pixels, samples per line, duration: :meth:`..zloop.scan.ScanSettings.check_budget`), its
   sample file is read only under ``scan.sample_root`` and its images are written only under
@@ -61,7 +61,7 @@ from .common import (
     serve_action,
     setter,
 )
-from .z_scans import STATE_NAMES, ScanOutputs, figures_into, same_gains
+from .z_scans import STATE_NAMES, LatestPublisher, ScanOutputs, figures_into, same_gains
 
 __all__ = ["ZControllerNode", "main"]
 
@@ -169,6 +169,9 @@ class ZControllerNode(SuiteNode, ScanOutputs):
         )
         if self.image is None:
             self.get_logger().warning("sensor_msgs is not installed: no scan_image topic")
+        self.images = LatestPublisher(
+            lambda item: self._image(item[0].copy(), item[1]), IMAGE_PERIOD_S, "scan_image"
+        )
         self.create_subscription(msg.SectionGains, "section_gains", self.on_gains, api.LATCHED)
         self.create_subscription(
             msg.FrequencyResponse, "frequency_response", self.on_response, api.LATCHED
@@ -423,15 +426,12 @@ class ZControllerNode(SuiteNode, ScanOutputs):
         loop = self.loop
         static = float((self.gains @ self.bench.frequency_response([100.0])[0]).real[0])
         image = np.full((settings.lines, settings.pixels), np.nan, dtype=np.float32)
-        shown = [0.0]  # monotonic time scan_image was last published
         self._status(scan_id, msg.ScanStatus.RUNNING, 0, settings, sample.name, "approach")
 
         def on_line(line: LineResult) -> None:
             self._line(scan_id, line, settings, sample)
             image[line.index] = line.height_trace
-            if time.monotonic() - shown[0] >= IMAGE_PERIOD_S:
-                shown[0] = time.monotonic()
-                self._image(image, sample)
+            self.images.offer((image, sample))  # published from its own thread
             tracking = (line.tracking_rms_m, line.tracking_max_m)
             self._status(
                 scan_id,
@@ -452,7 +452,7 @@ class ZControllerNode(SuiteNode, ScanOutputs):
                 on_line=on_line,
                 should_stop=lambda: self.cancel.is_set() or self.stopping.is_set(),
             )
-            self._image(image, sample)
+            self.images.offer((image, sample), final=True)
             for key, value in result.counters.items():
                 self.health.count(key, value)
             if folder is not None:
@@ -523,6 +523,7 @@ class ZControllerNode(SuiteNode, ScanOutputs):
         thread = self.scan_thread
         if thread is not None and thread.is_alive():
             thread.join(timeout=STOP_WAIT_S)  # the scan retracts the tube before it ends
+        self.images.close()
 
     def publish_health(self) -> None:
         loop = self.loop

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
+import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -18,7 +21,57 @@ from ..zloop.design import Design
 from ..zloop.scan import LineResult, ScanSettings
 from .common import copy_fields, end_goal, now
 
-__all__ = ["STATE_NAMES", "ScanOutputs", "figures_into", "same_gains"]
+__all__ = ["STATE_NAMES", "LatestPublisher", "ScanOutputs", "figures_into", "same_gains"]
+
+
+class LatestPublisher:
+    """Publishes the latest thing it was offered, from a thread of its own, at most once per
+    ``period_s`` (a final offer at once): a 1024 x 1024 image takes DDS about 0.4 s to write,
+    which must not hold up the loop, nor a cancel, nor the end of a scan."""
+
+    def __init__(self, publish: Callable[[Any], None], period_s: float, name: str) -> None:
+        self.publish = publish
+        self.period_s = period_s
+        self._offer: Any = None
+        self._final = False
+        self._last = -math.inf
+        self._closed = False
+        self._changed = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def offer(self, item: Any, *, final: bool = False) -> None:
+        """Publish ``item`` when the period allows (``final``: as soon as possible)."""
+        with self._changed:
+            self._offer, self._final = item, self._final or final
+            self._changed.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._changed:
+                while True:
+                    if self._closed:
+                        return
+                    if self._offer is None:
+                        self._changed.wait()
+                        continue
+                    due = self._last + self.period_s - time.monotonic()
+                    if self._final or due <= 0:
+                        break
+                    self._changed.wait(due)
+                item, self._offer, self._final = self._offer, None, False
+                self._last = time.monotonic()
+            try:
+                self.publish(item)
+            except Exception:  # the node reports its own faults; this thread goes on
+                continue
+
+    def close(self) -> None:
+        """Stop the thread (what was not published yet is dropped)."""
+        with self._changed:
+            self._closed = True
+            self._changed.notify()
+        self._thread.join(timeout=5.0)
 
 
 class ScanOutputs:

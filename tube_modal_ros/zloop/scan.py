@@ -50,8 +50,8 @@ MAX_IMAGE_PIXELS = 2048 * 2048
 """Pixels of an image (lines x pixels): the five images of a result stay below 170 MB."""
 MAX_SCAN_S = 3600.0
 """Longest scan, in seconds of scanning (lines / line rate), the approach not counted."""
-CHUNK_SAMPLES = 1 << 16
-"""Samples the loop runs between two looks at ``should_stop`` (65 ms at 1 MHz)."""
+CHUNK_SAMPLES = 1 << 15
+"""Samples the loop runs between two looks at ``should_stop`` (33 ms of scanning at 1 MHz)."""
 
 
 APPROACH_CHUNKS = 50  # approach_s each, at most
