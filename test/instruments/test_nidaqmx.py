@@ -228,3 +228,44 @@ def test_on_the_wall_clock_a_late_reader_overruns_and_a_late_writer_underruns() 
                 instrument.write(1000, np.zeros((1000, 5)))
     finally:
         server.stop(0)
+
+
+def test_a_device_lost_mid_stream_is_a_typed_error_and_stop_does_not_hang() -> None:
+    """The virtual device's server goes away while blocks stream: the next write or read is
+    a DeviceLostError, and stop and close return (there is nothing left to reach)."""
+    import time
+
+    from tube_modal_ros.instruments import DeviceLostError
+
+    daq = VirtualDaq(_bench())
+    server, port, _ = serve(daq)
+    instrument = NiDaqmxInstrument(f"127.0.0.1:{port}")
+    instrument.configure(RATE, 100_000)
+    instrument.start(_drive(0))
+    instrument.write(BLOCK, _drive(1))
+    instrument.read(BLOCK)
+    server.stop(0).wait()
+    with pytest.raises(DeviceLostError) as raised:
+        instrument.write(2 * BLOCK, _drive(2))
+        instrument.read(BLOCK)
+    assert "Failed to connect to server" in str(raised.value) or "RPC" in str(raised.value)
+    asked = time.monotonic()
+    instrument.close()
+    assert time.monotonic() - asked < 30
+
+
+def test_without_the_driver_and_without_an_address_one_line_says_what_to_do() -> None:
+    """No NI-DAQmx on this machine and no gRPC address: not a traceback, one sentence."""
+    import nidaqmx.errors
+
+    try:
+        nidaqmx.Task("probe").close()
+    except nidaqmx.errors.DaqNotFoundError:
+        pass
+    else:  # pragma: no cover - a machine with NI's driver
+        pytest.skip("NI-DAQmx is installed here")
+    with pytest.raises(SettingRefusedError) as raised:
+        NiDaqmxInstrument("").configure(RATE, 100_000)
+    text = str(raised.value)
+    assert "\n" not in text
+    assert "install NI's driver here, or set instrument.address" in text

@@ -45,6 +45,12 @@ def _typed(error: Exception, what: str, sample: int | None = None) -> Instrument
 
     code = int(getattr(error, "error_code", 0) or 0)
     text = f"{what}: NI-DAQmx error {code}: {error}" if code else f"{what}: {error}"
+    if isinstance(error, nidaqmx.errors.DaqNotFoundError):
+        message = (
+            "NI-DAQmx is not installed on this machine: install NI's driver here, or set "
+            "instrument.address to host:port of an NI gRPC Device Server"
+        )
+        return SettingRefusedError(message)
     if isinstance(error, nidaqmx.errors.RpcError):
         return DeviceLostError(text, code, sample)
     kind: type[InstrumentError] = InstrumentError
