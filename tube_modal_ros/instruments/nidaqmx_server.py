@@ -28,6 +28,14 @@ _VERSION = {
 }
 
 
+_COUNTERS = {  # UInt64 attribute -> VirtualDaq.counter's name
+    pb.WRITE_ATTRIBUTE_CURR_WRITE_POS: "written",
+    pb.WRITE_ATTRIBUTE_TOTAL_SAMP_PER_CHAN_GENERATED: "done",
+    pb.READ_ATTRIBUTE_CURR_READ_POS: "done",  # AI is made as it is read: read = acquired
+    pb.READ_ATTRIBUTE_TOTAL_SAMP_PER_CHAN_ACQUIRED: "done",
+}
+
+
 def _attribute(request: Any) -> int:
     return int(request.attribute_raw or request.attribute)
 
@@ -147,26 +155,21 @@ class _Service(pb_grpc.NiDAQmxServicer):  # type: ignore[misc]
             return pb.GetReadAttributeUInt32Response(status=0, value=len(task.channels))
         raise DaqmxError(NOT_MODELLED, f"read attribute {_attribute(request):#x}")
 
+    def _counter(self, request: Any, what: str) -> int:
+        """A sample counter of the task (the UInt64 read and write attributes)."""
+        which = _COUNTERS.get(_attribute(request))
+        if which is None:
+            raise DaqmxError(NOT_MODELLED, f"{what} attribute {_attribute(request):#x}")
+        return self.daq.counter(request.task.name, which)
+
     @_rpc
     def GetWriteAttributeUInt64(self, request: Any, context: Any) -> Any:
-        which = {
-            pb.WRITE_ATTRIBUTE_CURR_WRITE_POS: "written",
-            pb.WRITE_ATTRIBUTE_TOTAL_SAMP_PER_CHAN_GENERATED: "done",
-        }.get(_attribute(request))
-        if which is None:
-            raise DaqmxError(NOT_MODELLED, f"write attribute {_attribute(request):#x}")
-        value = self.daq.counter(request.task.name, which)
+        value = self._counter(request, "write")
         return pb.GetWriteAttributeUInt64Response(status=0, value=value)
 
     @_rpc
     def GetReadAttributeUInt64(self, request: Any, context: Any) -> Any:
-        which = {
-            pb.READ_ATTRIBUTE_CURR_READ_POS: "read_pos",
-            pb.READ_ATTRIBUTE_TOTAL_SAMP_PER_CHAN_ACQUIRED: "done",
-        }.get(_attribute(request))
-        if which is None:
-            raise DaqmxError(NOT_MODELLED, f"read attribute {_attribute(request):#x}")
-        value = self.daq.counter(request.task.name, which)
+        value = self._counter(request, "read")
         return pb.GetReadAttributeUInt64Response(status=0, value=value)
 
     @_rpc

@@ -100,7 +100,6 @@ class VirtualDaq:
         self.lock = threading.RLock()
         self.last_ao = np.zeros(AO_CHANNELS)  # the outputs now: a stopped AO holds its value
         self.stopped_at_v: np.ndarray | None = None  # the outputs when AO last stopped
-        self.device_sample = 0  # samples the shared clock has made since the start
 
     # tasks ------------------------------------------------------------------------------
     def task(self, name: str) -> _Task:
@@ -161,7 +160,6 @@ class VirtualDaq:
             task.state = "running"
             task.started_at = time.monotonic()
             if task.kind == "ai":
-                self.device_sample = 0
                 for other in self.tasks.values():
                     if other.state == "armed" and other.trigger.endswith("/ai/StartTrigger"):
                         other.state, other.started_at = "running", task.started_at
@@ -253,18 +251,13 @@ class VirtualDaq:
             drive = self._take_ao(self._ao(), count)
             _, _, measured = self.bench.step(task.done_total, drive)
             task.done_total += count
-            self.device_sample = task.done_total
             volts = np.clip(measured.reshape(-1) * SENSOR_V_PER_M, -RANGE_V, RANGE_V)
             return volts.reshape(-1, 1)
 
     def counter(self, name: str, which: str) -> int:
         with self.lock:
             task = self.task(name)
-            return {
-                "written": task.written_total,
-                "done": task.done_total,
-                "read_pos": task.done_total,
-            }[which]
+            return task.written_total if which == "written" else task.done_total
 
     def is_done(self, name: str) -> bool:
         with self.lock:
