@@ -108,6 +108,9 @@ class Suite:
     scan_root
         The folder the ``z_controller`` may write scan images under (``scan.out_root``;
         default its working directory).
+    instrument, instrument_address
+        ``simulated`` (the default), or a real instrument (``nidaqmx``) at that address
+        for the ``amplifier`` and the ``sensor``; ``plant_sim`` then does not run.
     """
 
     def __init__(
@@ -120,7 +123,11 @@ class Suite:
         record: str | Path | None = None,
         zloop: bool = False,
         scan_root: str | Path | None = None,
+        instrument: str = "simulated",
+        instrument_address: str = "",
     ) -> None:
+        self.instrument = instrument
+        self.instrument_address = instrument_address
         self.params_file = str(params_file)
         self.zloop = zloop
         self.scan_root = None if scan_root is None else Path(scan_root).resolve()
@@ -144,9 +151,21 @@ class Suite:
         root = [] if self.scan_root is None else ["-p", f"scan.out_root:={self.scan_root}"]
         return ["-p", f"bench.params_file:={self.params_file}", *root]
 
+    def _instrument(self) -> list[str]:
+        if self.instrument == "simulated":
+            return []
+        return [
+            "-p",
+            f"instrument.kind:={self.instrument}",
+            "-p",
+            f"instrument.address:={self.instrument_address}",
+        ]
+
     def start(self) -> Suite:
         """Start every node."""
         chosen = dict(NODES)
+        if self.instrument != "simulated":
+            del chosen["plant_sim"]  # the tube is real
         if self.record is not None:
             chosen["bag_recorder"] = RUNNABLE["bag_recorder"]
         if self.zloop:
@@ -156,12 +175,16 @@ class Suite:
             for name in chosen:
                 extra = self._recording() if name == "bag_recorder" else []
                 extra = self._bench() if name == "z_controller" else extra
+                extra = self._instrument() if name in ("amplifier", "sensor") else extra
                 command = run_command(name, self.params_file, self.namespace, *extra)
                 self.children.append(subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL))
             return self
         self.context = api.Context()
         self.context.init(
-            ros_arguments(self.params_file, None) + self._recording() + self._bench(),
+            ros_arguments(self.params_file, None)
+            + self._recording()
+            + self._bench()
+            + self._instrument(),
             domain_id=self.domain_id,
         )
         for name, (module, cls) in chosen.items():

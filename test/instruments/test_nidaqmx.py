@@ -31,17 +31,13 @@ BLOCK = 2000
 # What nidaqmx 1.x issues for this pattern (HARDWARE.md): a client upgrade that changes it
 # shows here first.
 SET_UP_RPCS = [
-    "GetSystemInfoAttributeUInt32",
-    "GetSystemInfoAttributeUInt32",
-    "GetSystemInfoAttributeUInt32",
-    "CreateTask",
-    "GetTaskAttributeString",
-    "GetSystemInfoAttributeUInt32",
-    "GetSystemInfoAttributeUInt32",
-    "GetSystemInfoAttributeUInt32",
+    *["GetSystemInfoAttributeUInt32"] * 3,  # the driver's version, once per task
     "CreateTask",
     "GetTaskAttributeString",
     "CreateAOVoltageChan",
+    "GetTaskAttributeString",  # the AO channels' names: five are needed
+    *["GetSystemInfoAttributeUInt32"] * 3,
+    "CreateTask",
     "GetTaskAttributeString",
     "CreateAIVoltageChan",
     "CfgSampClkTiming",

@@ -30,6 +30,13 @@ class DemoVerb(VerbExtension):
             action="store_true",
             help="start on --domain-id even where other nodes answer there",
         )
+        parser.add_argument(
+            "--instrument",
+            choices=["simulated", "nidaqmx"],
+            default="simulated",
+            help="simulated: plant_sim is the tube; nidaqmx: the amplifier and the sensor "
+            "drive a virtual NI device that is the bench, through the real nidaqmx client",
+        )
         parser.add_argument("--json", action="store_true", help="machine-readable output")
 
     def main(self, *, args: argparse.Namespace) -> int:
@@ -52,7 +59,12 @@ def _lease(args: argparse.Namespace) -> Any:
 
 
 def _run_suite(
-    args: argparse.Namespace, params: str, domain: int, out: Path, say: Callable[..., None]
+    args: argparse.Namespace,
+    params: str,
+    domain: int,
+    out: Path,
+    say: Callable[..., None],
+    address: str = "",
 ) -> tuple[Any, Any, dict[str, Any]]:
     """The suite on ``domain``: a per-section sweep, the retune, the z loop; the sweep's
     response, the retune's reply and the z loop's figures."""
@@ -66,6 +78,8 @@ def _run_suite(
         record=out / "bags",
         zloop=True,
         scan_root=out,
+        instrument=args.instrument,
+        instrument_address=address,
     ) as suite:
         client = SuiteClient(domain_id=domain, context=None)
         if not args.json:
@@ -98,14 +112,28 @@ def _demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     say = (lambda *_: None) if args.json else print
-    say(
-        f"starting the five nodes ({'one process each' if args.processes else 'one process'},"
-        f" DDS domain {domain}) for {scanner.name}"
-    )
+    device = None
+    instrument: dict[str, Any] = {"kind": args.instrument}
     try:
-        response, reply, zloop = _run_suite(args, params, domain, out, say)
+        if args.instrument == "nidaqmx":
+            device = _virtual_daq(params)
+            instrument["address"] = device[1]
+            say(
+                f"the tube is a virtual NI device on {device[1]} (NI's gRPC protocol; its "
+                "analogue side is the bench): amplifier and sensor drive it through the real "
+                "nidaqmx client, plant_sim does not run"
+            )
+        say(
+            f"starting the {'five' if device is None else 'four'} nodes "
+            f"({'one process each' if args.processes else 'one process'}, DDS domain "
+            f"{domain}) for {scanner.name}"
+        )
+        address = "" if device is None else device[1]
+        response, reply, zloop = _run_suite(args, params, domain, out, say, address)
     finally:
         lease.release()
+        if device is not None:
+            device[0].stop(1.0).wait()
     model = modal_model(scanner, n_modes=30, channels=True)
     # The bench the nodes simulated (the truth), as their parameters describe it: the
     # identification is checked against its exact response, the retune on its true peaks.
@@ -133,7 +161,8 @@ def _demo(args: argparse.Namespace) -> int:
         "",
         "## The demo's bench",
         "",
-        f"plant_sim simulated the {truth.method} model with a {truth.piezo_spread:.0%} piezo "
+        f"{'plant_sim' if device is None else 'The virtual NI device'} simulated the "
+        f"{truth.method} model with a {truth.piezo_spread:.0%} piezo "
         f"spread; measured modes "
         + ", ".join(f"{f / 1e3:.3f}" for f in fit.natural_frequency_hz)
         + " kHz against the nominal 1D model's "
@@ -149,6 +178,7 @@ def _demo(args: argparse.Namespace) -> int:
         "scanner": scanner.name,
         "params_file": path,
         "processes": bool(args.processes),
+        "instrument": instrument,
         "natural_frequency_hz": fit.natural_frequency_hz.tolist(),
         "damping_ratio": fit.damping_ratio.tolist(),
         "model_natural_frequency_hz": model.natural_frequency_hz[:2].tolist(),
@@ -183,6 +213,18 @@ def _demo(args: argparse.Namespace) -> int:
     else:
         _print(result, reply, fit, model, truth, disk_lines)
     return 0 if reply.success else 1
+
+
+def _virtual_daq(params: str) -> tuple[Any, str]:
+    """The virtual NI device of the bench of ``params`` on loopback: its server, its address."""
+    try:
+        from ..instruments.nidaqmx_server import serve
+        from ..instruments.virtual_nidaqmx import VirtualDaq
+    except ImportError as exc:
+        message = f"--instrument nidaqmx needs nidaqmx[grpc] ({exc}): pip install 'nidaqmx[grpc]'"
+        raise ConfigError(message) from None
+    server, port, _ = serve(VirtualDaq.for_parameters(params))
+    return server, f"127.0.0.1:{port}"
 
 
 def _print(

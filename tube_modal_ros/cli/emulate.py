@@ -39,8 +39,6 @@ class EmulateVerb(VerbExtension):
 
 def _emulate(args: argparse.Namespace) -> int:
     from ..config import default_config
-    from ..devices.bench import truth_from_file
-    from ..physics.scanner import Scanner
 
     try:
         from ..instruments.nidaqmx_server import serve
@@ -49,9 +47,7 @@ def _emulate(args: argparse.Namespace) -> int:
         message = f"the virtual NI device needs nidaqmx[grpc] ({exc}): pip install 'nidaqmx[grpc]'"
         raise ConfigError(message) from None
     path = args.params_file or str(default_config("pt130"))
-    scanner = Scanner.from_file(path)
-    truth = truth_from_file(path)
-    daq = VirtualDaq(truth.bench(scanner, truth.model(scanner)), clock=args.clock)
+    daq = VirtualDaq.for_parameters(path, clock=args.clock)
     host = args.address.rpartition(":")[0] or "127.0.0.1"
     try:
         server, port, _ = serve(daq, args.address)

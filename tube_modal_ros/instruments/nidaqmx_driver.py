@@ -9,10 +9,18 @@ RPCs per block on gRPC). The index of every block comes from the device's counte
 write position for AO, the read position for AI. NI's errors become the typed errors of
 :mod:`.base` with NI's code: -200290 (output underrun), -200279 (input overrun), -200170
 (no such channel); a lost gRPC connection is :class:`~.base.DeviceLostError`.
+
+One object may own both sides, or one side each (``ai=""``: the outputs only, as the
+amplifier node owns them; ``ao=""``: the input only, as the sensor node owns it): the AO
+task still takes AI's sample clock and start trigger, so two processes, each with its task
+on the same device, stream on one clock. A part with outputs only is armed by :meth:`start`
+and runs once the input side starts.
 """
 
 from __future__ import annotations
 
+import math
+import time
 import uuid
 from typing import Any
 
@@ -74,6 +82,9 @@ class NiDaqmxInstrument(Instrument):
         Device name and physical channels (``Dev1``, ``ao0:4``, ``ai0``).
     range_v
         Output and input range, +- volts.
+    max_step_v
+        Largest output change per sample (the slew limit in DAC volts): :meth:`stop` ramps the
+        outputs to 0 V no faster.
     """
 
     def __init__(
@@ -85,12 +96,17 @@ class NiDaqmxInstrument(Instrument):
         ai: str = "ai0",
         outputs: int = 5,
         range_v: float = 10.0,
+        max_step_v: float = 0.005,
     ) -> None:
+        if not ao and not ai:
+            message = "an NI-DAQmx instrument needs AO or AI channels, or both"
+            raise SettingRefusedError(message)
         self.address = address
         self.device = device
-        self.ao_channels = f"{device}/{ao}"
-        self.ai_channels = f"{device}/{ai}"
-        self.outputs = int(outputs)
+        self.ao_channels = f"{device}/{ao}" if ao else ""
+        self.ai_channels = f"{device}/{ai}" if ai else ""
+        self.outputs = int(outputs) if ao else 0
+        self.max_step_v = float(max_step_v)
         self.range_v = float(range_v)
         self._channel: Any = None
         self._ao: Any = None
@@ -100,13 +116,13 @@ class NiDaqmxInstrument(Instrument):
         self._settings: Settings | None = None
         self._running = False
         self._last: Array | None = None  # the last output sample written
-        self.ramp_samples = 2000
+        self._rate = 0.0
 
     @property
     def capabilities(self) -> Capabilities:
         return Capabilities(
             outputs=tuple(f"{self.ao_channels}[{k}]" for k in range(self.outputs)),
-            inputs=(self.ai_channels,),
+            inputs=(self.ai_channels,) if self.ai_channels else (),
             output_range_v=(-self.range_v, self.range_v),
             input_range_v=(-self.range_v, self.range_v),
             max_rate_hz=2e6,
@@ -135,44 +151,50 @@ class NiDaqmxInstrument(Instrument):
         self.close()
         continuous = AcquisitionType.CONTINUOUS
         try:
-            self._ao, self._ai = self._task("ao"), self._task("ai")
-            self._ao.ao_channels.add_ao_voltage_chan(
-                self.ao_channels, min_val=-self.range_v, max_val=self.range_v
-            )
-            count = len(self._ao.ao_channels.channel_names)
-            if count != self.outputs:
-                message = f"{self.ao_channels} has {count} channels, {self.outputs} are needed"
-                raise SettingRefusedError(message)
-            self._ai.ai_channels.add_ai_voltage_chan(
-                self.ai_channels, min_val=-self.range_v, max_val=self.range_v
-            )
-            self._ai.timing.cfg_samp_clk_timing(
-                rate_hz, sample_mode=continuous, samps_per_chan=int(buffer_samples)
-            )
-            self._ao.timing.cfg_samp_clk_timing(
-                rate_hz,
-                source=f"/{self.device}/ai/SampleClock",
-                sample_mode=continuous,
-                samps_per_chan=int(buffer_samples),
-            )
-            self._ao.triggers.start_trigger.cfg_dig_edge_start_trig(
-                f"/{self.device}/ai/StartTrigger"
-            )
-            self._ao.out_stream.regen_mode = RegenerationMode.DONT_ALLOW_REGENERATION
-            self._writer = AnalogMultiChannelWriter(self._ao.out_stream, auto_start=False)
-            self._reader = AnalogSingleChannelReader(self._ai.in_stream)
-            rate = float(self._ai.timing.samp_clk_rate)
+            if self.ao_channels:
+                self._ao = self._task("ao")
+                self._ao.ao_channels.add_ao_voltage_chan(
+                    self.ao_channels, min_val=-self.range_v, max_val=self.range_v
+                )
+                count = len(self._ao.ao_channels.channel_names)
+                if count != self.outputs:
+                    message = f"{self.ao_channels} has {count} channels, {self.outputs} are needed"
+                    raise SettingRefusedError(message)
+            if self.ai_channels:
+                self._ai = self._task("ai")
+                self._ai.ai_channels.add_ai_voltage_chan(
+                    self.ai_channels, min_val=-self.range_v, max_val=self.range_v
+                )
+                self._ai.timing.cfg_samp_clk_timing(
+                    rate_hz, sample_mode=continuous, samps_per_chan=int(buffer_samples)
+                )
+            if self._ao is not None:
+                self._ao.timing.cfg_samp_clk_timing(
+                    rate_hz,
+                    source=f"/{self.device}/ai/SampleClock",
+                    sample_mode=continuous,
+                    samps_per_chan=int(buffer_samples),
+                )
+                self._ao.triggers.start_trigger.cfg_dig_edge_start_trig(
+                    f"/{self.device}/ai/StartTrigger"
+                )
+                self._ao.out_stream.regen_mode = RegenerationMode.DONT_ALLOW_REGENERATION
+                self._writer = AnalogMultiChannelWriter(self._ao.out_stream, auto_start=False)
+            if self._ai is not None:
+                self._reader = AnalogSingleChannelReader(self._ai.in_stream)
+            rate = float((self._ai or self._ao).timing.samp_clk_rate)
         except InstrumentError:
             self.close()
             raise
         except Exception as exc:
             self.close()
             raise _typed(exc, "configuring the device") from None
+        self._rate = rate
         self._settings = Settings(
             rate_hz=rate,
             outputs=self.capabilities.outputs,
             inputs=self.capabilities.inputs,
-            output_range_v=(-self.range_v, self.range_v),
+            output_range_v=(-self.range_v, self.range_v) if self.outputs else (0.0, 0.0),
             input_range_v=(-self.range_v, self.range_v),
             buffer_samples=int(buffer_samples),
         )
@@ -181,22 +203,34 @@ class NiDaqmxInstrument(Instrument):
     def _check(self, block: Array) -> Array:
         return check_block(block, self.outputs, (-self.range_v, self.range_v))
 
-    def start(self, first_block: Array) -> None:
+    def start(self, first_block: Array | None = None) -> None:
+        """Outputs from ``first_block`` (armed until the input side starts), then the
+        input; a part with the input only takes no block."""
         if self._settings is None:
             message = "configure the instrument before starting it"
             raise SettingRefusedError(message)
-        data = self._check(first_block)
+        data = None if self._ao is None or first_block is None else self._check(first_block)
         try:
-            self._writer.write_many_sample(np.ascontiguousarray(data.T))
-            self._last = data[-1].copy()
-            self._ao.start()  # armed: it starts with AI's start trigger
-            self._ai.start()
+            if self._ao is not None and data is not None:
+                self._writer.write_many_sample(np.ascontiguousarray(data.T))
+                self._last = data[-1].copy()
+                self._ao.start()  # armed: it starts with AI's start trigger
+            if self._ai is not None:
+                self._ai.start()
         except Exception as exc:
             self.stop()
             raise _typed(exc, "starting the device", 0) from None
         self._running = True
 
+    @property
+    def running(self) -> bool:
+        """Started and not stopped since."""
+        return self._running
+
     def write(self, first_sample: int, block: Array) -> None:
+        if self._ao is None:
+            message = "this instrument has no outputs"
+            raise SettingRefusedError(message)
         data = self._check(block)
         try:
             position = int(self._ao.out_stream.curr_write_pos)
@@ -217,6 +251,9 @@ class NiDaqmxInstrument(Instrument):
         self._last = data[-1].copy()
 
     def read(self, count: int) -> tuple[int, Array]:
+        if self._ai is None:
+            message = "this instrument has no input"
+            raise SettingRefusedError(message)
         buffer = np.empty(int(count))
         try:
             first = int(self._ai.in_stream.curr_read_pos)
@@ -225,24 +262,44 @@ class NiDaqmxInstrument(Instrument):
             raise _typed(exc, f"reading {count} input samples") from None
         return first, buffer.reshape(-1, 1)
 
+    def ramp_to_zero(self) -> int:
+        """Append a ramp from the last output to 0 V at :attr:`max_step_v` per sample and
+        a short run of 0 V; the write position after it (the end of the stream)."""
+        last = self._last if self._last is not None else np.zeros(self.outputs)
+        steps = max(2, math.ceil(float(np.abs(last).max(initial=0.0)) / self.max_step_v) + 1)
+        ramp = np.linspace(1.0, 0.0, steps)[:, None] * last[None, :]
+        tail = np.zeros((max(64, steps // 4), self.outputs))
+        self._writer.write_many_sample(np.ascontiguousarray(np.vstack([ramp, tail]).T))
+        self._last = np.zeros(self.outputs)
+        return int(self._ao.out_stream.curr_write_pos)
+
+    def _play_out(self, target: int) -> None:
+        """Let the device generate up to sample ``target``: read the input where this
+        object owns it, else wait (as long as the samples last, and 0.2 s more)."""
+        if self._ai is not None:
+            for _ in range(64):  # the device plays what was written as input is read
+                done = int(self._ao.out_stream.total_samp_per_chan_generated)
+                if done >= target:
+                    return
+                count = min(target - done, 1 << 16)
+                self._reader.read_many_sample(np.empty(count), count, timeout=2.0)
+            return
+        generated = int(self._ao.out_stream.total_samp_per_chan_generated)
+        deadline = time.monotonic() + max(target - generated, 0) / max(self._rate, 1.0) + 0.2
+        while generated < target and time.monotonic() < deadline:
+            time.sleep(0.01)
+            generated = int(self._ao.out_stream.total_samp_per_chan_generated)
+
     def stop(self) -> None:
-        """Outputs to 0 V, then stop both tasks (never raises: it is the way out). A running
-        AO is ramped from its last value to 0 V over :attr:`ramp_samples` and played out (a
-        stopped AO channel holds its last value) before the tasks stop."""
-        if self._running and self._last is not None:
+        """Outputs to 0 V, then stop the tasks (never raises: it is the way out). Running
+        outputs are ramped from their last value to 0 V at :attr:`max_step_v` per sample
+        and played out (a stopped AO channel holds its last value) before the tasks stop."""
+        held = False  # the outputs may hold a value other than 0 V
+        if self._running and self._ao is not None:
             try:
-                ramp = np.linspace(1.0, 0.0, self.ramp_samples)[:, None] * self._last[None, :]
-                tail = np.zeros((self.ramp_samples, self.outputs))
-                self._writer.write_many_sample(np.ascontiguousarray(np.vstack([ramp, tail]).T))
-                target = int(self._ao.out_stream.curr_write_pos)
-                for _ in range(64):  # the device plays what was written as input is read
-                    if int(self._ao.out_stream.total_samp_per_chan_generated) >= target:
-                        break
-                    self._reader.read_many_sample(
-                        np.empty(self.ramp_samples), self.ramp_samples, timeout=2.0
-                    )
-            except Exception:  # an underrun or a lost device: stop is all that is left
-                pass
+                self._play_out(self.ramp_to_zero())
+            except Exception:  # an underrun or a lost device: the outputs hold a value
+                held = True
         for task in (self._ao, self._ai):
             if task is None:
                 continue
@@ -252,6 +309,25 @@ class NiDaqmxInstrument(Instrument):
                 continue
         self._running = False
         self._last = None
+        if held:
+            self._zero_on_demand()
+
+    def _zero_on_demand(self) -> None:
+        """0 V on every output through a task of its own, written at once (the streaming
+        task, which holds its last value after an underrun, is cleared first)."""
+        try:
+            self._ao.close()
+        except Exception:
+            pass
+        self._ao = self._writer = None
+        try:
+            with self._task("zero") as task:
+                task.ao_channels.add_ao_voltage_chan(
+                    self.ao_channels, min_val=-self.range_v, max_val=self.range_v
+                )
+                task.write([0.0] * self.outputs, auto_start=True)
+        except Exception:  # the device is gone: nothing reaches it
+            pass
 
     def close(self) -> None:
         self.stop()

@@ -39,6 +39,7 @@ from ..errors import ParameterError, TubeModalError
 from ..runtime import api
 from ..runtime.interfaces import msg, srv
 from .common import DeviceNode, declare, main_for, now, scanner_parameters
+from .instrument_io import InstrumentOutput, dac_limiter, declare_instrument
 from .streams import SignalWriter
 
 __all__ = ["AmplifierNode", "main"]
@@ -156,7 +157,14 @@ class AmplifierNode(DeviceNode):
             read_only=True,
         )
         self.gains_file = Path(gains_file) if gains_file else None
-        self.device: Amplifier = Amplifier(config, gains=np.ones(channels))
+        self.config = config
+        instrument = declare_instrument(self, "ao0:4")
+        self.output: InstrumentOutput | None = None
+        if instrument is None:
+            self.device: Amplifier = Amplifier(config, gains=np.ones(channels))
+        else:  # the real amplifier has the dynamics: the limits go before the DAC
+            self.device = dac_limiter(config, instrument.range_v)
+            self.output = InstrumentOutput(self, instrument, self.device.config.max_step_v)
         origin = "parameter"
         if self.gains_file is not None and self.gains_file.exists():
             gains = load_gains_file(self.gains_file)
@@ -206,6 +214,20 @@ class AmplifierNode(DeviceNode):
         self.create_timer(1.0, self.publish_health)
         self.create_timer(0.2, self.check_trial, callback_group=self.group)
         self._publish_gains(self.confirmed[1], 0.0)
+        if self.output is not None and instrument is not None:
+            self.create_subscription(
+                msg.SweepStatus,
+                "sweep_status",
+                self.on_sweep_status,
+                50,
+                callback_group=self.group,
+            )
+            self.create_timer(0.05, self.tick_output, callback_group=self.group)
+            self.output.activate()
+            self.get_logger().info(
+                f"outputs on {instrument.channels} of {instrument.where} (DAC limits "
+                f"[{self.device.config.limit_low_v:g}, {self.device.config.limit_high_v:g}] V)"
+            )
 
     def _new_gains(self, value: Any) -> Any:
         gains = self.device.check_gains(np.asarray(value, dtype=float), self.command_range_v)
@@ -292,6 +314,8 @@ class AmplifierNode(DeviceNode):
         self._distorted = (0, 0)
 
     def _run(self, block: Any, topic: str, columns: int, inputs: Any = None) -> None:
+        if self.output is not None and not self.output.usable(block):
+            return
         out = self.stream(block, topic, columns, inputs)
         if out is None:
             return
@@ -310,7 +334,29 @@ class AmplifierNode(DeviceNode):
             status.header.stamp = now(self)
             status.header.frame_id = self.get_name()
             self.drive_status.publish(status)
-        self.voltages.publish(self.signal_block(block, out, "V"))
+        if self.output is None:
+            self.voltages.publish(self.signal_block(block, out, "V"))
+            return
+        for written in self.output.take(block, out, self.config.gain_v_per_v):
+            self.voltages.publish(written)
+        self.output.finish_if_done()
+
+    def on_sweep_status(self, status: Any) -> None:
+        """A sweep's length (its stream ends with its last sample) or its end."""
+        assert self.output is not None
+        ended = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
+        self.output.on_sweep_status(status, msg.SweepStatus.RUNNING, ended)
+
+    def tick_output(self) -> None:
+        """Publish blocks held for the prefill; end an idle stream."""
+        assert self.output is not None
+        for written in self.output.tick():
+            self.voltages.publish(written)
+
+    def on_stop(self) -> None:
+        """Outputs ramped to 0 V and the device released before the node goes."""
+        if self.output is not None:
+            self.output.cleanup()
 
     def _keep_counts(self) -> None:
         self.health.count("clipped_samples", int(self.device.clipped_samples.sum()))

@@ -181,6 +181,7 @@ class Health:
         self.warned_at: float | None = None  # monotonic time of the last refusal or fault
         self.warn_hold_s = WARN_HOLD_S
         self.duplicate_warned = False
+        self.errors: dict[str, Any] = {}  # a fault that holds (level ERROR) until cleared
         self._lock = threading.Lock()
         self.publisher = node.create_publisher(diagnostic_msgs.DiagnosticArray, "/diagnostics", 10)
 
@@ -211,6 +212,22 @@ class Health:
         logger.error(f"{what} failed: {type(error).__name__}: {error}")
         logger.debug(traceback.format_exc())
 
+    def error(self, what: str, text: str, **values: Any) -> None:
+        """A fault that holds: logged, and ``/diagnostics`` at level ERROR with ``values``
+        (published now, not at the next period) until :meth:`clear_error`."""
+        self.count("faults")
+        self.last_error = f"{what}: {text}"
+        self.warned_at = time.monotonic()
+        with self._lock:
+            self.errors = dict(values)
+        self.node.get_logger().error(f"{what}: {text}")
+        self.publish()
+
+    def clear_error(self) -> None:
+        """The fault of :meth:`error` is over (the level follows the rest again)."""
+        with self._lock:
+            self.errors = {}
+
     def _duplicated(self) -> bool:
         """Whether another node on the domain has this node's name (warned once)."""
         me = (self.node.get_name(), self.node.get_namespace())
@@ -230,7 +247,8 @@ class Health:
     def publish(self) -> None:
         """Publish the current status."""
         with self._lock:
-            values = {**self.counts, **self.values, "last_error": self.last_error}
+            values = {**self.counts, **self.values, **self.errors, "last_error": self.last_error}
+            faulted = bool(self.errors)
         values["duplicate_name"] = self._duplicated()
         for writer in list(getattr(self.node, "signal_writers", [])):
             values.update(writer.report())  # waits for readers, readers lost mid-stream
@@ -238,7 +256,7 @@ class Health:
         # and last_error stay); a failed write and a duplicate name warn while they last.
         since = None if self.warned_at is None else time.monotonic() - self.warned_at
         recent = since is not None and since < self.warn_hold_s
-        if self.counts.get("write_failures"):
+        if self.counts.get("write_failures") or faulted:
             level = 2
         elif recent or values["duplicate_name"]:
             level = 1

@@ -5,7 +5,8 @@
 amplifier's gains), never more than ``in_flight`` blocks ahead of ``measured_displacement``,
 reports progress on ``sweep_status`` and publishes the estimate on ``frequency_response``.
 A sweep without progress for ``timeout_s`` ends FAILED; a second request while one runs is
-refused.
+refused. A fault an instrument reports for the running sweep (``instrument_fault`` in the
+``/diagnostics`` of a node of this namespace) ends it FAILED at once, with the fault's text.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from ..identification.kinds import kind as excitation_kind
 from ..identification.session import SweepSession
 from ..messages.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime import api
-from ..runtime.interfaces import action, msg, srv
+from ..runtime.interfaces import action, diagnostic_msgs, msg, srv
 from .common import (
     SuiteNode,
     copy_fields,
@@ -132,6 +133,13 @@ class FrfIdentifierNode(SuiteNode):
         self.distortion: dict[int, Any] = {}
         self.create_subscription(
             msg.DriveStatus, "drive_status", self.on_drive_status, 50, callback_group=self.group
+        )
+        self.create_subscription(
+            diagnostic_msgs.DiagnosticArray,
+            "/diagnostics",
+            self.on_diagnostics,
+            50,
+            callback_group=self.group,
         )
         self.create_subscription(
             msg.SignalBlock,
@@ -352,6 +360,23 @@ class FrfIdentifierNode(SuiteNode):
             session = self.session
             if session is not None and message.sweep_id == session.sweep_id:
                 self.distortion[session.sweep_id] = message
+
+    def on_diagnostics(self, array: Any) -> None:
+        """End the running sweep FAILED on a fault an instrument of this suite reports."""
+        namespace = self.get_namespace().rstrip("/")
+        with self.lock:
+            session = self.session
+            if session is None:
+                return
+            for status in array.status:
+                if status.hardware_id.rpartition("/")[0] != namespace:
+                    continue
+                values = {pair.key: pair.value for pair in status.values}
+                if values.get("instrument_fault_sweep") != str(session.sweep_id):
+                    continue
+                fault = values.get("instrument_fault", "")
+                self._finish(msg.SweepStatus.FAILED, f"{status.hardware_id}: {fault}")
+                return
 
     def check_timeout(self) -> None:
         """Restart a sweep whose first blocks found nobody listening yet (discovery still

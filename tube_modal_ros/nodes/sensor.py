@@ -6,6 +6,11 @@ with one setting and half with another.
 
 Subscribes ``displacement``; publishes ``measured_displacement``. A block with
 ``first_sample`` 0 starts a new stream (filter at rest, noise stream restarted).
+
+With ``instrument.kind`` ``nidaqmx`` the sensor is real: the node reads the device's AI
+channel (``instrument.channels``, ``ai0``) instead, one block for each block the amplifier
+wrote (``section_voltages``), scaled by ``instrument.sensor_m_per_v`` (the sensor's
+calibration), at the index of the device's read counter (:mod:`.instrument_io`).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from ..devices.sensor import Sensor, SensorConfig
 from ..runtime import api
 from ..runtime.interfaces import msg
 from .common import DeviceNode, declare, main_for
+from .instrument_io import InstrumentInput, declare_instrument
 from .streams import SignalWriter
 
 __all__ = ["SensorNode", "main"]
@@ -54,9 +60,31 @@ class SensorNode(DeviceNode):
         self.pending: SensorConfig | None = None
         self.device: Sensor = Sensor(config)
         self.measured = SignalWriter(self, msg.SignalBlock, "measured_displacement")
-        self.create_subscription(msg.SignalBlock, "displacement", self.on_displacement, api.SIGNAL)
+        instrument = declare_instrument(self, "ai0")
+        m_per_v = declare(
+            self,
+            "instrument.sensor_m_per_v",
+            5e-6,
+            "the sensor's calibration: metres per volt at the AI channel",
+            low=1e-12,
+            high=1.0,
+            read_only=True,
+        )
+        self.input: InstrumentInput | None = None
+        if instrument is None:
+            self.create_subscription(
+                msg.SignalBlock, "displacement", self.on_displacement, api.SIGNAL
+            )
+        else:
+            self.input = InstrumentInput(self, instrument, m_per_v)
+            self.create_subscription(
+                msg.SignalBlock, "section_voltages", self.on_written, api.SIGNAL
+            )
+            self.create_timer(0.2, self.input.tick)
+            self.input.activate()
+            self.get_logger().info(f"input on {instrument.channels} of {instrument.where}")
         self.create_timer(1.0, self.publish_health)
-        self.refuse_unknown("sensor.")
+        self.refuse_unknown("sensor.", "instrument.")
 
     def _new_setting(self, key: str, value: Any) -> Any:
         # SensorConfig checks the combination; a refused value raises DeviceError here.
@@ -79,6 +107,20 @@ class SensorNode(DeviceNode):
         measured = self.stream(block, "displacement", 1)
         if measured is not None:
             self.measured.publish(self.signal_block(block, measured, "m"))
+
+    def on_written(self, block: Any) -> None:
+        """The amplifier wrote a block to the device: read as many samples of the input."""
+        assert self.input is not None
+        if not self.input.usable(block):
+            return
+        measured = self.input.take(block)
+        if measured is not None:
+            self.measured.publish(measured)
+
+    def on_stop(self) -> None:
+        """The input stopped and the device released before the node goes."""
+        if self.input is not None:
+            self.input.cleanup()
 
     def publish_health(self) -> None:
         """Diagnostics: saturation and rejected blocks."""

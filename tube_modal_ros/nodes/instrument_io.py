@@ -1,0 +1,394 @@
+"""The device nodes on a real instrument: the amplifier's outputs and the sensor's input.
+
+With ``instrument.kind`` ``nidaqmx`` the ``amplifier`` node owns the AO task of an NI-DAQmx
+device (one channel per amplifier input) and the ``sensor`` node its AI task (the sensor's
+output); AO takes AI's sample clock and start trigger, so sample k of both is one instant.
+``plant_sim`` does not run: the tube is real.
+
+- :class:`InstrumentOutput` (the amplifier): the section gains, the hard limits and the slew
+  limit are applied before the DAC (:func:`dac_config`: the limits in DAC volts, within the
+  DAC's range), so no value past them is ever written. A stream starts with a block at
+  ``first_sample`` 0: the outputs are armed with it and the blocks published on
+  ``section_voltages`` (the volts written, times ``gain_v_per_v``) only once
+  ``instrument.prefill_samples`` are in the device's buffer, so that the input side, which
+  starts the clock when it sees the first block, never finds the outputs short. A stream
+  ends when its sweep's last sample is written (from ``sweep_status``), when its sweep ends,
+  or after ``instrument.idle_s`` without a block: the outputs ramp to 0 V at the slew limit
+  and stop.
+- :class:`InstrumentInput` (the sensor): reads, for each ``section_voltages`` block, as many
+  samples from the device and publishes them on ``measured_displacement`` at the index the
+  device's read counter gives (a block whose index differs is a discontinuity).
+
+A fault of the device (underrun, overrun, a lost connection, a refused setting) ends the
+stream: the outputs go to 0 V, nothing padded is published, the node logs it and reports it
+in ``/diagnostics`` at level ERROR with ``instrument_fault`` and the sweep it hit
+(``instrument_fault_sweep``), which ``frf_identifier`` ends FAILED with that text.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..devices.amplifier import Amplifier, AmplifierConfig
+from ..errors import ParameterError, TubeModalError
+from ..messages.convert import signal_block
+from .common import declare
+
+__all__ = [
+    "KINDS",
+    "InstrumentInput",
+    "InstrumentOutput",
+    "InstrumentParameters",
+    "dac_config",
+    "dac_limiter",
+    "declare_instrument",
+]
+
+KINDS = ("simulated", "nidaqmx")
+
+
+@dataclass(frozen=True)
+class InstrumentParameters:
+    """The ``instrument.*`` parameters of a device node."""
+
+    kind: str
+    address: str
+    device: str
+    channels: str
+    range_v: float
+    buffer_samples: int
+    prefill_samples: int
+    idle_s: float
+
+    @property
+    def where(self) -> str:
+        """The device as a user names it."""
+        return f"{self.device} on {self.address or 'the local NI-DAQmx driver'}"
+
+
+def declare_instrument(node: Any, channels: str) -> InstrumentParameters | None:
+    """Declare the ``instrument.*`` parameters (read-only); ``None`` for the simulated
+    device, else what they say. ``channels`` is the node's default physical channels."""
+    kind = declare(node, "instrument.kind", "simulated", " or ".join(KINDS), read_only=True)
+    values = InstrumentParameters(
+        kind=kind,
+        address=declare(
+            node,
+            "instrument.address",
+            "",
+            "host:port of NI's gRPC Device Server ('' for the local NI-DAQmx driver)",
+            read_only=True,
+        ),
+        device=declare(node, "instrument.device", "Dev1", "device name", read_only=True),
+        channels=declare(
+            node, "instrument.channels", channels, "physical channels", read_only=True
+        ),
+        range_v=declare(
+            node,
+            "instrument.range_v",
+            10.0,
+            "channel range +- in V (the device refuses one it lacks)",
+            low=0.01,
+            high=100.0,
+            read_only=True,
+        ),
+        buffer_samples=declare(
+            node,
+            "instrument.buffer_samples",
+            1 << 20,
+            "device buffer per channel, in samples",
+            low=1024,
+            high=1 << 26,
+            read_only=True,
+        ),
+        prefill_samples=declare(
+            node,
+            "instrument.prefill_samples",
+            100_000,
+            "output samples in the device before the clock may start",
+            low=0,
+            high=1 << 26,
+            read_only=True,
+        ),
+        idle_s=declare(
+            node,
+            "instrument.idle_s",
+            1.0,
+            "seconds without a block after which a stream ends (outputs ramped to 0 V)",
+            low=0.05,
+            high=60.0,
+            read_only=True,
+        ),
+    )
+    if kind not in KINDS:
+        message = f"instrument.kind {kind!r} must be one of {', '.join(KINDS)}"
+        raise ParameterError(message)
+    return None if kind == "simulated" else values
+
+
+def open_nidaqmx(params: InstrumentParameters, *, outputs: int, max_step_v: float = 0.005) -> Any:
+    """The node's part of an NI-DAQmx device: the AO channels (``outputs`` > 0) or the AI
+    channel; refused in one line without the client."""
+    try:
+        from ..instruments.nidaqmx_driver import NiDaqmxInstrument
+    except ImportError as exc:  # pragma: no cover - nidaqmx is a dependency
+        message = (
+            f"instrument.kind nidaqmx needs the nidaqmx package ({exc}): "
+            "pip install 'nidaqmx[grpc]'"
+        )
+        raise ParameterError(message) from None
+    return NiDaqmxInstrument(
+        params.address,
+        device=params.device,
+        ao=params.channels if outputs else "",
+        ai="" if outputs else params.channels,
+        outputs=outputs or 5,
+        range_v=params.range_v,
+        max_step_v=max_step_v,
+    )
+
+
+def dac_config(config: AmplifierConfig, range_v: float) -> AmplifierConfig:
+    """The amplifier's limits as seen from its input, the DAC: hard limits divided by its
+    gain and kept within the DAC's +-``range_v``, the slew limit likewise; no dynamics of
+    its own (the real amplifier has them)."""
+    gain = config.gain_v_per_v
+    return dataclasses.replace(
+        config,
+        gain_v_per_v=1.0,
+        limit_low_v=max(config.limit_low_v / gain, -range_v),
+        limit_high_v=min(config.limit_high_v / gain, range_v),
+        slew_rate_v_per_us=config.slew_rate_v_per_us / gain,
+    )
+
+
+def dac_limiter(config: AmplifierConfig, range_v: float) -> Amplifier:
+    """The gains and limits of :func:`dac_config` as a device: what the DAC is given."""
+    limiter = Amplifier(dac_config(config, range_v), gains=np.ones(config.channels))
+    limiter.filters = [[] for _ in range(config.channels)]  # the amplifier's own: hardware
+    return limiter
+
+
+def _configure(instrument: Any, rate_hz: float, params: InstrumentParameters) -> None:
+    """Configure ``instrument`` at ``rate_hz``; refused if the device runs at another rate."""
+    settings = instrument.configure(rate_hz, params.buffer_samples)
+    if abs(settings.rate_hz - rate_hz) > 1e-9 * rate_hz:
+        instrument.close()
+        message = (
+            f"{params.where} runs its sample clock at {settings.rate_hz:g} S/s, not the "
+            f"sample_rate_hz {rate_hz:g} asked for: choose a rate the device has"
+        )
+        raise ParameterError(message)
+
+
+class _Part:
+    """What the output and the input side share: the device, its stream, its faults."""
+
+    def __init__(self, node: Any, params: InstrumentParameters, instrument: Any) -> None:
+        self.node = node
+        self.params = params
+        self.instrument = instrument
+        self.configured = False
+        self.active = False
+        self.sweep_id: int | None = None  # the stream running, by its sweep
+        self.failed_sweep: int | None = None  # a stream that faulted: its blocks are ignored
+        self.last_block = 0.0
+        self.faults = 0
+
+    def configure(self) -> None:
+        """Open and configure the device, its outputs at 0 V."""
+        if not self.configured:
+            _configure(self.instrument, self.node.sample_rate_hz, self.params)
+            self.configured = True
+
+    def activate(self) -> None:
+        """Accept streams."""
+        self.configure()
+        self.active = True
+
+    def end(self, why: str) -> None:
+        """End the stream running (outputs ramped to 0 V), if any."""
+        if self.sweep_id is None:
+            return
+        self.instrument.stop()
+        self.node.get_logger().info(f"stream of sweep {self.sweep_id} ended ({why})")
+        self.sweep_id = None
+
+    def deactivate(self) -> None:
+        """End the stream, outputs at 0 V; refuse streams until activated."""
+        self.end("deactivated")
+        self.instrument.stop()
+        self.active = False
+
+    def cleanup(self) -> None:
+        """Stop and release the device."""
+        self.active = False
+        self.sweep_id = None
+        self.instrument.close()
+        self.configured = False
+
+    def fault(self, error: TubeModalError, sweep_id: int, sample: int) -> None:
+        """A fault of the device: outputs to 0 V, the stream ended, reported."""
+        self.faults += 1
+        self.failed_sweep = sweep_id
+        self.sweep_id = None
+        self.instrument.stop()
+        self.instrument.close()  # a task in error is cleared; the next stream configures anew
+        self.configured = False
+        code = getattr(error, "code", 0)
+        text = f"{error}" + ("" if code else f" (at sample {sample})")
+        self.node.health.error(
+            "instrument",
+            text,
+            instrument_fault=text,
+            instrument_fault_sweep=sweep_id,
+            instrument_fault_sample=sample,
+            instrument_fault_code=code,
+        )
+
+    def usable(self, block: Any) -> bool:
+        """Whether a block may go to the device (active, and not of a faulted stream)."""
+        sweep = int(block.sweep_id)
+        if not self.active:
+            self.node.health.count("blocks_while_inactive")
+            return False
+        if int(block.first_sample) != 0 and sweep == self.failed_sweep:
+            self.node.health.count("blocks_after_fault")
+            return False
+        if int(block.first_sample) != 0 and self.sweep_id is None:
+            self.node.health.count("blocks_outside_a_stream")
+            return False
+        return True
+
+
+class InstrumentOutput(_Part):
+    """The amplifier's outputs on the device (see the module documentation)."""
+
+    def __init__(self, node: Any, params: InstrumentParameters, max_step_v: float) -> None:
+        super().__init__(
+            node, params, open_nidaqmx(params, outputs=node.device.n_inputs, max_step_v=max_step_v)
+        )
+        self.held: list[Any] = []  # blocks written, published once the device is prefilled
+        self.held_since = 0.0
+        self.totals: dict[int, int] = {}  # sweep id -> its samples, from sweep_status
+        self.written = 0  # samples of the stream in the device
+
+    def take(self, block: Any, dac_v: np.ndarray, gain_v_per_v: float) -> list[Any]:
+        """Write one block of DAC volts; the ``section_voltages`` blocks to publish now."""
+        first, sweep = int(block.first_sample), int(block.sweep_id)
+        try:
+            if first == 0:
+                self.end("a new stream starts")
+                self.configure()
+                self.held, self.held_since = [], time.monotonic()
+                self.instrument.start(dac_v)
+                self.sweep_id, self.failed_sweep = sweep, None
+                self.node.health.clear_error()
+            else:
+                self.instrument.write(first, dac_v)
+        except TubeModalError as exc:
+            self.fault(exc, sweep, first)
+            self.held = []
+            return []
+        self.last_block = time.monotonic()
+        self.written = first + dac_v.shape[0]
+        self.held.append(
+            signal_block(
+                first,
+                dac_v * gain_v_per_v,
+                self.node.sample_rate_hz,
+                names=self.node.device.output_names,
+                unit="V",
+                sweep_id=sweep,
+                frame_id=self.node.get_name(),
+            )
+        )
+        total = self.totals.get(sweep)
+        ending = total is not None and self.written >= total
+        if self.written < self.params.prefill_samples and not ending:
+            return []
+        out, self.held = self.held, []
+        return out
+
+    def finish_if_done(self) -> None:
+        """End the stream once its sweep's last sample is written (call after publishing)."""
+        total = None if self.sweep_id is None else self.totals.get(self.sweep_id)
+        if total is not None and self.written >= total:
+            self.end(f"its {total} samples written")
+
+    def on_sweep_status(self, status: Any, running: int, ended: tuple[int, ...]) -> None:
+        """Learn a sweep's length; end its stream when it ends."""
+        sweep = int(status.sweep_id)
+        if int(status.state) == running and int(status.total_samples):
+            self.totals[sweep] = int(status.total_samples)
+            for old in sorted(self.totals)[:-16]:
+                self.totals.pop(old)
+        elif int(status.state) in ended and sweep == self.sweep_id:
+            self.held = []
+            self.end(f"the sweep ended: {status.message or 'done'}")
+
+    def tick(self) -> list[Any]:
+        """Held blocks to publish after 0.2 s (a slow source); end an idle stream."""
+        if self.sweep_id is None:
+            return []
+        now = time.monotonic()
+        if now - self.last_block > self.params.idle_s:
+            self.held = []
+            self.end(f"no block for {self.params.idle_s:g} s")
+            return []
+        if self.held and now - self.held_since > 0.2:
+            out, self.held = self.held, []
+            return out
+        return []
+
+
+class InstrumentInput(_Part):
+    """The sensor's input on the device (see the module documentation)."""
+
+    def __init__(self, node: Any, params: InstrumentParameters, m_per_v: float) -> None:
+        super().__init__(node, params, open_nidaqmx(params, outputs=0))
+        self.m_per_v = m_per_v
+
+    def take(self, block: Any) -> Any:
+        """The measurement of one ``section_voltages`` block, or ``None`` after a fault."""
+        first, sweep = int(block.first_sample), int(block.sweep_id)
+        count = len(block.data) // max(int(block.channels), 1)
+        try:
+            if first == 0:
+                self.end("a new stream starts")
+                self.configure()
+                self.instrument.start()
+                self.sweep_id, self.failed_sweep = sweep, None
+                self.node.health.clear_error()
+            index, volts = self.instrument.read(count)
+            if index != first:
+                from ..instruments.base import DiscontinuityError
+
+                message = (
+                    f"the device's read position is {index}, the block starts at {first}: "
+                    "samples were lost or doubled"
+                )
+                raise DiscontinuityError(message, 0, first)
+        except TubeModalError as exc:
+            self.fault(exc, sweep, first)
+            return None
+        self.last_block = time.monotonic()
+        return signal_block(
+            index,
+            volts * self.m_per_v,
+            self.node.sample_rate_hz,
+            names=("measured_displacement",),
+            unit="m",
+            sweep_id=sweep,
+            frame_id=self.node.get_name(),
+        )
+
+    def tick(self) -> None:
+        """Stop an idle input (it would overrun unread)."""
+        if self.sweep_id is not None and time.monotonic() - self.last_block > self.params.idle_s:
+            self.end(f"no block for {self.params.idle_s:g} s")
