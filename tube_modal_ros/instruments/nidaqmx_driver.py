@@ -52,7 +52,8 @@ def _typed(error: Exception, what: str, sample: int | None = None) -> Instrument
     import nidaqmx.errors
 
     code = int(getattr(error, "error_code", 0) or 0)
-    text = f"{what}: NI-DAQmx error {code}: {error}" if code else f"{what}: {error}"
+    said = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+    text = f"{what}: NI-DAQmx error {code}: {said}" if code else f"{what}: {said}"
     if isinstance(error, nidaqmx.errors.DaqNotFoundError):
         message = (
             "NI-DAQmx is not installed on this machine: install NI's driver here, or set "
@@ -60,7 +61,11 @@ def _typed(error: Exception, what: str, sample: int | None = None) -> Instrument
         )
         return SettingRefusedError(message)
     if isinstance(error, nidaqmx.errors.RpcError):
-        return DeviceLostError(text, code, sample)
+        message = (
+            f"{what}: the device is lost ({said}); nothing reaches its outputs, check them "
+            "at the amplifier"
+        )
+        return DeviceLostError(message, code, sample)
     kind: type[InstrumentError] = InstrumentError
     if code in UNDERRUN_CODES:
         kind = UnderrunError
@@ -223,6 +228,11 @@ class NiDaqmxInstrument(Instrument):
         self._running = True
 
     @property
+    def configured(self) -> bool:
+        """Configured, and not closed or cleared by a fault since."""
+        return self._settings is not None
+
+    @property
     def running(self) -> bool:
         """Started and not stopped since."""
         return self._running
@@ -315,17 +325,21 @@ class NiDaqmxInstrument(Instrument):
     def _zero_on_demand(self) -> None:
         """0 V on every output through a task of its own, written at once (the streaming
         task, which holds its last value after an underrun, is cleared first)."""
+        from nidaqmx.stream_writers import AnalogMultiChannelWriter
+
         try:
             self._ao.close()
         except Exception:
             pass
         self._ao = self._writer = None
+        self._settings = None  # configure again before the next start
         try:
             with self._task("zero") as task:
                 task.ao_channels.add_ao_voltage_chan(
                     self.ao_channels, min_val=-self.range_v, max_val=self.range_v
                 )
-                task.write([0.0] * self.outputs, auto_start=True)
+                writer = AnalogMultiChannelWriter(task.out_stream, auto_start=True)
+                writer.write_many_sample(np.zeros((self.outputs, 1)))
         except Exception:  # the device is gone: nothing reaches it
             pass
 

@@ -355,8 +355,9 @@ class AmplifierNode(DeviceNode):
 
     def on_stop(self) -> None:
         """Outputs ramped to 0 V and the device released before the node goes."""
-        if self.output is not None:
-            self.output.cleanup()
+        part = getattr(self, "output", None)  # None also when the node failed to start
+        if part is not None:
+            part.cleanup()
 
     def _keep_counts(self) -> None:
         self.health.count("clipped_samples", int(self.device.clipped_samples.sum()))

@@ -193,7 +193,6 @@ class _Part:
         self.node = node
         self.params = params
         self.instrument = instrument
-        self.configured = False
         self.active = False
         self.sweep_id: int | None = None  # the stream running, by its sweep
         self.failed_sweep: int | None = None  # a stream that faulted: its blocks are ignored
@@ -202,9 +201,8 @@ class _Part:
 
     def configure(self) -> None:
         """Open and configure the device, its outputs at 0 V."""
-        if not self.configured:
+        if not self.instrument.configured:
             _configure(self.instrument, self.node.sample_rate_hz, self.params)
-            self.configured = True
 
     def activate(self) -> None:
         """Accept streams."""
@@ -230,7 +228,6 @@ class _Part:
         self.active = False
         self.sweep_id = None
         self.instrument.close()
-        self.configured = False
 
     def fault(self, error: TubeModalError, sweep_id: int, sample: int) -> None:
         """A fault of the device: outputs to 0 V, the stream ended, reported."""
@@ -239,7 +236,6 @@ class _Part:
         self.sweep_id = None
         self.instrument.stop()
         self.instrument.close()  # a task in error is cleared; the next stream configures anew
-        self.configured = False
         code = getattr(error, "code", 0)
         text = f"{error}" + ("" if code else f" (at sample {sample})")
         self.node.health.error(

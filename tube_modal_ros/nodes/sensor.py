@@ -119,8 +119,9 @@ class SensorNode(DeviceNode):
 
     def on_stop(self) -> None:
         """The input stopped and the device released before the node goes."""
-        if self.input is not None:
-            self.input.cleanup()
+        part = getattr(self, "input", None)  # None also when the node failed to start
+        if part is not None:
+            part.cleanup()
 
     def publish_health(self) -> None:
         """Diagnostics: saturation and rejected blocks."""
