@@ -2,11 +2,16 @@
 
     ros2 launch tube_modal_ros suite.launch.py [namespace:=tube] [params_file:=FILE]
                                                [record:=true] [bag:=PATH] [zloop:=true]
+                                               [instrument:=nidaqmx]
+                                               [instrument_address:=HOST:PORT]
 
 ``params_file`` defaults to the installed ``config/pt130.yaml`` (the realistic bench); with
 ``record:=true`` a ``bag_recorder`` records the sweep topics into ``bag`` (default: a
 ``bags/session_<time>`` folder in the working directory); with ``zloop:=true`` the
-``z_controller`` runs too, its bench from the same file. Ctrl-C stops every node.
+``z_controller`` runs too, its bench from the same file. With ``instrument:=nidaqmx`` the
+``amplifier`` and the ``sensor`` drive an NI-DAQmx device (``instrument_address``: NI's gRPC
+Device Server, empty for the local driver) and ``plant_sim`` does not run: the tube is real.
+Ctrl-C stops every node.
 """
 
 from __future__ import annotations
@@ -45,18 +50,61 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument(
             "zloop", default_value="false", description="also run the z_controller"
         ),
+        DeclareLaunchArgument(
+            "instrument",
+            default_value="simulated",
+            description="simulated (plant_sim is the tube) or nidaqmx (a real device)",
+        ),
+        DeclareLaunchArgument(
+            "instrument_address",
+            default_value="",
+            description="host:port of NI's gRPC Device Server ('' for the local driver)",
+        ),
     ]
+    instrument = LaunchConfiguration("instrument")
+    address = LaunchConfiguration("instrument_address")
+    simulated = ["'", instrument, "' == 'simulated'"]
+    # On an instrument: its kind, and its address where one is given (an empty string
+    # parameter is not one every ROS 2 release reads back).
+    variants = (
+        (simulated, []),
+        (
+            ["'", instrument, "' != 'simulated' and '", address, "' == ''"],
+            [{"instrument.kind": instrument}],
+        ),
+        (
+            ["'", instrument, "' != 'simulated' and '", address, "' != ''"],
+            [{"instrument.kind": instrument, "instrument.address": address}],
+        ),
+    )
     for name in NODES:
-        actions.append(
-            Node(
-                package="tube_modal_ros",
-                executable=name,
-                name=name,
-                namespace=namespace,
-                parameters=[params],
-                output="screen",
+        if name not in ("amplifier", "sensor"):
+            actions.append(
+                Node(
+                    package="tube_modal_ros",
+                    executable=name,
+                    name=name,
+                    namespace=namespace,
+                    parameters=[params],
+                    output="screen",
+                    condition=IfCondition(PythonExpression(simulated))
+                    if name == "plant_sim"
+                    else None,
+                )
             )
-        )
+            continue
+        for test, extra in variants:
+            actions.append(
+                Node(
+                    package="tube_modal_ros",
+                    executable=name,
+                    name=name,
+                    namespace=namespace,
+                    parameters=[params, *extra],
+                    output="screen",
+                    condition=IfCondition(PythonExpression(test)),
+                )
+            )
     for given in (True, False):  # a bag path given, or the recorder's own session folder
         test = "!=" if given else "=="
         actions.append(
