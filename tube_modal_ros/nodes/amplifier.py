@@ -40,6 +40,7 @@ from ..runtime import api
 from ..runtime.interfaces import msg, srv
 from .common import DeviceNode, declare, main_for, now, scanner_parameters
 from .instrument_io import InstrumentOutput, dac_limiter, declare_instrument
+from .managed import ManagedDevice
 from .streams import SignalWriter
 
 __all__ = ["AmplifierNode", "main"]
@@ -53,7 +54,7 @@ RAILS_V = (-130.0, 130.0)
 """The output stage's rails: the hard limits (read-only parameters) must lie within them."""
 
 
-class AmplifierNode(DeviceNode):
+class AmplifierNode(DeviceNode, ManagedDevice):
     """The amplifier as a ROS 2 node."""
 
     spin_threads = 1  # no callback waits for another: one thread, no hand-offs
@@ -223,7 +224,7 @@ class AmplifierNode(DeviceNode):
                 callback_group=self.group,
             )
             self.create_timer(0.05, self.tick_output, callback_group=self.group)
-            self.output.activate()
+            self.start_lifecycle(self.output, self.group)
             self.get_logger().info(
                 f"outputs on {instrument.channels} of {instrument.where} (DAC limits "
                 f"[{self.device.config.limit_low_v:g}, {self.device.config.limit_high_v:g}] V)"

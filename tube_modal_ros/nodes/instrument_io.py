@@ -64,6 +64,7 @@ class InstrumentParameters:
     buffer_samples: int
     prefill_samples: int
     idle_s: float
+    autostart: bool
 
     @property
     def where(self) -> str:
@@ -122,6 +123,13 @@ def declare_instrument(node: Any, channels: str) -> InstrumentParameters | None:
             "seconds without a block after which a stream ends (outputs ramped to 0 V)",
             low=0.05,
             high=60.0,
+            read_only=True,
+        ),
+        autostart=declare(
+            node,
+            "instrument.autostart",
+            True,
+            "configure and activate at start and after a fault (else wait for ros2 lifecycle)",
             read_only=True,
         ),
     )
@@ -246,6 +254,9 @@ class _Part:
             instrument_fault_sample=sample,
             instrument_fault_code=code,
         )
+        recover = getattr(self.node, "device_fault", None)
+        if recover is not None:
+            recover()  # the lifecycle: errorprocessing, then up again with autostart
 
     def usable(self, block: Any) -> bool:
         """Whether a block may go to the device (active, and not of a faulted stream)."""

@@ -24,12 +24,13 @@ from ..runtime import api
 from ..runtime.interfaces import msg
 from .common import DeviceNode, declare, main_for
 from .instrument_io import InstrumentInput, declare_instrument
+from .managed import ManagedDevice
 from .streams import SignalWriter
 
 __all__ = ["SensorNode", "main"]
 
 
-class SensorNode(DeviceNode):
+class SensorNode(DeviceNode, ManagedDevice):
     """The capacitive sensor as a ROS 2 node."""
 
     spin_threads = 1  # no callback waits for another: one thread, no hand-offs
@@ -81,7 +82,7 @@ class SensorNode(DeviceNode):
                 msg.SignalBlock, "section_voltages", self.on_written, api.SIGNAL
             )
             self.create_timer(0.2, self.input.tick)
-            self.input.activate()
+            self.start_lifecycle(self.input, None)
             self.get_logger().info(f"input on {instrument.channels} of {instrument.where}")
         self.create_timer(1.0, self.publish_health)
         self.refuse_unknown("sensor.", "instrument.")

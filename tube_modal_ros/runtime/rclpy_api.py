@@ -31,6 +31,11 @@ from rclpy.executors import (  # type: ignore[import-not-found]
     MultiThreadedExecutor,
     SingleThreadedExecutor,
 )
+from rclpy.lifecycle import (  # type: ignore[import-not-found]
+    LifecycleNodeMixin,
+    LifecycleState,
+    TransitionCallbackReturn,
+)
 from rclpy.node import Node  # type: ignore[import-not-found]
 from rclpy.parameter import Parameter  # type: ignore[import-not-found]
 from rclpy.publisher import Publisher  # type: ignore[import-not-found]
@@ -102,6 +107,8 @@ __all__ = [
     "GoalResponse",
     "HistoryPolicy",
     "IntegerRange",
+    "LifecycleNodeMixin",
+    "LifecycleState",
     "MultiThreadedExecutor",
     "MutuallyExclusiveCallbackGroup",
     "Node",
@@ -117,6 +124,7 @@ __all__ = [
     "SingleThreadedExecutor",
     "Subscription",
     "Timer",
+    "TransitionCallbackReturn",
     "default_context",
     "init",
     "ok",

@@ -26,6 +26,7 @@ from .executors import (
     spin_once,
     spin_until_future_complete,
 )
+from .lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from .node import Node
 from .publisher import Publisher
 from .qos import (
@@ -73,6 +74,8 @@ __all__ = [
     "GoalResponse",
     "HistoryPolicy",
     "IntegerRange",
+    "LifecycleNodeMixin",
+    "LifecycleState",
     "MultiThreadedExecutor",
     "MutuallyExclusiveCallbackGroup",
     "Node",
@@ -88,6 +91,7 @@ __all__ = [
     "SingleThreadedExecutor",
     "Subscription",
     "Timer",
+    "TransitionCallbackReturn",
     "default_context",
     "init",
     "ok",
