@@ -6,6 +6,8 @@ over NI's gRPC protocol on loopback), without plant_sim; a sweep runs through it
 from __future__ import annotations
 
 import re
+import shlex
+import time
 import warnings
 
 import numpy as np
@@ -19,6 +21,7 @@ from tube_modal_ros.config import default_config
 from tube_modal_ros.instruments.nidaqmx_server import serve
 from tube_modal_ros.instruments.virtual_nidaqmx import VirtualDaq
 from tube_modal_ros.physics.scanner import ThinShellWarning
+from tube_modal_ros.suite import run_command
 
 warnings.simplefilter("ignore", ThinShellWarning)
 
@@ -60,3 +63,113 @@ def test_ros2_launch_on_the_virtual_nidaqmx_device_sweeps_through_it(ros2: Ros2S
         assert "ClearTask" in calls  # the nodes released the device on the way out
     finally:
         server.stop(0)
+
+
+def _said(text: str) -> str:
+    """What a tool printed, without Cyclone's note about the loopback interface."""
+    return "\n".join(line for line in text.splitlines() if "multicast-capable" not in line)
+
+
+def _spawn(ros2: Ros2Session, runtime: str, node: str, namespace: str, *extra: str) -> None:
+    """``node`` under rclpy (``ros2 run``) or on the DDS runtime (``tube-modal run``)."""
+    if runtime == "rclpy":
+        args = ["ros2", "run", "tube_modal_ros", node, "--ros-args", "-r", f"__ns:=/{namespace}"]
+        ros2.spawn(shlex.join([*args, *extra]))
+    else:
+        command = run_command(node, default_config("pt130"), namespace, *extra)
+        ros2.spawn(shlex.join(command), runtime="dds")
+
+
+@pytest.mark.parametrize("runtime", ["rclpy", "dds"])
+def test_ros2_lifecycle_deactivate_leaves_the_outputs_at_0_v_and_activate_resumes(
+    ros2: Ros2Session, runtime: str
+) -> None:
+    if ros2.distro != "humble":
+        pytest.skip("the managed nodes are driven with ros2 lifecycle once, on Humble")
+    daq = VirtualDaq.for_parameters(str(default_config("pt130")))
+    server, port, _ = serve(daq)
+    device = ("-p", "instrument.kind:=nidaqmx", "-p", f"instrument.address:=127.0.0.1:{port}")
+    try:
+        for node in ("amplifier", "sensor"):
+            _spawn(ros2, runtime, node, "tube", *device)
+        _spawn(ros2, runtime, "frf_identifier", "tube", "-p", "sweep.timeout_s:=1.0")
+        managed = ros2.until(
+            "ros2 lifecycle nodes --no-daemon",
+            r"(?=[\s\S]*^/tube/amplifier$)(?=[\s\S]*^/tube/sensor$)",
+            90,
+        )
+        assert "/tube/frf_identifier" not in managed, managed
+        got = _said(ros2.run("ros2 lifecycle get --no-daemon /tube/amplifier").stdout)
+        assert got.strip() == "active [3]", got
+        started = ros2.run(
+            "ros2 service call /tube/run_sweep tube_modal_ros/srv/RunSweep "
+            '"{duration_s: 20.0, per_section: true}"',
+            timeout=60,
+        )
+        assert "success=True" in started.stdout, started.stdout
+        deadline = time.monotonic() + 30
+        while np.abs(daq.outputs_v()).max() < 0.1:  # the sweep drives the outputs
+            assert time.monotonic() < deadline, "the outputs were never driven"
+            time.sleep(0.05)
+        done = ros2.run("ros2 lifecycle set --no-daemon /tube/amplifier deactivate").stdout
+        assert "Transitioning successful" in done, done
+        assert np.array_equal(daq.outputs_v(), np.zeros(5))  # read back from the device
+        got = _said(ros2.run("ros2 lifecycle get --no-daemon /tube/amplifier").stdout)
+        assert got.strip() == "inactive [2]", got
+        refused = ros2.until(  # once the interrupted sweep has timed out
+            "ros2 service call /tube/run_sweep tube_modal_ros/srv/RunSweep "
+            '"{duration_s: 0.1, per_section: true}"',
+            "the amplifier is inactive, not active",
+            60,
+        )
+        assert "success=False" in refused, refused
+        done = ros2.run("ros2 lifecycle set --no-daemon /tube/amplifier activate").stdout
+        assert "Transitioning successful" in done, done
+        again = ros2.until(
+            "ros2 service call /tube/run_sweep tube_modal_ros/srv/RunSweep "
+            '"{duration_s: 0.1, per_section: true}"',
+            "success=True",
+            60,
+        )
+        sweep = re.search(r"sweep_id=(\d+)", again)
+        assert sweep is not None, again
+        ros2.until(
+            "ros2 topic echo --once --no-daemon --qos-durability transient_local "
+            "--qos-reliability reliable /tube/frequency_response --field sweep_id",
+            rf"^{sweep[1]}$",
+            120,
+        )
+    finally:
+        server.stop(0)
+
+
+def test_the_dds_runtimes_lifecycle_is_rclpys(ros2: Ros2Session) -> None:
+    """The same node unconfigured under rclpy and on the DDS runtime: ``ros2 lifecycle`` and
+    the lifecycle services answer alike (the DDS runtime's state machine against
+    rcl_lifecycle's)."""
+    if ros2.distro != "humble":
+        pytest.skip("compared once, on Humble")
+    wait = ("-p", "instrument.kind:=nidaqmx", "-p", "instrument.autostart:=false")
+    _spawn(ros2, "rclpy", "sensor", "r", *wait)
+    _spawn(ros2, "dds", "sensor", "d", *wait)
+    ros2.until(
+        "ros2 lifecycle nodes --no-daemon", r"(?=[\s\S]*^/r/sensor$)(?=[\s\S]*^/d/sensor$)", 90
+    )
+    commands = (
+        "ros2 lifecycle get --no-daemon {ns}/sensor",
+        "ros2 lifecycle list --no-daemon {ns}/sensor",
+        "ros2 lifecycle list --no-daemon --all {ns}/sensor",
+        "ros2 service call {ns}/sensor/get_available_states lifecycle_msgs/srv/GetAvailableStates",
+        "ros2 service call {ns}/sensor/get_transition_graph "
+        "lifecycle_msgs/srv/GetAvailableTransitions",
+    )
+    for command in commands:
+        rclpy_says = _said(ros2.run(command.format(ns="/r")).stdout)
+        dds_says = _said(ros2.run(command.format(ns="/d")).stdout)
+        assert dds_says.replace("/d/", "/r/") == rclpy_says, (command, rclpy_says, dds_says)
+    # A configure without a device fails alike, and leaves both unconfigured.
+    for ns in ("/r", "/d"):
+        done = ros2.run(f"ros2 lifecycle set --no-daemon {ns}/sensor configure").stdout
+        assert "Transitioning failed" in done or "failed" in done.lower(), done
+        got = _said(ros2.run(f"ros2 lifecycle get --no-daemon {ns}/sensor").stdout)
+        assert got.strip() == "unconfigured [1]", got

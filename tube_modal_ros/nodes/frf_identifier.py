@@ -7,10 +7,13 @@ reports progress on ``sweep_status`` and publishes the estimate on ``frequency_r
 A sweep without progress for ``timeout_s`` ends FAILED; a second request while one runs is
 refused. A fault an instrument reports for the running sweep (``instrument_fault`` in the
 ``/diagnostics`` of a node of this namespace) ends it FAILED at once, with the fault's text.
+A sweep is refused while the ``amplifier`` or the ``sensor`` of this namespace is a managed
+node (on an instrument) in a state other than ``active``, naming that state.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -22,7 +25,7 @@ from ..identification.kinds import kind as excitation_kind
 from ..identification.session import SweepSession
 from ..messages.convert import block_samples, frequency_response_to_msg, signal_block
 from ..runtime import api
-from ..runtime.interfaces import action, diagnostic_msgs, msg, srv
+from ..runtime.interfaces import action, diagnostic_msgs, lifecycle_msgs, msg, srv
 from .common import (
     SuiteNode,
     copy_fields,
@@ -41,6 +44,7 @@ from .streams import SignalWriter
 __all__ = ["FrfIdentifierNode", "main"]
 
 _ID_EPOCH_S = 1_767_225_600  # 2026-01-01T00:00:00Z
+DEVICES = ("amplifier", "sensor")
 
 
 class FrfIdentifierNode(SuiteNode):
@@ -134,6 +138,23 @@ class FrfIdentifierNode(SuiteNode):
         self.create_subscription(
             msg.DriveStatus, "drive_status", self.on_drive_status, 50, callback_group=self.group
         )
+        # The lifecycle state of the devices that are managed nodes (None: not seen yet).
+        self.device_states: dict[str, str | None] = {}
+        self.state_clients: dict[str, Any] = {}
+        self.state_asked: dict[str, float] = {}
+        answers = api.ReentrantCallbackGroup()
+        for device in DEVICES:
+            self.create_subscription(
+                lifecycle_msgs.TransitionEvent,
+                f"{device}/transition_event",
+                functools.partial(self.on_transition, device),
+                10,
+                callback_group=self.group,
+            )
+            self.state_clients[device] = self.create_client(
+                lifecycle_msgs.GetState, f"{device}/get_state", callback_group=answers
+            )
+        self.create_timer(0.5, self.ask_device_states, callback_group=answers)
         self.create_subscription(
             diagnostic_msgs.DiagnosticArray,
             "/diagnostics",
@@ -189,10 +210,10 @@ class FrfIdentifierNode(SuiteNode):
                 response.success = False
                 response.message = f"sweep {self.session.sweep_id} is still running"
                 return response
-            mixed = extra_writers(self, "measured_displacement")
-            if mixed:
+            refused = extra_writers(self, "measured_displacement") or self._inactive_device()
+            if refused:
                 response.success = False
-                response.message = mixed
+                response.message = refused
                 return response
             try:
                 session = self._session(request)
@@ -360,6 +381,38 @@ class FrfIdentifierNode(SuiteNode):
             session = self.session
             if session is not None and message.sweep_id == session.sweep_id:
                 self.distortion[session.sweep_id] = message
+
+    def on_transition(self, device: str, event: Any) -> None:
+        """A managed device changed state."""
+        self.device_states[device] = str(event.goal_state.label)
+
+    def ask_device_states(self) -> None:
+        """Ask a managed device whose state is not known yet (it started before this node)."""
+        now = time.monotonic()
+        for device, client in self.state_clients.items():
+            if self.device_states.get(device) is not None or not client.service_is_ready():
+                continue
+            if now - self.state_asked.get(device, 0.0) < 2.0:
+                continue
+            self.state_asked[device] = now
+
+            def answered(future: Any, device: str = device) -> None:
+                reply = future.result()
+                if reply is not None and self.device_states.get(device) is None:
+                    self.device_states[device] = str(reply.current_state.label)
+
+            client.call_async(lifecycle_msgs.GetState.Request()).add_done_callback(answered)
+
+    def _inactive_device(self) -> str:
+        """ "" while every managed device is active (or none is managed), else why not."""
+        for device, state in self.device_states.items():
+            if state is not None and state != "active":
+                where = f"{self.get_namespace().rstrip('/')}/{device}"
+                return (
+                    f"the {device} is {state}, not active: a sweep needs it active "
+                    f"(ros2 lifecycle set {where} activate)"
+                )
+        return ""
 
     def on_diagnostics(self, array: Any) -> None:
         """End the running sweep FAILED on a fault an instrument of this suite reports."""

@@ -29,6 +29,7 @@ __all__ = [
     "dds_interfaces",
     "definitions",
     "diagnostic_msgs",
+    "lifecycle_msgs",
     "msg",
     "sensor_msgs",
     "srv",
@@ -69,6 +70,12 @@ if RUNTIME == "rclpy":  # pragma: no cover - needs a ROS 2 installation
         _namespace({name: getattr(importlib.import_module(f"{pkg}.msg"), name) for name in names})
         for pkg, names in _STANDARD.items()
     )
+    lifecycle_msgs = _namespace(
+        {
+            "TransitionEvent": importlib.import_module("lifecycle_msgs.msg").TransitionEvent,
+            "GetState": importlib.import_module("lifecycle_msgs.srv").GetState,
+        }
+    )
     try:
         sensor_msgs: Any = _namespace({"Image": importlib.import_module("sensor_msgs.msg").Image})
     except ImportError:
@@ -85,3 +92,9 @@ else:
         for pkg, names in _STANDARD.items()
     )
     sensor_msgs = _namespace({"Image": dds_interfaces.message("sensor_msgs/msg/Image")})
+    lifecycle_msgs = _namespace(
+        {
+            "TransitionEvent": dds_interfaces.message("lifecycle_msgs/msg/TransitionEvent"),
+            "GetState": dds_interfaces.service("lifecycle_msgs/srv/GetState"),
+        }
+    )
