@@ -40,8 +40,8 @@ ENDED = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
 class Device:
     """The virtual NI device of a parameter file, served on loopback."""
 
-    def __init__(self, params: str | Path, clock: str = "virtual") -> None:
-        self.daq = VirtualDaq.for_parameters(str(params), clock=clock)
+    def __init__(self, params: str | Path, clock: str = "virtual", watchdog: bool = True) -> None:
+        self.daq = VirtualDaq.for_parameters(str(params), clock=clock, watchdog=watchdog)
         self.server, port, self.calls = serve(self.daq)
         self.address = f"127.0.0.1:{port}"
 
@@ -124,9 +124,16 @@ class Graph:
         self.client.on_progress = self.statuses.append
 
     def start_sweep(self, duration_s: float) -> int:
-        reply = self.client.call(
-            "run_sweep", srv.RunSweep.Request(per_section=True, duration_s=duration_s), 60
-        )
+        """A sweep started (asked again while a device is still coming up after a fault:
+        the sweep is refused until it is active)."""
+        deadline = time.monotonic() + 30
+        while True:
+            request = srv.RunSweep.Request(per_section=True, duration_s=duration_s)
+            reply = self.client.call("run_sweep", request, 60)
+            if reply.success or "not active" not in reply.message:
+                break
+            assert time.monotonic() < deadline, reply.message
+            time.sleep(0.1)
         assert reply.success, reply.message
         return int(reply.sweep_id)
 
@@ -166,7 +173,8 @@ def _slow_params(tmp_path: Path) -> Path:
         "amplifier": {
             "bandwidth_hz": 20e3,
             "phase_reference_hz": 20e3,
-            "instrument": {"prefill_samples": 40000},
+            # a watchdog that outlasts the 2 s stall: the underrun is what is seen
+            "instrument": {"prefill_samples": 40000, "watchdog_s": 5.0},
         },
         "sensor": {"sensor": {"bandwidth_hz": 20e3}, "instrument": {"buffer_samples": 60000}},
         "frf_identifier": {
@@ -253,6 +261,49 @@ def test_sigterm_mid_sweep_ramps_the_outputs_to_0_v(device: Device) -> None:
         assert "ClearTask" in device.calls
     finally:
         graph.close()
+
+
+def test_sigkill_mid_sweep_leaves_0_v_once_the_watchdog_expires(device: Device) -> None:
+    graph = Graph(Path(default_config("pt130")), device.address)
+    try:
+        sweep = graph.start_sweep(5.0)
+        assert graph.wait(sweep, progress=0.2).state == msg.SweepStatus.RUNNING
+        assert np.abs(device.daq.outputs_v()).max() > 0.1  # driven now
+        assert "CfgWatchdogAOExpirStates" in device.calls and "ControlWatchdogTask" in device.calls
+        amplifier = graph.children["amplifier"]
+        amplifier.kill()  # nothing of the node runs any more: only the device can act
+        amplifier.communicate(timeout=30)
+        time.sleep(1.5)  # past instrument.watchdog_s (1 s)
+        assert np.array_equal(device.daq.outputs_v(), np.zeros(5))  # read back
+        assert device.daq.watchdog_expired
+    finally:
+        graph.close()
+
+
+def test_a_device_without_a_watchdog_is_named_at_start(tmp_path: Path) -> None:
+    served = Device(default_config("pt130"), watchdog=False)
+    try:
+        command = run_command(
+            "amplifier",
+            default_config("pt130"),
+            NS,
+            "-p",
+            "instrument.kind:=nidaqmx",
+            "-p",
+            f"instrument.address:={served.address}",
+        )
+        child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 60
+        while "CreateWatchdogTimerTaskEx" not in served.calls:  # asked, and refused
+            assert time.monotonic() < deadline and child.poll() is None
+            time.sleep(0.1)
+        time.sleep(0.5)
+        child.send_signal(signal.SIGINT)
+        _, err = child.communicate(timeout=30)
+        said = err.decode()
+        assert "has no watchdog timer" in said and "leaves the last value" in said, said
+    finally:
+        served.kill()
 
 
 @pytest.mark.parametrize(

@@ -76,6 +76,20 @@ def _typed(error: Exception, what: str, sample: int | None = None) -> Instrument
     return kind(text, code, sample)
 
 
+def _why_not(error: Exception) -> str:
+    """Why a watchdog could not be armed, in a few words."""
+    code = getattr(error, "error_code", 0)
+    said = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+    return f"NI-DAQmx error {code}: {said}" if code else said
+
+
+def _channel_numbers(channels: str) -> list[int]:
+    """The channel numbers of ``Dev1/ao0:4`` (or ``Dev1/ao3``)."""
+    tail = channels.rpartition("/")[2].lstrip("aoi")
+    first, _, last = tail.partition(":")
+    return list(range(int(first), int(last or first) + 1))
+
+
 class NiDaqmxInstrument(Instrument):
     """The five amplifier inputs on ``ao`` and the sensor on ``ai`` of ``device``.
 
@@ -122,6 +136,7 @@ class NiDaqmxInstrument(Instrument):
         self._running = False
         self._last: Array | None = None  # the last output sample written
         self._rate = 0.0
+        self._watchdog: Any = None
 
     @property
     def capabilities(self) -> Capabilities:
@@ -272,6 +287,62 @@ class NiDaqmxInstrument(Instrument):
             raise _typed(exc, f"reading {count} input samples") from None
         return first, buffer.reshape(-1, 1)
 
+    def arm_watchdog(self, timeout_s: float) -> str:
+        """Arm the device's watchdog timer with 0 V as every output's expiration state
+        (:meth:`feed` resets it); ``""`` when armed, else why the device has none."""
+        from nidaqmx.constants import WatchdogAOExpirState
+        from nidaqmx.system.watchdog import WatchdogTask
+        from nidaqmx.types import AOExpirationState
+
+        self.disarm_watchdog()
+        name = f"tube_modal_watchdog_{uuid.uuid4().hex[:12]}"
+        options: Any = None
+        if self.address:
+            import nidaqmx
+
+            options = nidaqmx.GrpcSessionOptions(self._channel, name)
+        try:
+            watchdog = WatchdogTask(self.device, name, timeout=timeout_s, grpc_options=options)
+        except Exception as exc:
+            return _why_not(exc)
+        try:
+            states = [
+                AOExpirationState(f"{self.ao_channels.rpartition('/')[0]}/ao{k}", 0.0, kind)
+                for k, kind in zip(
+                    _channel_numbers(self.ao_channels),
+                    [WatchdogAOExpirState.VOLTAGE] * self.outputs,
+                    strict=False,
+                )
+            ]
+            watchdog.cfg_watchdog_ao_expir_states(states)
+            watchdog.start()
+        except Exception as exc:
+            try:
+                watchdog.close()
+            except Exception:
+                pass
+            return _why_not(exc)
+        self._watchdog = watchdog
+        return ""
+
+    def feed(self) -> None:
+        """Reset the watchdog timer (nothing without one)."""
+        if self._watchdog is not None:
+            try:
+                self._watchdog.reset_timer()
+            except Exception as exc:
+                raise _typed(exc, "feeding the watchdog") from None
+
+    def disarm_watchdog(self) -> None:
+        """Stop and clear the watchdog task (never raises)."""
+        watchdog, self._watchdog = self._watchdog, None
+        if watchdog is not None:
+            try:
+                watchdog.stop()
+                watchdog.close()
+            except Exception:
+                pass
+
     def ramp_to_zero(self) -> int:
         """Append a ramp from the last output to 0 V at :attr:`max_step_v` per sample and
         a short run of 0 V; the write position after it (the end of the stream)."""
@@ -345,6 +416,7 @@ class NiDaqmxInstrument(Instrument):
 
     def close(self) -> None:
         self.stop()
+        self.disarm_watchdog()
         for task in (self._ao, self._ai):
             if task is not None:
                 try:

@@ -217,6 +217,30 @@ class _Service(pb_grpc.NiDAQmxServicer):  # type: ignore[misc]
         return pb.ClearTaskResponse(status=0)
 
     @_rpc
+    def CreateWatchdogTimerTaskEx(self, request: Any, context: Any) -> Any:
+        name = request.session_name
+        new = name not in self.daq.tasks
+        self.daq.create_watchdog(name, request.device_name, float(request.timeout))
+        return pb.CreateWatchdogTimerTaskExResponse(
+            status=0, task=Session(name=name), new_session_initialized=new
+        )
+
+    @_rpc
+    def CfgWatchdogAOExpirStates(self, request: Any, context: Any) -> Any:
+        self.daq.watchdog_states(
+            request.task.name, request.channel_names, np.asarray(request.expir_state_array)
+        )
+        return pb.CfgWatchdogAOExpirStatesResponse(status=0)
+
+    @_rpc
+    def ControlWatchdogTask(self, request: Any, context: Any) -> Any:
+        action = int(request.action_raw or request.action)
+        if action != pb.WATCHDOG_CONTROL_ACTION_RESET_TIMER:
+            raise DaqmxError(NOT_MODELLED, f"watchdog action {action}")
+        self.daq.feed_watchdog(request.task.name)
+        return pb.ControlWatchdogTaskResponse(status=0)
+
+    @_rpc
     def IsTaskDone(self, request: Any, context: Any) -> Any:
         done = self.daq.is_done(request.task.name)
         return pb.IsTaskDoneResponse(status=0, is_task_done=done)

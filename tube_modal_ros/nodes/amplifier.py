@@ -419,6 +419,10 @@ class AmplifierNode(DeviceNode, ManagedDevice):
             "gains_on_trial": self.trial_ends is not None,
             "confirmed_gains": ",".join(f"{g:.4f}" for g in self.confirmed[0]),
         }
+        if self.output is not None:
+            self.health.values["instrument"] = self.output.params.where
+            self.health.values["lifecycle_state"] = self.lifecycle_label()
+            self.health.values["watchdog"] = self.output.watchdog
         self.health.publish()
 
 

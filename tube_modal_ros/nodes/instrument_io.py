@@ -65,6 +65,7 @@ class InstrumentParameters:
     prefill_samples: int
     idle_s: float
     autostart: bool
+    watchdog_s: float
 
     @property
     def where(self) -> str:
@@ -122,6 +123,16 @@ def declare_instrument(node: Any, channels: str) -> InstrumentParameters | None:
             1.0,
             "seconds without a block after which a stream ends (outputs ramped to 0 V)",
             low=0.05,
+            high=60.0,
+            read_only=True,
+        ),
+        watchdog_s=declare(
+            node,
+            "instrument.watchdog_s",
+            1.0,
+            "the device's watchdog timeout in s: outputs to 0 V if the node stops feeding it "
+            "(0: not armed)",
+            low=0.0,
             high=60.0,
             read_only=True,
         ),
@@ -284,6 +295,35 @@ class InstrumentOutput(_Part):
         self.held_since = 0.0
         self.totals: dict[int, int] = {}  # sweep id -> its samples, from sweep_status
         self.written = 0  # samples of the stream in the device
+        self.watchdog = "not armed (instrument.watchdog_s 0)"
+        self._said_no_watchdog = False
+
+    def configure(self) -> None:
+        """Configure the device and arm its watchdog timer (0 V on expiry), or say once
+        that it has none."""
+        if self.instrument.configured:
+            return
+        super().configure()
+        timeout = self.params.watchdog_s
+        if timeout <= 0:
+            return
+        why = self.instrument.arm_watchdog(timeout)
+        if not why:
+            self.watchdog = f"armed: {timeout:g} s, outputs to 0 V on expiry"
+            return
+        self.watchdog = f"none ({why}): a killed node leaves the last value on the outputs"
+        if not self._said_no_watchdog:
+            self._said_no_watchdog = True
+            self.node.get_logger().warning(
+                f"{self.params.where} has no watchdog timer: " + self.watchdog
+            )
+
+    def feed(self) -> None:
+        """Reset the device's watchdog timer (a fault if it expired)."""
+        try:
+            self.instrument.feed()
+        except TubeModalError as exc:
+            self.fault(exc, self.sweep_id or 0, self.written)
 
     def take(self, block: Any, dac_v: np.ndarray, gain_v_per_v: float) -> list[Any]:
         """Write one block of DAC volts; the ``section_voltages`` blocks to publish now."""
@@ -340,7 +380,10 @@ class InstrumentOutput(_Part):
             self.end(f"the sweep ended: {status.message or 'done'}")
 
     def tick(self) -> list[Any]:
-        """Held blocks to publish after 0.2 s (a slow source); end an idle stream."""
+        """Feed the watchdog; held blocks to publish after 0.2 s (a slow source); end an
+        idle stream."""
+        if self.instrument.configured:
+            self.feed()
         if self.sweep_id is None:
             return []
         now = time.monotonic()

@@ -127,6 +127,9 @@ class SensorNode(DeviceNode, ManagedDevice):
     def publish_health(self) -> None:
         """Diagnostics: saturation and rejected blocks."""
         self.health.values = {"saturated_samples_stream": self.device.saturated_samples}
+        if self.input is not None:
+            self.health.values["instrument"] = self.input.params.where
+            self.health.values["lifecycle_state"] = self.lifecycle_label()
         self.health.publish()
 
 
