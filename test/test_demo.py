@@ -73,6 +73,14 @@ def test_demo_exits_1_when_the_retune_fails_its_verification(tmp_path) -> None:
 NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 
+def _close(want: str, got: str) -> bool:
+    """The same numbers, up to the last digit shown (other BLAS, other rounding)."""
+    return all(
+        float(b) == pytest.approx(float(a), rel=0.02, abs=0.15)
+        for a, b in zip(NUMBER.findall(want), NUMBER.findall(got), strict=True)
+    )
+
+
 def test_demo_prints_what_the_readme_shows(tmp_path) -> None:
     readme = (ROOT / "README.md").read_text()
     start = readme.index("```text\nidentified")
@@ -80,19 +88,11 @@ def test_demo_prints_what_the_readme_shows(tmp_path) -> None:
     done = run_cli("demo", "--out", str(tmp_path), timeout=600, cwd=ROOT)
     assert done.returncode == 0, done.stderr[-2000:]
     printed = done.stdout.splitlines()
-
-    def close(want: str, got: str) -> bool:
-        # the same numbers, up to the last digit shown (other BLAS, other rounding)
-        return all(
-            float(b) == pytest.approx(float(a), rel=0.02, abs=0.15)
-            for a, b in zip(NUMBER.findall(want), NUMBER.findall(got), strict=True)
-        )
-
     for line in shown:
         skeleton = NUMBER.sub("#", line)
         alike = [got for got in printed if NUMBER.sub("#", got) == skeleton]
         assert alike, f"the demo no longer prints a line like: {line}"
-        assert any(close(line, got) for got in alike), (line, alike)
+        assert any(_close(line, got) for got in alike), (line, alike)
 
 
 def test_the_demo_refuses_a_domain_where_a_suite_answers(tmp_path) -> None:
@@ -127,3 +127,38 @@ def test_the_demo_refuses_a_domain_where_a_suite_answers(tmp_path) -> None:
             assert names.count(("amplifier", "/tube")) == 1
         finally:
             client.close()
+
+
+def _readme_instrument_lines() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## On an NI-DAQmx device", 1)[1].split("```bash\n", 1)[1]
+    return [line for line in block.split("```", 1)[0].splitlines() if line.strip()]
+
+
+def test_the_readme_demo_through_the_virtual_nidaqmx_device_prints_the_simulated_demo(
+    tmp_path,
+) -> None:
+    """The README's line verbatim (in a scratch folder): the demo through the virtual NI
+    device prints every line the simulated demo prints, with the same numbers."""
+    pytest.importorskip("nidaqmx")
+    (line,) = [x for x in _readme_instrument_lines() if x.startswith("tube-modal demo ")]
+    args = line.split()[1:]
+    done = run_cli(*args, timeout=600, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    printed = done.stdout.splitlines()
+    assert printed[0].startswith("the tube is a virtual NI device on 127.0.0.1:"), printed[0]
+    assert "plant_sim does not run" in printed[0]
+    result = json.loads((tmp_path / "demo_out" / "demo.json").read_text())
+    assert result["instrument"]["kind"] == "nidaqmx"
+    assert result["instrument"]["address"].startswith("127.0.0.1:")
+    assert result["retune_success"], result["retune_message"]
+    assert result["frf_max_error"] <= 0.01 and result["frf_max_phase_error_deg"] <= 1.0
+    assert result["zloop"]["design_success"], result["zloop"]
+    readme = (ROOT / "README.md").read_text()
+    start = readme.index("```text\nidentified")
+    shown = readme[start + len("```text\n") : readme.index("```", start + 8)].strip().splitlines()
+    for want in shown:  # what the simulated demo prints, number for number
+        skeleton = NUMBER.sub("#", want)
+        alike = [got for got in printed if NUMBER.sub("#", got) == skeleton]
+        assert alike, f"the demo on the device does not print a line like: {want}"
+        assert any(_close(want, got) for got in alike), (want, alike)

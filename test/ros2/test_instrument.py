@@ -7,12 +7,15 @@ from __future__ import annotations
 
 import re
 import shlex
+import signal
+import subprocess
+import sys
 import time
 import warnings
 
 import numpy as np
 import pytest
-from ros2_session import Ros2Session
+from ros2_session import ROOT, Ros2Session
 
 pytest.importorskip("nidaqmx")
 pytest.importorskip("grpc")
@@ -26,16 +29,35 @@ from tube_modal_ros.suite import run_command
 warnings.simplefilter("ignore", ThinShellWarning)
 
 
-def test_ros2_launch_on_the_virtual_nidaqmx_device_sweeps_through_it(ros2: Ros2Session) -> None:
+def _readme_lines() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## On an NI-DAQmx device", 1)[1].split("```bash\n", 1)[1]
+    return [line for line in block.split("```", 1)[0].splitlines() if line.strip()]
+
+
+def test_the_readme_instrument_lines_run_on_humble(ros2: Ros2Session) -> None:
+    """The README's lines verbatim, but for the address the emulator prints: the virtual NI
+    device, the suite launched on it without plant_sim, a sweep through it, the amplifier
+    deactivated with ``ros2 lifecycle``."""
     if ros2.distro != "humble":
         pytest.skip("the launch on an instrument is tried once, on Humble")
-    daq = VirtualDaq.for_parameters(str(default_config("pt130")))
-    server, port, calls = serve(daq)
+    lines = _readme_lines()
+    emulate, launch, lifecycle = (
+        next(x for x in lines if x.startswith(w))
+        for w in ("tube-modal emulate ", "ros2 launch ", "ros2 lifecycle ")
+    )
+    device = subprocess.Popen(
+        [sys.executable, "-m", "tube_modal_ros.cli", *shlex.split(emulate)[1:]],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     try:
-        launch = ros2.spawn(
-            "exec ros2 launch tube_modal_ros suite.launch.py instrument:=nidaqmx "
-            f"instrument_address:=127.0.0.1:{port}"
-        )
+        assert device.stdout is not None
+        first = device.stdout.readline().strip()
+        found = re.fullmatch(r"nidaqmx gRPC device server on (127\.0\.0\.1:\d+)", first)
+        assert found is not None, first
+        launched = ros2.spawn("exec " + launch.replace("HOST:PORT", found[1]))
         expected = ["/tube/amplifier", "/tube/sensor", "/tube/frf_identifier"]
         pattern = "".join(f"(?=[\\s\\S]*^{re.escape(n)}$)" for n in expected)
         listed = ros2.until("ros2 node list --no-daemon", pattern, 90)
@@ -56,13 +78,16 @@ def test_ros2_launch_on_the_virtual_nidaqmx_device_sweeps_through_it(ros2: Ros2S
             rf"^{sweep[1]}$",
             120,
         )
-        assert calls.count("WriteAnalogF64") >= 10 and calls.count("ReadAnalogF64") >= 10
-        out = Ros2Session.stop(launch, timeout=30)
-        assert launch.returncode == 0, out[-3000:]
-        assert np.array_equal(daq.outputs_v(), np.zeros(5))
-        assert "ClearTask" in calls  # the nodes released the device on the way out
+        said = _said(ros2.run(lifecycle).stdout)
+        assert "Transitioning successful" in said, said
+        got = _said(ros2.run("ros2 lifecycle get --no-daemon /tube/amplifier").stdout)
+        assert got.strip() == "inactive [2]", got
+        out = Ros2Session.stop(launched, timeout=30)
+        assert launched.returncode == 0, out[-3000:]
     finally:
-        server.stop(0)
+        device.send_signal(signal.SIGINT)
+        device.communicate(timeout=30)
+    assert device.returncode == 0
 
 
 def _said(text: str) -> str:
