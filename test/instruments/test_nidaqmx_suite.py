@@ -293,13 +293,15 @@ def test_a_device_without_a_watchdog_is_named_at_start(tmp_path: Path) -> None:
             f"instrument.address:={served.address}",
         )
         child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        deadline = time.monotonic() + 60
-        while "CreateWatchdogTimerTaskEx" not in served.calls:  # asked, and refused
-            assert time.monotonic() < deadline and child.poll() is None
-            time.sleep(0.1)
-        time.sleep(0.5)
-        child.send_signal(signal.SIGINT)
-        _, err = child.communicate(timeout=30)
+        try:
+            deadline = time.monotonic() + 60
+            while "CreateWatchdogTimerTaskEx" not in served.calls:  # asked, and refused
+                assert time.monotonic() < deadline and child.poll() is None
+                time.sleep(0.1)
+            time.sleep(0.5)
+        finally:
+            child.send_signal(signal.SIGINT)
+            _, err = child.communicate(timeout=30)
         said = err.decode()
         assert "has no watchdog timer" in said and "leaves the last value" in said, said
     finally:
