@@ -606,6 +606,12 @@ def test_type_hashes_match_the_rosidl_generator(ros2: Ros2Session) -> None:
         "type_description_interfaces/srv/GetTypeDescription",
         "action_msgs/msg/GoalStatusArray",
         "action_msgs/srv/CancelGoal",
+        "lifecycle_msgs/msg/TransitionEvent",
+        "lifecycle_msgs/srv/GetAvailableTransitions",
+        *(
+            f"lifecycle_msgs/srv/{name}"
+            for name in ("ChangeState", "GetState", "GetAvailableStates")
+        ),
         *(
             f"rcl_interfaces/srv/{name}"
             for name in (
