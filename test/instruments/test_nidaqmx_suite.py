@@ -163,9 +163,10 @@ class Graph:
         self.lease.release()
 
 
-def _slow_params(tmp_path: Path) -> Path:
-    """pt130 at 100 kS/s in blocks of 5000 samples: 0.4 s of output ahead of the input, an
-    input buffer of 0.6 s."""
+def _slow_params(tmp_path: Path, input_buffer: int = 100_000) -> Path:
+    """pt130 at 100 kS/s in blocks of 5000 samples, 16 in flight: 0.8 s of output ahead of
+    the input and an input buffer of ``input_buffer`` samples (1 s), so that only a stall of
+    seconds, not a busy machine, runs either dry."""
     base = yaml.safe_load(Path(default_config("pt130")).read_text())
     rate = {"sample_rate_hz": 1e5}
     base["/**"]["ros__parameters"].update(rate)
@@ -173,14 +174,18 @@ def _slow_params(tmp_path: Path) -> Path:
         "amplifier": {
             "bandwidth_hz": 20e3,
             "phase_reference_hz": 20e3,
-            # a watchdog that outlasts the 2 s stall: the underrun is what is seen
-            "instrument": {"prefill_samples": 40000, "watchdog_s": 5.0},
+            # a watchdog that outlasts the 3 s stall: the underrun is what is seen
+            "instrument": {"prefill_samples": 80000, "watchdog_s": 8.0, "idle_s": 10.0},
         },
-        "sensor": {"sensor": {"bandwidth_hz": 20e3}, "instrument": {"buffer_samples": 60000}},
+        "sensor": {
+            "sensor": {"bandwidth_hz": 20e3},
+            "instrument": {"buffer_samples": input_buffer, "idle_s": 10.0},
+        },
         "frf_identifier": {
             "sweep": {
                 "frequency_max_hz": 40e3,
                 "block_samples": 5000,
+                "in_flight": 16,
                 "timeout_s": 30.0,
                 "start_retry_s": 3.0,  # the first answer waits for the prefill
                 "max_duration_s": 120.0,
@@ -202,7 +207,8 @@ def _slow_params(tmp_path: Path) -> Path:
 def test_a_stalled_node_ends_the_sweep_with_nis_error_and_the_outputs_at_0_v(
     tmp_path: Path, stalled: str, code: str
 ) -> None:
-    params = _slow_params(tmp_path)
+    # A stalled amplifier: an input buffer that outlasts the stall, so the underrun is seen.
+    params = _slow_params(tmp_path, 1 << 21 if stalled == "amplifier" else 100_000)
     served = Device(params, clock="wall")
     graph = Graph(params, served.address)
     try:
@@ -210,8 +216,8 @@ def test_a_stalled_node_ends_the_sweep_with_nis_error_and_the_outputs_at_0_v(
         running = graph.wait(sweep, progress=0.05)
         assert running.state == msg.SweepStatus.RUNNING, running.message
         child = graph.children[stalled]
-        child.send_signal(signal.SIGSTOP)  # the host too slow: 2 s of nothing
-        time.sleep(2.0)
+        child.send_signal(signal.SIGSTOP)  # the host too slow: 3 s of nothing
+        time.sleep(3.0)
         child.send_signal(signal.SIGCONT)
         ended = graph.wait(sweep, timeout=30.0)
         assert ended.state == msg.SweepStatus.FAILED, ended.message
@@ -228,6 +234,27 @@ def test_a_stalled_node_ends_the_sweep_with_nis_error_and_the_outputs_at_0_v(
     finally:
         graph.close()
         served.kill()
+
+
+def test_a_source_paused_past_idle_s_ends_the_sweep_failed_at_0_v(device: Device) -> None:
+    """The sweep's source stops for 2 s (instrument.idle_s is 1 s): the amplifier ends the
+    stream with its outputs ramped to 0 V, and the blocks that come after are a fault of
+    that sweep, not a stream picked up again."""
+    graph = Graph(Path(default_config("pt130")), device.address)
+    try:
+        sweep = graph.start_sweep(5.0)
+        assert graph.wait(sweep, progress=0.1).state == msg.SweepStatus.RUNNING
+        source = graph.children["frf_identifier"]
+        source.send_signal(signal.SIGSTOP)
+        time.sleep(2.0)
+        assert np.array_equal(device.daq.outputs_v(), np.zeros(5))  # ramped down meanwhile
+        source.send_signal(signal.SIGCONT)
+        ended = graph.wait(sweep, timeout=30.0)
+        assert ended.state == msg.SweepStatus.FAILED, ended.message
+        assert "/tube/amplifier" in ended.message, ended.message
+        assert "after its stream was ended for 1 s without a block" in ended.message
+    finally:
+        graph.close()
 
 
 def test_the_device_killed_mid_sweep_ends_the_sweep_failed(device: Device) -> None:

@@ -354,31 +354,39 @@ class NiDaqmxInstrument(Instrument):
         self._last = np.zeros(self.outputs)
         return int(self._ao.out_stream.curr_write_pos)
 
-    def _play_out(self, target: int) -> None:
+    def _play_out(self, target: int) -> bool:
         """Let the device generate up to sample ``target``: read the input where this
-        object owns it, else wait (as long as the samples last, and 0.2 s more)."""
+        object owns it, else wait while the device's clock runs (it stops when the input
+        side, whose clock the outputs take, stopped). Whether it got there."""
+        counter = self._ao.out_stream
         if self._ai is not None:
             for _ in range(64):  # the device plays what was written as input is read
-                done = int(self._ao.out_stream.total_samp_per_chan_generated)
+                done = int(counter.total_samp_per_chan_generated)
                 if done >= target:
-                    return
+                    return True
                 count = min(target - done, 1 << 16)
                 self._reader.read_many_sample(np.empty(count), count, timeout=2.0)
-            return
-        generated = int(self._ao.out_stream.total_samp_per_chan_generated)
-        deadline = time.monotonic() + max(target - generated, 0) / max(self._rate, 1.0) + 0.2
-        while generated < target and time.monotonic() < deadline:
+            return int(counter.total_samp_per_chan_generated) >= target
+        generated = int(counter.total_samp_per_chan_generated)
+        moved_at = time.monotonic()
+        while generated < target and time.monotonic() - moved_at < 0.2:
             time.sleep(0.01)
-            generated = int(self._ao.out_stream.total_samp_per_chan_generated)
+            now = int(counter.total_samp_per_chan_generated)
+            if now > generated:
+                generated, moved_at = now, time.monotonic()
+        return generated >= target
 
     def stop(self) -> None:
         """Outputs to 0 V, then stop the tasks (never raises: it is the way out). Running
         outputs are ramped from their last value to 0 V at :attr:`max_step_v` per sample
-        and played out (a stopped AO channel holds its last value) before the tasks stop."""
+        and played out (a stopped AO channel holds its last value) before the tasks stop;
+        where the ramp could not be written or did not play (an underrun, a stopped clock),
+        the streaming task is cleared and 0 V written on demand."""
         held = False  # the outputs may hold a value other than 0 V
         if self._running and self._ao is not None:
             try:
-                self._play_out(self.ramp_to_zero())
+                # not played out: the clock stopped (the input side went) or an underrun
+                held = not self._play_out(self.ramp_to_zero())
             except Exception:  # an underrun or a lost device: the outputs hold a value
                 held = True
         for task in (self._ao, self._ai):

@@ -47,6 +47,9 @@ _MAX_MODE = 30
 _BUSY = "busy: a retune or an applying optimize_gains is running; call again when it has ended"
 
 
+GAINS_WAIT_S = 2.0
+"""How long a retune waits for the amplifier's gains in force before it goes on without."""
+
 class GainOptimizerNode(SuiteNode):
     """Gain optimisation and retuning as a ROS 2 node."""
 
@@ -59,6 +62,7 @@ class GainOptimizerNode(SuiteNode):
         # One operation that changes the amplifier at a time; others are refused as busy.
         self.busy = threading.Lock()
         self.gains_in_force: np.ndarray | None = None
+        self.gains_known = threading.Event()  # the amplifier's latched gains arrived
         self.gains_source = ""
         self.latest_per_section: FrequencyResponse | None = None
         self.model: Any = None
@@ -100,6 +104,7 @@ class GainOptimizerNode(SuiteNode):
             return
         self.gains_in_force = np.asarray(message.gains, dtype=float)
         self.gains_source = str(message.source)
+        self.gains_known.set()
 
     def on_stop(self) -> None:
         """Wake the sweeps being waited for; they end at once."""
@@ -219,6 +224,9 @@ class GainOptimizerNode(SuiteNode):
             self.busy.release()
 
     def _retune(self, request: Any, response: Any) -> Any:
+        # Called at once after start, the amplifier's latched gains may still be on their
+        # way: wait for them a little (they are what a failed retune puts back).
+        self.gains_known.wait(GAINS_WAIT_S)
         if self.gains_source.endswith("(on trial)"):
             response.success = False
             response.message = (
@@ -333,6 +341,7 @@ class GainOptimizerNode(SuiteNode):
             handle.abort()
             return action.Retune.Result(success=False, message=_BUSY)
         self.progress = _Progress(handle)
+        self.gains_known.wait(GAINS_WAIT_S)
         previous = None if self.gains_in_force is None else self.gains_in_force.copy()
         try:
             response = self._retune(

@@ -28,6 +28,7 @@ in ``/diagnostics`` at level ERROR with ``instrument_fault`` and the sweep it hi
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -36,6 +37,7 @@ import numpy as np
 
 from ..devices.amplifier import Amplifier, AmplifierConfig
 from ..errors import ParameterError, TubeModalError
+from ..instruments.base import DiscontinuityError
 from ..messages.convert import signal_block
 from .common import declare
 
@@ -217,6 +219,7 @@ class _Part:
         self.failed_sweep: int | None = None  # a stream that faulted: its blocks are ignored
         self.last_block = 0.0
         self.faults = 0
+        self.idle_ended: int | None = None  # a stream ended for idleness, by its sweep
 
     def configure(self) -> None:
         """Open and configure the device, its outputs at 0 V."""
@@ -280,8 +283,22 @@ class _Part:
             return False
         if int(block.first_sample) != 0 and self.sweep_id is None:
             self.node.health.count("blocks_outside_a_stream")
+            if sweep == self.idle_ended:  # the stream was ended for idleness, and goes on
+                self.idle_ended = None
+                message = (
+                    f"the block at sample {int(block.first_sample)} of sweep {sweep} came after "
+                    f"its stream was ended for {self.params.idle_s:g} s without a block (the "
+                    "host stalled, or the source paused): the stream cannot go on"
+                )
+                first = int(block.first_sample)
+                self.fault(DiscontinuityError(message, 0, first), sweep, first)
             return False
         return True
+
+    def end_idle(self) -> None:
+        """End a stream that had no block for ``idle_s``; a later block of it is a fault."""
+        self.idle_ended = self.sweep_id
+        self.end(f"no block for {self.params.idle_s:g} s")
 
 
 class InstrumentOutput(_Part):
@@ -297,12 +314,16 @@ class InstrumentOutput(_Part):
         self.written = 0  # samples of the stream in the device
         self.watchdog = "not armed (instrument.watchdog_s 0)"
         self._said_no_watchdog = False
+        self._feeder: threading.Thread | None = None
+        self._feeding = threading.Event()
+        self.watchdog_error: TubeModalError | None = None  # from the feeder, reported by tick
 
     def configure(self) -> None:
         """Configure the device and arm its watchdog timer (0 V on expiry), or say once
         that it has none."""
         if self.instrument.configured:
             return
+        self._stop_feeder()  # configuring clears the old watchdog first
         super().configure()
         timeout = self.params.watchdog_s
         if timeout <= 0:
@@ -310,6 +331,7 @@ class InstrumentOutput(_Part):
         why = self.instrument.arm_watchdog(timeout)
         if not why:
             self.watchdog = f"armed: {timeout:g} s, outputs to 0 V on expiry"
+            self._start_feeder(timeout)
             return
         self.watchdog = f"none ({why}): a killed node leaves the last value on the outputs"
         if not self._said_no_watchdog:
@@ -318,12 +340,48 @@ class InstrumentOutput(_Part):
                 f"{self.params.where} has no watchdog timer: " + self.watchdog
             )
 
-    def feed(self) -> None:
-        """Reset the device's watchdog timer (a fault if it expired)."""
-        try:
-            self.instrument.feed()
-        except TubeModalError as exc:
-            self.fault(exc, self.sweep_id or 0, self.written)
+    def _start_feeder(self, timeout: float) -> None:
+        """Feed the watchdog from a thread of its own, four times per timeout: the node's
+        executor may be held up for longer by other callbacks (nodes sharing a process), and
+        what the watchdog guards against is the process, the host or the connection dying."""
+        self._stop_feeder()
+        self._feeding.set()
+        period = min(timeout / 4, 0.25)
+
+        def feed() -> None:
+            while self._feeding.is_set():
+                try:
+                    self.instrument.feed()
+                except TubeModalError as exc:
+                    self.watchdog_error = exc
+                    return
+                time.sleep(period)
+
+        self._feeder = threading.Thread(target=feed, name="watchdog feeder", daemon=True)
+        self._feeder.start()
+
+    def _stop_feeder(self) -> None:
+        self._feeding.clear()
+        feeder, self._feeder = self._feeder, None
+        if feeder is not None and feeder is not threading.current_thread():
+            feeder.join(timeout=2.0)
+
+    def cleanup(self) -> None:
+        """Stop feeding the watchdog, then stop and release the device."""
+        self._stop_feeder()
+        super().cleanup()
+
+    def fault(self, error: TubeModalError, sweep_id: int, sample: int) -> None:
+        """As for every part, the feeder stopped first (the device is released)."""
+        self._stop_feeder()
+        super().fault(error, sweep_id, sample)
+
+    def report_watchdog(self) -> None:
+        """A watchdog that expired (the feeder saw it): a fault of the stream."""
+        error, self.watchdog_error = self.watchdog_error, None
+        if error is not None:
+            self._stop_feeder()
+            self.fault(error, self.sweep_id or 0, self.written)
 
     def take(self, block: Any, dac_v: np.ndarray, gain_v_per_v: float) -> list[Any]:
         """Write one block of DAC volts; the ``section_voltages`` blocks to publish now."""
@@ -380,16 +438,15 @@ class InstrumentOutput(_Part):
             self.end(f"the sweep ended: {status.message or 'done'}")
 
     def tick(self) -> list[Any]:
-        """Feed the watchdog; held blocks to publish after 0.2 s (a slow source); end an
-        idle stream."""
-        if self.instrument.configured:
-            self.feed()
+        """Report an expired watchdog; held blocks to publish after 0.2 s (a slow source);
+        end an idle stream."""
+        self.report_watchdog()
         if self.sweep_id is None:
             return []
         now = time.monotonic()
         if now - self.last_block > self.params.idle_s:
             self.held = []
-            self.end(f"no block for {self.params.idle_s:g} s")
+            self.end_idle()
             return []
         if self.held and now - self.held_since > 0.2:
             out, self.held = self.held, []
@@ -417,8 +474,6 @@ class InstrumentInput(_Part):
                 self.node.health.clear_error()
             index, volts = self.instrument.read(count)
             if index != first:
-                from ..instruments.base import DiscontinuityError
-
                 message = (
                     f"the device's read position is {index}, the block starts at {first}: "
                     "samples were lost or doubled"
@@ -441,4 +496,4 @@ class InstrumentInput(_Part):
     def tick(self) -> None:
         """Stop an idle input (it would overrun unread)."""
         if self.sweep_id is not None and time.monotonic() - self.last_block > self.params.idle_s:
-            self.end(f"no block for {self.params.idle_s:g} s")
+            self.end_idle()
