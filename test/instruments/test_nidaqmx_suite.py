@@ -101,7 +101,7 @@ def test_a_sweep_through_the_device_is_the_simulated_sweep(device: Device) -> No
 class Graph:
     """amplifier, sensor and frf_identifier as ``tube-modal run`` processes on a device."""
 
-    def __init__(self, params: Path, address: str) -> None:
+    def __init__(self, params: Path, address: str, *device_args: str) -> None:
         self.lease = lease_domain()
         self.env = {
             **os.environ,
@@ -110,11 +110,8 @@ class Graph:
         }
         self.children: dict[str, subprocess.Popen[bytes]] = {}
         for name in ("amplifier", "sensor", "frf_identifier"):
-            extra = (
-                ("-p", "instrument.kind:=nidaqmx", "-p", f"instrument.address:={address}")
-                if name != "frf_identifier"
-                else ()
-            )
+            device = ("-p", "instrument.kind:=nidaqmx", "-p", f"instrument.address:={address}")
+            extra = (*device, *device_args) if name != "frf_identifier" else ()
             command = run_command(name, params, NS, *extra)
             self.children[name] = subprocess.Popen(
                 command, env=self.env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
@@ -163,31 +160,30 @@ class Graph:
         self.lease.release()
 
 
-def _slow_params(tmp_path: Path, input_buffer: int = 100_000) -> Path:
-    """pt130 at 100 kS/s in blocks of 5000 samples, 16 in flight: 0.8 s of output ahead of
-    the input and an input buffer of ``input_buffer`` samples (1 s), so that only a stall of
-    seconds, not a busy machine, runs either dry."""
+def _slow_params(tmp_path: Path, input_buffer: int) -> Path:
+    """pt130 at 50 kS/s in blocks of 12 500 samples, 16 in flight: 4 s of output ahead of
+    the input, and an input buffer of ``input_buffer`` samples; only a stall of seconds, not
+    a busy machine, runs either dry."""
     base = yaml.safe_load(Path(default_config("pt130")).read_text())
-    rate = {"sample_rate_hz": 1e5}
-    base["/**"]["ros__parameters"].update(rate)
+    base["/**"]["ros__parameters"].update({"sample_rate_hz": 5e4})
     nodes = {
         "amplifier": {
-            "bandwidth_hz": 20e3,
-            "phase_reference_hz": 20e3,
-            # a watchdog that outlasts the 3 s stall: the underrun is what is seen
-            "instrument": {"prefill_samples": 80000, "watchdog_s": 8.0, "idle_s": 10.0},
+            "bandwidth_hz": 10e3,
+            "phase_reference_hz": 10e3,
+            # a watchdog and an idle time that outlast the stalls: the underrun is what is seen
+            "instrument": {"prefill_samples": 200_000, "watchdog_s": 20.0, "idle_s": 30.0},
         },
         "sensor": {
-            "sensor": {"bandwidth_hz": 20e3},
-            "instrument": {"buffer_samples": input_buffer, "idle_s": 10.0},
+            "sensor": {"bandwidth_hz": 10e3},
+            "instrument": {"buffer_samples": input_buffer, "idle_s": 30.0},
         },
         "frf_identifier": {
             "sweep": {
-                "frequency_max_hz": 40e3,
-                "block_samples": 5000,
+                "frequency_max_hz": 20e3,
+                "block_samples": 12_500,
                 "in_flight": 16,
                 "timeout_s": 30.0,
-                "start_retry_s": 3.0,  # the first answer waits for the prefill
+                "start_retry_s": 10.0,  # the first answer waits for the prefill
                 "max_duration_s": 120.0,
             }
         },
@@ -200,15 +196,16 @@ def _slow_params(tmp_path: Path, input_buffer: int = 100_000) -> Path:
 
 
 @pytest.mark.parametrize(
-    ("stalled", "code"),
-    [("amplifier", "-200290"), ("sensor", "-200279")],
+    ("stalled", "stall_s", "input_buffer", "code"),
+    # The amplifier stopped longer than the 4 s of output ahead (the input buffer outlasts
+    # it); the sensor stopped longer than its 1 s buffer (the output ahead outlasts it).
+    [("amplifier", 6.0, 1 << 21, "-200290"), ("sensor", 2.5, 50_000, "-200279")],
     ids=["output_underrun", "input_overrun"],
 )
 def test_a_stalled_node_ends_the_sweep_with_nis_error_and_the_outputs_at_0_v(
-    tmp_path: Path, stalled: str, code: str
+    tmp_path: Path, stalled: str, stall_s: float, input_buffer: int, code: str
 ) -> None:
-    # A stalled amplifier: an input buffer that outlasts the stall, so the underrun is seen.
-    params = _slow_params(tmp_path, 1 << 21 if stalled == "amplifier" else 100_000)
+    params = _slow_params(tmp_path, input_buffer)
     served = Device(params, clock="wall")
     graph = Graph(params, served.address)
     try:
@@ -216,8 +213,8 @@ def test_a_stalled_node_ends_the_sweep_with_nis_error_and_the_outputs_at_0_v(
         running = graph.wait(sweep, progress=0.05)
         assert running.state == msg.SweepStatus.RUNNING, running.message
         child = graph.children[stalled]
-        child.send_signal(signal.SIGSTOP)  # the host too slow: 3 s of nothing
-        time.sleep(3.0)
+        child.send_signal(signal.SIGSTOP)  # the host too slow: seconds of nothing
+        time.sleep(stall_s)
         child.send_signal(signal.SIGCONT)
         ended = graph.wait(sweep, timeout=30.0)
         assert ended.state == msg.SweepStatus.FAILED, ended.message
@@ -237,10 +234,10 @@ def test_a_stalled_node_ends_the_sweep_with_nis_error_and_the_outputs_at_0_v(
 
 
 def test_a_source_paused_past_idle_s_ends_the_sweep_failed_at_0_v(device: Device) -> None:
-    """The sweep's source stops for 2 s (instrument.idle_s is 1 s): the amplifier ends the
+    """The sweep's source stops for 2 s (instrument.idle_s 1 s here): the amplifier ends the
     stream with its outputs ramped to 0 V, and the blocks that come after are a fault of
     that sweep, not a stream picked up again."""
-    graph = Graph(Path(default_config("pt130")), device.address)
+    graph = Graph(Path(default_config("pt130")), device.address, "-p", "instrument.idle_s:=1.0")
     try:
         sweep = graph.start_sweep(5.0)
         assert graph.wait(sweep, progress=0.1).state == msg.SweepStatus.RUNNING

@@ -325,6 +325,19 @@ class NiDaqmxInstrument(Instrument):
         self._watchdog = watchdog
         return ""
 
+    def check(self) -> None:
+        """Ask the outputs how they are (an underrun between writes surfaces here, not only
+        at the next write).
+
+        :raises UnderrunError: the outputs ran dry.
+        """
+        if self._ao is None or not self._running:
+            return
+        try:
+            self._ao.is_task_done()
+        except Exception as exc:
+            raise _typed(exc, "checking the outputs") from None
+
     def feed(self) -> None:
         """Reset the watchdog timer (nothing without one)."""
         if self._watchdog is not None:

@@ -50,6 +50,7 @@ _BUSY = "busy: a retune or an applying optimize_gains is running; call again whe
 GAINS_WAIT_S = 2.0
 """How long a retune waits for the amplifier's gains in force before it goes on without."""
 
+
 class GainOptimizerNode(SuiteNode):
     """Gain optimisation and retuning as a ROS 2 node."""
 

@@ -122,7 +122,7 @@ def declare_instrument(node: Any, channels: str) -> InstrumentParameters | None:
         idle_s=declare(
             node,
             "instrument.idle_s",
-            1.0,
+            5.0,
             "seconds without a block after which a stream ends (outputs ramped to 0 V)",
             low=0.05,
             high=60.0,
@@ -442,6 +442,11 @@ class InstrumentOutput(_Part):
         end an idle stream."""
         self.report_watchdog()
         if self.sweep_id is None:
+            return []
+        try:  # outputs that ran dry while no block came: reported now, not at the next one
+            self.instrument.check()
+        except TubeModalError as exc:
+            self.fault(exc, self.sweep_id, self.written)
             return []
         now = time.monotonic()
         if now - self.last_block > self.params.idle_s:
