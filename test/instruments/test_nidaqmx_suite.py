@@ -73,8 +73,24 @@ def _sweep(params: str | Path, **suite: Any) -> Any:
         lease.release()
 
 
-def test_a_sweep_through_the_device_is_the_simulated_sweep(device: Device) -> None:
-    params = default_config("pt130")
+def _patient_params(tmp_path: Path) -> Path:
+    """pt130 with the timeouts of a busy machine (the nodes share this process with the
+    device): what a sweep measures does not depend on them."""
+    base = yaml.safe_load(Path(default_config("pt130")).read_text())
+    nodes = {
+        "amplifier": {"instrument": {"watchdog_s": 10.0, "idle_s": 30.0}},
+        "sensor": {"instrument": {"idle_s": 30.0}},
+        "frf_identifier": {"sweep": {"timeout_s": 60.0, "start_retry_s": 5.0}},
+    }
+    for name, values in nodes.items():
+        base.setdefault(f"/**/{name}", {"ros__parameters": {}})["ros__parameters"].update(values)
+    path = tmp_path / "patient.yaml"
+    path.write_text(yaml.safe_dump(base))
+    return path
+
+
+def test_a_sweep_through_the_device_is_the_simulated_sweep(device: Device, tmp_path: Path) -> None:
+    params = _patient_params(tmp_path)
     real = _sweep(params, instrument="nidaqmx", instrument_address=device.address)
     simulated = _sweep(params)
     # The device's analogue side is the bench plant_sim, amplifier and sensor simulate: the

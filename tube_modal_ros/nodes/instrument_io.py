@@ -438,8 +438,8 @@ class InstrumentOutput(_Part):
             self.end(f"the sweep ended: {status.message or 'done'}")
 
     def tick(self) -> list[Any]:
-        """Report an expired watchdog; held blocks to publish after 0.2 s (a slow source);
-        end an idle stream."""
+        """Report an expired watchdog; held blocks to publish once the source paused for
+        0.2 s short of the prefill; end an idle stream."""
         self.report_watchdog()
         if self.sweep_id is None:
             return []
@@ -453,7 +453,10 @@ class InstrumentOutput(_Part):
             self.held = []
             self.end_idle()
             return []
-        if self.held and now - self.held_since > 0.2:
+        # Held blocks go out before the prefill only when the source has stopped sending
+        # (it waits for measurements): blocks still coming, however slowly, are held, so
+        # that the input side never starts the clock on a short buffer.
+        if self.held and now - self.last_block > 0.2:
             out, self.held = self.held, []
             return out
         return []
