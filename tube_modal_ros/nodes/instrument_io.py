@@ -309,7 +309,6 @@ class InstrumentOutput(_Part):
             node, params, open_nidaqmx(params, outputs=node.device.n_inputs, max_step_v=max_step_v)
         )
         self.held: list[Any] = []  # blocks written, published once the device is prefilled
-        self.held_since = 0.0
         self.totals: dict[int, int] = {}  # sweep id -> its samples, from sweep_status
         self.written = 0  # samples of the stream in the device
         self.watchdog = "not armed (instrument.watchdog_s 0)"
@@ -390,7 +389,7 @@ class InstrumentOutput(_Part):
             if first == 0:
                 self.end("a new stream starts")
                 self.configure()
-                self.held, self.held_since = [], time.monotonic()
+                self.held = []
                 self.instrument.start(dac_v)
                 self.sweep_id, self.failed_sweep = sweep, None
                 self.node.health.clear_error()
