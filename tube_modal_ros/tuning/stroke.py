@@ -289,10 +289,18 @@ def robust_gains(
 
 
 def shifted(
-    fit: ModalFit, mode_hz: float, frequency: float = 1.0, damping: float = 1.0
+    fit: ModalFit,
+    mode_hz: float,
+    frequency: float = 1.0,
+    damping: float = 1.0,
+    *,
+    keep_static: bool = False,
 ) -> ModalFit:
     """``fit`` with the mode at ``mode_hz`` moved: its natural frequency times ``frequency``
-    and its damping ratio times ``damping`` (residues kept: the mode's shape unchanged)."""
+    and its damping ratio times ``damping``, residues kept (the mode's shape unchanged) or,
+    with ``keep_static``, scaled with the pole so that the mode's static contribution
+    ``-2 Re(r / p)`` is kept (the z loop's definition, that of
+    :func:`..zloop.measure.shifted_bench`: a change of the mode's modal mass)."""
     poles = fit.poles_rad_s.copy()
     upper = np.nonzero(poles.imag > 0)[0]
     k = int(upper[np.argmin(np.abs(np.abs(poles[upper]) - 2 * math.pi * mode_hz))])
@@ -300,10 +308,17 @@ def shifted(
     zeta = min(-poles[k].real / abs(poles[k]) * damping, 0.99)
     moved = complex(-zeta * omega, omega * math.sqrt(1 - zeta**2))
     partner = np.nonzero(np.isclose(poles, np.conj(poles[k]), rtol=1e-12, atol=0.0))[0]
+    residues = fit.residues
+    if keep_static:
+        residues = residues.copy()
+        ratio = moved / poles[k]
+        residues[:, k] *= ratio
+        for j in partner:
+            residues[:, j] *= np.conj(ratio)
     poles[k] = moved
     for j in partner:
         poles[j] = np.conj(moved)
-    return dataclasses.replace(fit, poles_rad_s=poles)
+    return dataclasses.replace(fit, poles_rad_s=poles, residues=residues)
 
 
 def drift_db(

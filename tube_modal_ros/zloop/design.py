@@ -8,7 +8,11 @@ computation delay. For a structure (:data:`.controller.STRUCTURES`) and each can
 bisection to the largest value at which every plant variant meets the margins:
 
 - the plant as fitted, every fitted mode moved by +-``shift`` together, and each fitted mode
-  moved by +-``shift`` on its own (:func:`..tuning.stroke.shifted`: shape kept);
+  moved by +-``shift`` on its own. A mode moved by a factor has its natural frequency times
+  the factor, its damping ratio and its static contribution kept (a change of its modal
+  mass): :func:`..tuning.stroke.shifted` with ``keep_static`` on the fit, and
+  :func:`.measure.shifted_bench` and :func:`.measure.modified_bench` on the bench, so that
+  what is certified is what the bench is measured with;
 - gain margin, phase margin and modulus margin (:mod:`.figures`) at least the bounds.
 
 Each check is made on a grid over the measured band, fine enough (0.1 % steps) to resolve
@@ -26,6 +30,7 @@ it reached.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -52,6 +57,21 @@ class DesignBounds:
     phase_margin_deg: float = 45.0
     modulus_margin: float = 0.5
     shift: float = 0.01
+    guard: float = 0.02
+
+    def guarded(self) -> DesignBounds:
+        """The bounds a design is searched at: each margin ``1 + guard`` times its bound, so
+        that a measurement on the bench, which reads the margins through the sensor's noise
+        (two standard deviations about 1 % of the bounds, :func:`.measure.margin_uncertainty`),
+        finds them met."""
+        k = 1 + self.guard
+        return DesignBounds(
+            self.gain_margin_db * k,
+            self.phase_margin_deg * k,
+            self.modulus_margin * k,
+            self.shift,
+            0.0,
+        )
 
     def __post_init__(self) -> None:
         if not 0 < self.gain_margin_db <= 40:
@@ -66,6 +86,9 @@ class DesignBounds:
         if not 0 <= self.shift <= 0.1:
             message = f"shift must be in [0, 0.1], got {self.shift!r}"
             raise TuningError(message)
+        if not 0 <= self.guard <= 0.2:
+            message = f"guard must be in [0, 0.2], got {self.guard!r}"
+            raise TuningError(message)
 
 
 @dataclass(frozen=True)
@@ -79,6 +102,7 @@ class PlantVariants:
     band_hz: tuple[float, float]
     modes_hz: Array
     static: float
+    moved_hz: tuple[float, ...] = ()  # per variant: the mode moved alone (nan: every mode)
 
 
 def _grid(band_hz: tuple[float, float]) -> Array:
@@ -105,19 +129,26 @@ def plant_variants(
     modes = np.asarray([m.natural_frequency_hz for m in fit.all_modes or fit.modes])
     variants: list[Complex] = []
     labels: list[str] = []
+    moved_hz: list[float] = []
     if shift > 0:
         for sign in (1, -1):
             moved = fit
             for f0 in modes:
-                moved = shifted(moved, float(f0), 1 + sign * shift)
+                moved = shifted(moved, float(f0), 1 + sign * shift, keep_static=True)
             variants.append(response(moved))
             labels.append(f"all modes {sign * shift:+.1%}")
+            moved_hz.append(math.nan)
         for f0 in modes:
             for sign in (1, -1):
-                variants.append(response(shifted(fit, float(f0), 1 + sign * shift)))
+                variants.append(
+                    response(shifted(fit, float(f0), 1 + sign * shift, keep_static=True))
+                )
                 labels.append(f"{f0 / 1e3:.1f} kHz {sign * shift:+.1%}")
+                moved_hz.append(float(f0))
     static = float((g @ fit.frequency_response([band[0]])[0]).real[0])
-    return PlantVariants(f, response(fit), tuple(variants), tuple(labels), band, modes, static)
+    return PlantVariants(
+        f, response(fit), tuple(variants), tuple(labels), band, modes, static, tuple(moved_hz)
+    )
 
 
 @dataclass(frozen=True)
@@ -130,7 +161,13 @@ class Design:
     worst_variant: str
     bounds: DesignBounds
     candidates: int
-    binding: str = ""  # what sets the gain: the mode or region where the tightest margin is
+    constraint: Binding
+    search: str = ""  # where the optimum sits in the searched region
+
+    @property
+    def binding(self) -> str:
+        """What sets the gain: the active constraint, where, on which variant."""
+        return self.constraint.text()
 
     def lines(self) -> list[str]:
         """Human-readable report."""
@@ -142,6 +179,7 @@ class Design:
             f"{n.margins_text()}",
             f"with modes shifted +-{self.bounds.shift:.0%}: {w.margins_text()} "
             f"(worst: {self.worst_variant}); bound by {self.binding}",
+            *([self.search] if self.search else []),
         ]
 
 
@@ -150,9 +188,9 @@ def _parts(
 ) -> tuple[Complex, Complex]:
     """``A`` and ``B`` with ``L = alpha A + B`` for the integral gain ``alpha ki``."""
     f = variants.frequency_hz
-    c, k, n = controller.responses(f)
+    e, y = controller.paths(f)
     delay = np.exp(-2j * math.pi * f * controller.delay_samples / controller.sample_rate_hz)
-    return delay * n * c * plant, -delay * n * k * plant
+    return delay * e * plant, -delay * y * plant
 
 
 def _closed(
@@ -160,8 +198,8 @@ def _closed(
 ) -> tuple[Complex, Complex]:
     a, b = _parts(controller, variants, plant)
     loop = factor * a + b
-    c, _, n = controller.responses(variants.frequency_hz)
-    return loop, plant * n * c * factor / (1 + loop)
+    e, _ = controller.paths(variants.frequency_hz)
+    return loop, plant * e * factor / (1 + loop)
 
 
 def _figures(
@@ -194,37 +232,103 @@ def evaluate(
     return nominal, worst, label
 
 
-def binding(
-    controller: Controller, variants: PlantVariants, bounds: DesignBounds, label: str
-) -> str:
-    """Where the tightest margin of the ``label`` variant lies: a fitted mode (within 3 %)
-    or the crossover region (the loop's own phase lag)."""
-    plants = dict(zip(variants.labels, variants.shifted, strict=True))
-    plant = plants.get(label, variants.nominal)
-    loop, _ = _closed(controller, variants, plant, 1.0)
+@dataclass(frozen=True)
+class Binding:
+    """The constraint active at the design gain: the one with the least slack (relative to
+    its bound) over every plant variant."""
+
+    margin: str  # "gain margin", "phase margin", "modulus margin" or "loop gain at the top"
+    value: float  # dB, deg, distance or |L|
+    bound: float
+    frequency_hz: float
+    variant: str  # "as fitted" or the variant's label
+    mode: int  # 1-based fitted mode within 3 % of frequency_hz, 0 where none is
+    mode_hz: float  # the binding mode: moved alone in the variant, else the mode near it
+
+    def text(self) -> str:
+        unit = {"gain margin": " dB", "phase margin": " deg"}.get(self.margin, "")
+        where = f"{self.frequency_hz / 1e3:.2f} kHz"
+        near = f", mode {self.mode}" if self.mode else ""
+        return f"{self.margin} {self.value:.3g}{unit} at {where}{near} ({self.variant})"
+
+
+def _constraints(
+    f: Array, loop: Complex, bounds: DesignBounds
+) -> list[tuple[float, str, float, float, float]]:
+    """(slack, margin, value, bound, frequency) of every margin constraint of one loop."""
+    out = []
+    distance = np.abs(1 + loop)
+    k = int(np.argmin(distance))
+    out.append(
+        (
+            float(distance[k]) / bounds.modulus_margin - 1,
+            "modulus margin",
+            float(distance[k]),
+            bounds.modulus_margin,
+            float(f[k]),
+        )
+    )
+    im = loop.imag
+    for k in np.nonzero(np.signbit(im[:-1]) != np.signbit(im[1:]))[0].tolist():
+        t = im[k] / (im[k] - im[k + 1]) if im[k] != im[k + 1] else 0.0
+        re = loop[k].real + t * (loop[k + 1].real - loop[k].real)
+        if re < 0:
+            gm = -20 * math.log10(-re)
+            fk = float(f[k] + t * (f[k + 1] - f[k]))
+            out.append(
+                (gm / bounds.gain_margin_db - 1, "gain margin", gm, bounds.gain_margin_db, fk)
+            )
+    magnitude = np.abs(loop)
+    over = magnitude >= 1
+    for k in np.nonzero(over[:-1] != over[1:])[0].tolist():
+        m0, m1 = math.log(magnitude[k]), math.log(magnitude[k + 1])
+        t = -m0 / (m1 - m0) if m1 != m0 else 0.0
+        value = loop[k] + t * (loop[k + 1] - loop[k])
+        pm = 180.0 - abs(math.degrees(math.atan2(value.imag, value.real)))
+        fk = float(math.exp(math.log(f[k]) + t * (math.log(f[k + 1]) - math.log(f[k]))))
+        out.append(
+            (pm / bounds.phase_margin_deg - 1, "phase margin", pm, bounds.phase_margin_deg, fk)
+        )
+    top = float(magnitude[-1])
+    out.append(
+        (
+            TOP_LOOP_GAIN / max(top, 1e-300) - 1,
+            "loop gain at the top",
+            top,
+            TOP_LOOP_GAIN,
+            float(f[-1]),
+        )
+    )
+    return out
+
+
+def binding(controller: Controller, variants: PlantVariants, bounds: DesignBounds) -> Binding:
+    """The constraint that sets the design's gain (see :class:`Binding`): the one furthest
+    past its bound with the tracking gain just above the design's (the bisection's step),
+    its value at the design's gain."""
+    a, b = _stacked(controller, variants)
     f = variants.frequency_hz
-    figures = loop_figures(f, loop, loop / (1 + loop))
-    tight = {
-        "gain margin": figures.gain_margin_db / bounds.gain_margin_db,
-        "phase margin": figures.phase_margin_deg / bounds.phase_margin_deg,
-        "modulus margin": figures.modulus_margin / bounds.modulus_margin,
-    }
-    which = min(tight, key=lambda k: tight[k])
-    if which == "phase margin":
-        where = figures.crossover_hz
-    elif which == "gain margin":
-        im = loop.imag
-        cross = np.nonzero((np.signbit(im[:-1]) != np.signbit(im[1:])) & (loop.real[:-1] < 0))[0]
-        where = float(f[cross[np.argmax(np.abs(loop[cross]))]]) if cross.size else math.nan
-    else:
-        where = float(f[np.argmin(np.abs(1 + loop))])
-    if not math.isfinite(where):
-        return which
+    labels = ("as fitted", *variants.labels)
+    best: tuple[float, str, float, float, float] | None = None
+    row_best = 0
+    for row in range(len(labels)):
+        for item in _constraints(f, ABOVE * a[row] + b[row], bounds):
+            if best is None or item[0] < best[0]:
+                best, row_best = item, row
+    assert best is not None
+    same = [c for c in _constraints(f, a[row_best] + b[row_best], bounds) if c[1] == best[1]]
+    _, margin, value, bound, where = min(same, key=lambda c: abs(math.log(c[4] / best[4])))
+    which = labels[row_best]
+    moved = (math.nan, *variants.moved_hz)[row_best] if variants.moved_hz else math.nan
     modes = variants.modes_hz
-    k = int(np.argmin(np.abs(modes / where - 1))) if modes.size else -1
-    if k >= 0 and abs(modes[k] / where - 1) < 0.03:
-        return f"{which} at mode {k + 1} ({modes[k] / 1e3:.1f} kHz)"
-    return f"{which} at {where / 1e3:.2f} kHz (the loop's own phase lag)"
+    mode = 0
+    if modes.size:
+        k = int(np.argmin(np.abs(modes / where - 1)))
+        if abs(modes[k] / where - 1) < 0.03:
+            mode = k + 1
+    if not math.isfinite(moved) and modes.size:
+        moved = float(modes[int(np.argmin(np.abs(modes / where - 1)))])
+    return Binding(margin, value, bound, where, which, mode, float(moved))
 
 
 def _score(figures: LoopFigures, bounds: DesignBounds) -> float:
@@ -266,14 +370,25 @@ def _feasible(bounds: DesignBounds, a: Complex, b: Complex, factor: float) -> bo
     return True
 
 
+def _stacked(controller: Controller, variants: PlantVariants) -> tuple[Complex, Complex]:
+    """``A`` and ``B`` of :func:`_parts` for every plant (rows: nominal, then the shifted)."""
+    f = variants.frequency_hz
+    e, y = controller.paths(f)
+    delay = np.exp(-2j * math.pi * f * controller.delay_samples / controller.sample_rate_hz)
+    plants = np.stack((variants.nominal, *variants.shifted))
+    return (delay * e)[None, :] * plants, -(delay * y)[None, :] * plants
+
+
+TOP_LOOP_GAIN = 0.1  # the largest |L| allowed at the top of the measured band
+BISECTION = 1.002  # the tracking gain's resolution
+ABOVE = 1.005  # past the resolution: where the binding constraint is violated
+
+
 def _largest_gain(
     controller: Controller, variants: PlantVariants, bounds: DesignBounds
 ) -> Controller | None:
     """The controller with the largest ki (times its given value) meeting the bounds."""
-    plants = (variants.nominal, *variants.shifted)
-    parts = [_parts(controller, variants, p) for p in plants]
-    a = np.stack([p[0] for p in parts])
-    b = np.stack([p[1] for p in parts])
+    a, b = _stacked(controller, variants)
     low = 1e-6
     if not _feasible(bounds, a, b, low):
         return None
@@ -288,10 +403,10 @@ def _largest_gain(
             low = mid
         else:
             high = mid
-        if high / low < 1.002:
+        if high / low < BISECTION:
             break
-    top = abs(float(np.abs(low * parts[0][0][-1] + parts[0][1][-1])))
-    if top > 0.1:
+    top = abs(float(np.abs(low * a[0, -1] + b[0, -1])))
+    if top > TOP_LOOP_GAIN:
         return None  # the loop gain at the top of the band is too large to verify
     return controller.scaled(low)
 
@@ -319,8 +434,99 @@ NOTCH_DEPTHS_DB = (20.0, 40.0, 60.0)
 # a notch after the first (on a mode above the crossover, where phase matters less): a few
 LATER_NOTCHES = ((0.02, 40.0), (0.05, 40.0), (0.1, 40.0))
 PI_ZEROS = (20.0, 100.0, 400.0)  # PI zero over the I design's crossover
-IRC_FEEDTHROUGH = (2.5, 3.0, 4.0, 6.0)  # |D| over |P(0)|
-IRC_POLE = (0.01, 0.03, 0.1, 0.3)  # Gamma |D| over the first mode's rad/s
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A shape parameter of a damping loop: its first grid (ascending) and hard limits."""
+
+    name: str
+    grid: tuple[float, ...]
+    low: float
+    high: float
+
+
+IRC_PARAMETERS = (
+    Parameter("|D|/|P(0)|", (2.5, 3.5, 5.0, 7.0), 1.05, 50.0),
+    Parameter("Gamma |D|/w1", (0.05, 0.15, 0.4, 1.0), 0.003, 10.0),
+)
+PPF_PARAMETERS = (
+    Parameter("w_f/w1", (0.7, 1.0, 1.4), 0.2, 5.0),
+    Parameter("zeta_f", (0.1, 0.3, 0.6), 0.01, 0.95),
+    Parameter("g |P(0)|", (0.3, 0.6, 0.9), 0.01, 0.99),
+)
+SEARCH_RESOLUTION = 0.02  # relative step at which the pattern search stops
+
+
+def _damping_shape(
+    structure: str, base: Controller, variants: PlantVariants
+) -> Callable[[Sequence[float]], Controller]:
+    """Parameter values -> the controller of that shape (unit tracking gain)."""
+    w1 = 2 * math.pi * float(variants.modes_hz[0])
+    f1 = float(variants.modes_hz[0])
+    static = abs(variants.static)
+
+    def irc(x: Sequence[float]) -> Controller:
+        feed = x[0] * static
+        return replace(base, damping_gain=x[1] * w1 / feed, feedthrough=feed)
+
+    def ppf(x: Sequence[float]) -> Controller:
+        return replace(base, ppf_hz=x[0] * f1, ppf_zeta=x[1], ppf_gain=x[2] / static)
+
+    return irc if structure == "IRC" else ppf
+
+
+def _search(
+    structure: str, base: Controller, variants: PlantVariants, bounds: DesignBounds
+) -> tuple[list[Controller], int, str]:
+    """The damping loop's shape of the highest crossover: its grid, then a pattern search
+    from the grid's best that steps past the grid wherever the best lies on its edge and
+    refines to :data:`SEARCH_RESOLUTION`; the optimum is inside what was searched (a better
+    neighbour was looked for on every side) or on a hard limit, which the note names."""
+    parameters = IRC_PARAMETERS if structure == "IRC" else PPF_PARAMETERS
+    make = _damping_shape(structure, base, variants)
+    cache: dict[tuple[float, ...], tuple[float, Controller | None]] = {}
+
+    def score(x: Sequence[float]) -> float:
+        key = tuple(round(math.log(v), 9) for v in x)
+        if key not in cache:
+            got = _largest_gain(make(x), variants, bounds)
+            cache[key] = (_crossover(got, variants) if got is not None else 0.0, got)
+        return cache[key][0]
+
+    grid = [tuple(x) for x in itertools.product(*(p.grid for p in parameters))]
+    best = list(max(grid, key=score))
+    steps = [math.log(p.grid[1] / p.grid[0]) for p in parameters]
+    while score(best) > 0 and max(steps) > math.log(1 + SEARCH_RESOLUTION):
+        moved = False
+        for i, p in enumerate(parameters):
+            for direction in (1, -1):
+                trial = list(best)
+                trial[i] = min(max(best[i] * math.exp(direction * steps[i]), p.low), p.high)
+                if trial[i] != best[i] and score(trial) > score(best):
+                    best, moved = trial, True
+                    break
+        if not moved:
+            steps = [step / 2 for step in steps]
+    found = [c for _, c in cache.values() if c is not None]
+    values = ", ".join(f"{p.name} {v:.3g}" for p, v in zip(parameters, best, strict=True))
+    logs = np.array([k for k in cache])
+    spans = ", ".join(
+        f"{p.name} {math.exp(logs[:, i].min()):.3g}..{math.exp(logs[:, i].max()):.3g}"
+        for i, p in enumerate(parameters)
+    )
+    edges = [
+        f"the {'lower' if v <= p.low else 'upper'} bound {v:g} of {p.name}"
+        for p, v in zip(parameters, best, strict=True)
+        if v <= p.low or v >= p.high
+    ]
+    where = (
+        "sits on " + " and ".join(edges)
+        if edges
+        else f"is inside the searched region ({spans}) at {SEARCH_RESOLUTION:.0%} steps"
+    )
+    note = f"{structure} search: the optimum ({values}) {where}; {len(cache)} shapes"
+    return found, len(cache), note
 
 
 def _candidates(
@@ -339,15 +545,6 @@ def _candidates(
         return [
             replace(base, kp=base.ki / (2 * math.pi * ratio * crossover)) for ratio in PI_ZEROS
         ]
-    if structure == "IRC":
-        w1 = 2 * math.pi * float(variants.modes_hz[0])
-        out: list[Controller] = []
-        for d in IRC_FEEDTHROUGH:
-            feed = d * abs(variants.static)
-            out.extend(
-                replace(base, damping_gain=pole * w1 / feed, feedthrough=feed) for pole in IRC_POLE
-            )
-        return out
     return []
 
 
@@ -382,13 +579,15 @@ def design_controller(
     if structure not in STRUCTURES:
         message = f"structure {structure!r} is not one of {', '.join(STRUCTURES)}"
         raise TuningError(message)
-    bounds = bounds or DesignBounds()
+    given = bounds or DesignBounds()
+    bounds = given.guarded()
     g = np.asarray(gains, dtype=float)
     variants = variants or plant_variants(fit, g, band_hz, bounds.shift)
     base = _base(structure, variants, sample_rate_hz, delay_samples)
     best_i = _largest_gain(replace(base, structure="I"), variants, bounds)
     found: list[Controller] = []
     tried = 0
+    note = ""
     if structure == "I":
         found = [best_i] if best_i else []
         tried = 1
@@ -420,6 +619,8 @@ def design_controller(
             current = better
             notches = list(better.notches)
         found = [current] if current is not None and current.notches else []
+    elif structure in ("IRC", "PPF"):
+        found, tried, note = _search(structure, base, variants, bounds)
     else:
         for shape in _candidates(structure, base, variants, bounds, best_i):
             tried += 1
@@ -430,17 +631,15 @@ def design_controller(
         low = base.scaled(1e-6)
         _, worst, label = evaluate(low, variants, bounds)
         message = (
-            f"no {structure} controller meets GM >= {bounds.gain_margin_db:g} dB, PM >= "
-            f"{bounds.phase_margin_deg:g} deg, MM >= {bounds.modulus_margin:g} with modes "
+            f"no {structure} controller meets GM >= {given.gain_margin_db:g} dB, PM >= "
+            f"{given.phase_margin_deg:g} deg, MM >= {given.modulus_margin:g} with modes "
             f"shifted +-{bounds.shift:.0%} ({tried} candidates); at the smallest gain: "
             f"{worst.margins_text()} ({label})"
         )
         raise TuningError(message)
     best = max(found, key=lambda c: _crossover(c, variants))
     nominal, worst, label = evaluate(best, variants, bounds)
-    return Design(
-        best, nominal, worst, label, bounds, tried, binding(best, variants, bounds, label)
-    )
+    return Design(best, nominal, worst, label, given, tried, binding(best, variants, bounds), note)
 
 
 def _crossover(controller: Controller, variants: PlantVariants) -> float:
@@ -462,5 +661,5 @@ def check_controller(
         )
         raise TuningError(message)
     return Design(
-        controller, nominal, worst, label, bounds, 1, binding(controller, variants, bounds, label)
+        controller, nominal, worst, label, bounds, 1, binding(controller, variants, bounds)
     )

@@ -7,8 +7,9 @@ arrays it is given (so a block split anywhere gives the same result). Per sample
    computation had; ``delay >= 1``) and forms the error ``e = r - y``;
 2. integral action with conditional integration (the increment is skipped while the last
    command was held at a limit in the direction of the increment: anti-windup), plus the
-   proportional term, plus the inner damping filter on the measurement, through the series
-   filter (notches); the command is held in the DAC range, and the injection (a test signal
+   proportional term, through the tracking filter (unity at DC; unity without a damping
+   loop), plus the damping filter on the measurement, through the series filter
+   (notches); the command is held in the DAC range, and the injection (a test signal
    at the plant input) is added before the range;
 3. each amplifier channel: gain times the section gain, its discrete filter, slew limit,
    hard limits (the :mod:`..devices.amplifier` equations);
@@ -147,6 +148,8 @@ def run_block(
     series_state: np.ndarray,
     inner_sos: np.ndarray,
     inner_state: np.ndarray,
+    track_sos: np.ndarray,
+    track_state: np.ndarray,
     loop_state: np.ndarray,  # integrator, saturation flag (-1, 0, +1)
     delay_line: np.ndarray,
     delay_pos: np.ndarray,  # (1,) int64
@@ -184,7 +187,8 @@ def run_block(
             counters[1] += 1
         else:
             loop_state[0] += increment
-        pre = loop_state[0] + kp * e + _sos(inner_sos, inner_state, y_used)
+        tracked = _sos(track_sos, track_state, loop_state[0] + kp * e)
+        pre = tracked + _sos(inner_sos, inner_state, y_used)
         u = _sos(series_sos, series_state, pre) + injection[k]
         if u > cmd_hi:
             u = cmd_hi

@@ -27,7 +27,20 @@ from ..errors import DeviceError
 from .controller import Controller
 from .kernel import COUNTERS, OUTPUTS, run_block
 
-__all__ = ["LoopCounters", "ZLoop", "command_range"]
+__all__ = ["LoopCounters", "ZLoop", "command_range", "steady_state"]
+
+
+def steady_state(sos: Array, value: float) -> Array:
+    """The states (transposed direct form II) of the biquad cascade ``sos`` with ``value``
+    at its input for ever: the filter then starts without a bump."""
+    state = np.zeros((sos.shape[0], 2))
+    x = float(value)
+    for i, (b0, b1, b2, a1, a2) in enumerate(sos):
+        y = x * (b0 + b1 + b2) / (1 + a1 + a2)
+        state[i, 1] = b2 * x - a2 * y
+        state[i, 0] = b1 * x - a1 * y + state[i, 1]
+        x = y
+    return state
 
 
 def command_range(bench: Bench, gains: Array) -> tuple[float, float]:
@@ -141,6 +154,7 @@ class ZLoop(Device):
         old_delay = self.controller.delay_samples
         self.controller = controller
         self._controller_arrays()
+        self.track_state = steady_state(self._track, self.integrator_v)
         if controller.delay_samples != old_delay:
             last = self.delay_line[(self.delay_pos[0] - 1) % old_delay]
             self.delay_line = np.full(controller.delay_samples, last)
@@ -152,8 +166,10 @@ class ZLoop(Device):
         self._control = np.array([c.ki_t, c.sign * c.kp, low, high, float(self.contact)])
         self._series = np.ascontiguousarray(c.series_sos())
         self._inner = np.ascontiguousarray(c.inner_sos())
+        self._track = np.ascontiguousarray(c.track_sos())
         self.series_state = np.zeros((self._series.shape[0], 2))
         self.inner_state = np.zeros((self._inner.shape[0], 2))
+        self.track_state = np.zeros((self._track.shape[0], 2))
 
     def _zero_state(self) -> None:
         order, order_s, modes = self._order
@@ -161,6 +177,7 @@ class ZLoop(Device):
         self._controller_arrays()
         low, high = self.command_range_v
         self.loop_state = np.array([min(max(0.0, low), high), 0.0])
+        self.track_state = steady_state(self._track, self.loop_state[0])
         self.delay_line = np.zeros(self.controller.delay_samples)
         self.delay_pos = np.zeros(1, dtype=np.int64)
         self.amp_state = np.zeros((channels, order))
@@ -181,6 +198,7 @@ class ZLoop(Device):
         controller's gains at zero the command stays there."""
         low, high = self.command_range_v
         self.loop_state[0] = min(max(float(value_v), low), high)
+        self.track_state = steady_state(self._track, self.loop_state[0])
 
     @property
     def integrator_v(self) -> float:
@@ -206,6 +224,8 @@ class ZLoop(Device):
             self.series_state,
             self._inner,
             self.inner_state,
+            self._track,
+            self.track_state,
             self.loop_state,
             self.delay_line,
             self.delay_pos,

@@ -29,6 +29,7 @@ from ..devices.bench import Bench
 from ..errors import DeviceError
 from ..identification.excitation import multisine
 from ..physics.modal import ModalModel
+from .controller import Controller
 from .figures import LoopFigures, loop_figures
 from .loop import ZLoop
 
@@ -36,6 +37,8 @@ __all__ = [
     "ClosedLoopSweep",
     "StepResponse",
     "closed_loop_sweep",
+    "margin_uncertainty",
+    "measure_moved",
     "shifted_bench",
     "step_response",
 ]
@@ -53,6 +56,7 @@ class ClosedLoopSweep:
     noise: Array  # standard deviation of the loop-gain estimate per line
     disturbance: Complex  # topography (a disturbance at the measured output) -> error
     rejection_hz: float  # lowest frequency where |disturbance -> error| rises above -3 dB
+    uncertainty: dict[str, float]  # of the margins: see :func:`margin_uncertainty`
 
 
 def _spectrum(
@@ -78,7 +82,7 @@ def closed_loop_sweep(
     frequency_max_hz: float = 100e3,
     resolution_hz: float = 20.0,
     reference_rms_m: float = 10e-9,
-    injection_rms_v: float = 0.5,
+    injection_rms_v: float = 1.0,
     periods: int = 8,
     transient_periods: int = 2,
     mode2_hz: float = math.nan,
@@ -131,12 +135,123 @@ def closed_loop_sweep(
     gain = -(u - wf) / u
     noise = np.abs(wf) * u_std / np.abs(u) ** 2
     figures = loop_figures(f, gain, tracking, mode2_hz=mode2_hz, noise=noise)
-    return ClosedLoopSweep(f, tracking, e / r, gain, figures, noise, disturbance, rejection)
+    uncertainty = margin_uncertainty(f, gain, noise)
+    return ClosedLoopSweep(
+        f, tracking, e / r, gain, figures, noise, disturbance, rejection, uncertainty
+    )
+
+
+def margin_uncertainty(frequency_hz: Array, loop: Complex, noise: Array) -> dict[str, float]:
+    """Two standard deviations of each measured margin, from the noise of the loop gain at
+    the line it is read at (the lines :func:`.figures.loop_figures` reads): the modulus
+    margin ``2 sigma`` at the least ``|1 + L|``; the phase margin ``2 sigma / |L|`` (rad ->
+    deg) at the crossing of least margin; the gain margin ``20 log10(1 + 2 sigma / |L|)`` at
+    the crossing of the negative real axis nearest -1."""
+    keep = np.asarray(noise) < 0.25 * np.abs(loop)
+    lg, sd = loop[keep], np.asarray(noise)[keep]
+    out = {"gain_margin_db": 0.0, "phase_margin_deg": 0.0, "modulus_margin": 0.0}
+    if lg.size < 2:
+        return out
+    k = int(np.argmin(np.abs(1 + lg)))
+    out["modulus_margin"] = float(2 * sd[k])
+    magnitude = np.abs(lg)
+    over = magnitude >= 1
+    cross = np.nonzero(over[:-1] != over[1:])[0]
+    if cross.size:
+        pm = 180 - np.abs(np.degrees(np.angle(lg[cross])))
+        j = int(cross[np.argmin(pm)])
+        out["phase_margin_deg"] = float(np.degrees(2 * max(sd[j], sd[j + 1]) / magnitude[j]))
+    im = lg.imag
+    axis = np.nonzero((np.signbit(im[:-1]) != np.signbit(im[1:])) & (lg.real[:-1] < 0))[0]
+    if axis.size:
+        j = int(axis[np.argmax(np.abs(lg[axis]))])
+        out["gain_margin_db"] = float(20 * math.log10(1 + 2 * sd[j] / magnitude[j]))
+    return out
+
+
+@dataclass(frozen=True)
+class MovedMeasurement:
+    """A controller measured on the bench as it is and with its modes moved."""
+
+    nominal: ClosedLoopSweep
+    moved: tuple[tuple[str, ClosedLoopSweep], ...]
+    worst: LoopFigures  # each figure at its worst over the moved benches (margins: least)
+    uncertainty: dict[str, float]  # the largest over the moved benches
+
+
+def worst_of(figures: list[LoopFigures]) -> LoopFigures:
+    """Each figure at its worst: least margins, crossover and -3/-6 dB points, most peaking
+    and loop gain at mode 2."""
+
+    def least(name: str) -> float:
+        values = [getattr(f, name) for f in figures if math.isfinite(getattr(f, name))]
+        return min(values) if values else math.nan
+
+    def most(name: str) -> float:
+        values = [getattr(f, name) for f in figures if math.isfinite(getattr(f, name))]
+        return max(values) if values else math.nan
+
+    return LoopFigures(
+        crossover_hz=least("crossover_hz"),
+        phase_margin_deg=min(f.phase_margin_deg for f in figures),
+        gain_margin_db=min(f.gain_margin_db for f in figures),
+        modulus_margin=min(f.modulus_margin for f in figures),
+        minus3_hz=least("minus3_hz"),
+        minus6_hz=least("minus6_hz"),
+        peaking_db=most("peaking_db"),
+        mode2_loop_gain_db=most("mode2_loop_gain_db"),
+    )
+
+
+def measure_moved(
+    bench: Bench,
+    gains: Array,
+    controller: Controller,
+    binding_mode_hz: float,
+    *,
+    shift: float = 0.01,
+    mode2_hz: float = math.nan,
+) -> MovedMeasurement:
+    """Close ``controller`` on ``bench`` and measure it (a closed-loop sweep after 50 ms),
+    then on four benches like it: every mode moved ``+shift`` and ``-shift`` together, and
+    the mode nearest ``binding_mode_hz`` alone moved by each (the definition of a moved mode
+    the design certifies: :func:`shifted_bench`)."""
+
+    def sweep(on: Bench) -> ClosedLoopSweep:
+        on.reset()
+        loop = ZLoop(on, gains, controller)
+        loop.run(samples=int(0.05 * on.sample_rate_hz))
+        return closed_loop_sweep(loop, mode2_hz=mode2_hz)
+
+    nominal = sweep(bench)
+    mode = nearest_mode(bench, binding_mode_hz)
+    f0 = float(np.sort(bench.model.natural_frequency_hz)[mode - 1])
+    moved: list[tuple[str, ClosedLoopSweep]] = []
+    for sign in (1, -1):
+        moved.append(
+            (f"all modes {sign * shift:+.1%}", sweep(shifted_bench(bench, 1 + sign * shift)))
+        )
+    for sign in (1, -1):
+        label = f"mode {mode} ({f0 / 1e3:.1f} kHz) {sign * shift:+.1%}"
+        moved.append((label, sweep(modified_bench(bench, mode, frequency=1 + sign * shift))))
+    bench.reset()
+    worst = worst_of([m.figures for _, m in moved])
+    uncertainty = {k: max(m.uncertainty[k] for _, m in moved) for k in moved[0][1].uncertainty}
+    return MovedMeasurement(nominal, tuple(moved), worst, uncertainty)
+
+
+def nearest_mode(bench: Bench, frequency_hz: float) -> int:
+    """The bench's mode (1-based, in frequency order) nearest ``frequency_hz``."""
+    f = np.sort(bench.model.natural_frequency_hz)
+    if not math.isfinite(frequency_hz):
+        return 1
+    return int(np.argmin(np.abs(f / frequency_hz - 1))) + 1
 
 
 def shifted_bench(bench: Bench, factor: float) -> Bench:
-    """A bench like ``bench`` with every mode's natural frequency times ``factor``, its
-    static contribution kept (modal gains times ``factor**2``)."""
+    """A bench like ``bench`` with every mode moved by ``factor``: its natural frequency
+    times ``factor``, its damping ratio and its static contribution kept (modal gains times
+    ``factor**2``: a change of modal mass), the definition :mod:`.design` certifies."""
     model: ModalModel = bench.model
     moved = replace(
         model,
