@@ -19,8 +19,8 @@ from tube_modal_ros.zloop.design import (
     plant_variants,
 )
 from tube_modal_ros.zloop.loop import ZLoop
-from tube_modal_ros.zloop.measure import closed_loop_sweep, shifted_bench
-from tube_modal_ros.zloop.study import Measurement, identify
+from tube_modal_ros.zloop.measure import MovedMeasurement, closed_loop_sweep, measure_moved
+from tube_modal_ros.zloop.study import Measurement, identify, retuned_drives
 
 # What "the measured margins are within a stated tolerance of the design's" means here.
 CROSSOVER_REL = 0.08
@@ -48,14 +48,25 @@ def _agree(design, measured) -> None:  # type: ignore[no-untyped-def]
 
 @pytest.fixture(scope="module")
 def designs(measurement: Measurement) -> dict[str, Design]:
-    """The three structures designed for uniform drive from the bench's measurement."""
+    """The structures designed for uniform drive from the bench's measurement."""
     return {
         s: design_controller(measurement.fit, np.ones(5), measurement.band_hz, s)
-        for s in ("I", "I+notch", "IRC")
+        for s in ("I", "I+notch", "IRC", "PPF")
     }
 
 
-@pytest.mark.parametrize("structure", ["I", "I+notch", "IRC"])
+def _holds_when_moved(design: Design, moved: MovedMeasurement) -> None:
+    """The certified bounds met on the benches with the modes moved, within the stated
+    uncertainty of the measurement (two standard deviations)."""
+    b, w, u = design.bounds, moved.worst, moved.uncertainty
+    assert len(moved.moved) == 4
+    assert w.gain_margin_db >= b.gain_margin_db - u["gain_margin_db"], moved.moved
+    assert w.phase_margin_deg >= b.phase_margin_deg - u["phase_margin_deg"], moved.moved
+    assert w.modulus_margin >= b.modulus_margin - u["modulus_margin"], moved.moved
+    assert 0 < u["modulus_margin"] < 0.03 and 0 < u["phase_margin_deg"] < 4
+
+
+@pytest.mark.parametrize("structure", ["I", "I+notch", "IRC", "PPF"])
 def test_designed_loop_measures_as_designed(
     bench: Bench, designs: dict[str, Design], structure: str
 ) -> None:
@@ -65,13 +76,73 @@ def test_designed_loop_measures_as_designed(
     assert design.worst.meets(
         bounds.gain_margin_db, bounds.phase_margin_deg, bounds.modulus_margin
     )
-    measured = _measured(bench, gains, design.controller)
-    _agree(design, measured)
-    for factor in (0.99, 1.01):  # the bench's modes moved, the controller kept
-        moved = _measured(shifted_bench(bench, factor), gains, design.controller)
-        assert moved.gain_margin_db >= bounds.gain_margin_db - GM_DB
-        assert moved.phase_margin_deg >= bounds.phase_margin_deg - PM_DEG
-        assert moved.modulus_margin >= bounds.modulus_margin - MM
+    moved = measure_moved(bench, gains, design.controller, design.constraint.mode_hz)
+    _agree(design, moved.nominal.figures)
+    _holds_when_moved(design, moved)
+
+
+@pytest.mark.parametrize("drive", ["uniform", "modal (stroke)"])
+def test_irc_in_tracking_form_reaches_past_a_third_of_mode_1(
+    bench: Bench, measurement: Measurement, drive: str
+) -> None:
+    """The integrator inside the damping loop: the crossover at 3.8 kHz and more (a fifth of
+    mode 1) with the margins, peaking at most 3 dB, as measured on the bench and with every
+    mode and the binding mode moved."""
+    gains = retuned_drives(measurement)[drive]
+    design = design_controller(measurement.fit, gains, measurement.band_hz, "IRC")
+    assert "tracking form" in design.controller.describe()
+    moved = measure_moved(bench, gains, design.controller, design.constraint.mode_hz)
+    m = moved.nominal.figures
+    assert m.crossover_hz >= 3.8e3
+    assert m.meets(6.0, 45.0, 0.5), m
+    assert m.peaking_db <= 3.0
+    _holds_when_moved(design, moved)
+    assert "inside the searched region" in design.search
+
+
+def _margin_near(margin: str, f: np.ndarray, loop: np.ndarray) -> float:
+    """The named margin of ``loop`` over the frequencies given (the least there)."""
+    if margin == "modulus margin":
+        return float(np.abs(1 + loop).min())
+    if margin == "phase margin":
+        m = np.log(np.abs(loop))
+        k = np.nonzero(np.signbit(m[:-1]) != np.signbit(m[1:]))[0]
+        t = m[k] / (m[k] - m[k + 1])
+        value = loop[k] + t * (loop[k + 1] - loop[k])
+        return float((180 - np.abs(np.degrees(np.angle(value)))).min())
+    im = loop.imag
+    k = np.nonzero((np.signbit(im[:-1]) != np.signbit(im[1:])) & (loop.real[:-1] < 0))[0]
+    t = im[k] / (im[k] - im[k + 1])
+    re = loop[k].real + t * (loop[k + 1].real - loop[k].real)
+    return float((-20 * np.log10(-re)).min())
+
+
+def test_the_binding_constraint_is_the_one_that_stops_the_gain(
+    measurement: Measurement, designs: dict[str, Design]
+) -> None:
+    """Just above the design's gain the named margin, on the named variant, at the named
+    frequency, is the one past its bound; at the design's gain it holds."""
+    gains = np.ones(5)
+    for structure in ("I+notch", "IRC", "PPF"):
+        design = designs[structure]
+        c = design.constraint
+        variants = plant_variants(measurement.fit, gains, measurement.band_hz, 0.01)
+        plants = dict(zip(("as fitted", *variants.labels), (variants.nominal, *variants.shifted)))
+        plant = plants[c.variant]
+        f = variants.frequency_hz
+        guarded = design.bounds.guarded()
+        bound = {
+            "gain margin": guarded.gain_margin_db,
+            "phase margin": guarded.phase_margin_deg,
+            "modulus margin": guarded.modulus_margin,
+        }[c.margin]
+        assert c.bound == pytest.approx(bound)
+        for factor, holds in ((1.0, True), (1.02, False)):
+            loop = design.controller.scaled(factor).loop_gain(plant, f)
+            near = np.abs(np.log(f / c.frequency_hz)) < 0.05
+            value = _margin_near(c.margin, f[near], loop[near])
+            assert (value >= bound * (1 - 1e-6)) is holds, (structure, factor, value, c)
+        assert f"{c.frequency_hz / 1e3:.2f} kHz" in design.binding and c.variant in design.binding
 
 
 @pytest.mark.slow
@@ -79,14 +150,17 @@ def test_designed_loop_measures_as_designed(
 def test_design_holds_over_spread_and_noise_seeds(
     make_bench: Callable[..., Bench], seed: int
 ) -> None:
-    """Other piezo spreads and noise streams: each designed I+notch and IRC loop measures
-    as designed on its own bench."""
+    """Other piezo spreads and noise streams: each designed I+notch, IRC and PPF loop
+    measures as designed on its own bench, and its certified margins hold with the modes
+    moved."""
     bench = make_bench(spread_seed=seed, sensor_seed=100 + seed)
     measurement = identify(bench)
     gains = np.ones(5)
-    for structure in ("I+notch", "IRC"):
+    for structure in ("I+notch", "IRC", "PPF"):
         design = design_controller(measurement.fit, gains, measurement.band_hz, structure)
-        _agree(design, _measured(bench, gains, design.controller))
+        moved = measure_moved(bench, gains, design.controller, design.constraint.mode_hz)
+        _agree(design, moved.nominal.figures)
+        _holds_when_moved(design, moved)
 
 
 def test_notch_and_damping_beat_the_bare_integrator(

@@ -47,7 +47,14 @@ from ..messages.convert import frequency_response_from_msg
 from ..runtime import api
 from ..runtime.interfaces import action, msg, sensor_msgs, srv
 from ..zloop.controller import STRUCTURES
-from ..zloop.design import Design, DesignBounds, design_controller, plant_variants
+from ..zloop.design import (
+    Design,
+    DesignBounds,
+    PlantVariants,
+    design_controller,
+    plant_variants,
+)
+from ..zloop.export import MAX_BITS, MIN_BITS, dump_export, export_controller
 from ..zloop.files import out_folder, sample_under
 from ..zloop.loop import ZLoop
 from ..zloop.measure import closed_loop_sweep
@@ -253,6 +260,15 @@ class ZControllerNode(SuiteNode, ScanOutputs):
         structure = request.structure or self.structure
         try:
             self._check_structure(structure)
+            bits = int(request.export_bits)
+            if bits and not request.export:
+                message = f"export_bits {bits} needs export: true"
+                raise TuningError(message)
+            if bits and not MIN_BITS <= bits <= MAX_BITS:
+                message = (
+                    f"export_bits must be 0 (float64) or in [{MIN_BITS}, {MAX_BITS}], got {bits}"
+                )
+                raise TuningError(message)
             with self.lock:
                 if self.state != "idle":
                     message = (
@@ -271,8 +287,13 @@ class ZControllerNode(SuiteNode, ScanOutputs):
                 gains, measurement, bounds = self.gains.copy(), self.response, self.bounds
                 self.state = "designing"
             try:
-                design, measured = self._design(structure, gains, measurement, bounds)
+                design, measured, variants = self._design(structure, gains, measurement, bounds)
                 figures_into(response, design, measured)
+                response.binding = design.binding
+                if request.export:
+                    response.export_yaml = dump_export(
+                        export_controller(design, variants, bits=bits)
+                    )
                 short = measured.short_of(
                     bounds.gain_margin_db, bounds.phase_margin_deg, bounds.modulus_margin
                 )
@@ -318,7 +339,7 @@ class ZControllerNode(SuiteNode, ScanOutputs):
 
     def _design(
         self, structure: str, gains: np.ndarray, response: Any, bounds: DesignBounds
-    ) -> tuple[Design, Any]:
+    ) -> tuple[Design, Any, PlantVariants]:
         from ..identification.fit import modal_fit
 
         fit = modal_fit(response, 2, orders=LOOP_FIT_ORDERS)
@@ -340,7 +361,7 @@ class ZControllerNode(SuiteNode, ScanOutputs):
         mode2 = fit.modes[1].natural_frequency_hz if len(fit.modes) > 1 else math.nan
         measured = closed_loop_sweep(loop, mode2_hz=mode2).figures
         self.bench.reset()
-        return design, measured
+        return design, measured, variants
 
     # scans -------------------------------------------------------------------------------
     def _plan(self, request: Any) -> tuple[Any, ScanSettings, Path | None]:

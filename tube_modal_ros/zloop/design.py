@@ -66,9 +66,9 @@ class DesignBounds:
         finds them met."""
         k = 1 + self.guard
         return DesignBounds(
-            self.gain_margin_db * k,
-            self.phase_margin_deg * k,
-            self.modulus_margin * k,
+            min(self.gain_margin_db * k, 40.0),
+            min(self.phase_margin_deg * k, 89.9),
+            min(self.modulus_margin * k, 0.999),
             self.shift,
             0.0,
         )
