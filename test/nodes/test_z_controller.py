@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from suite_nodes import call_service, five_nodes
 
 from tube_modal_ros.config import default_config
@@ -100,6 +101,29 @@ def test_design_from_the_measurement_then_scan(suite: dict[str, Any]) -> None:
     assert reply.measured_crossover_hz == pytest.approx(reply.crossover_hz, rel=0.1)
     assert reply.measured_gain_margin_db == pytest.approx(reply.gain_margin_db, abs=1.5)
     assert "notch" in reply.controller
+    assert "margin" in reply.binding and " kHz" in reply.binding and not reply.export_yaml
+
+    bits = _call(
+        suite,
+        srv.DesignZLoop,
+        "design_z_loop",
+        srv.DesignZLoop.Request(structure="IRC", export=True, export_bits=4),
+    )
+    assert (
+        not bits.success and "export_bits must be 0 (float64) or in [8, 64], got 4" in bits.message
+    )
+    exported = _call(
+        suite,
+        srv.DesignZLoop,
+        "design_z_loop",
+        srv.DesignZLoop.Request(structure="IRC", export=True, export_bits=18),
+    )
+    assert exported.success, exported.message
+    data = yaml.safe_load(exported.export_yaml)
+    assert data["format"] == "tube_modal_ros/z_controller/1" and data["structure"] == "IRC"
+    assert data["quantisation"]["bits"] == 18 and data["sample_rate_hz"] == 1e6
+    assert data["margins"]["worst"]["modulus_margin"] >= 0.5
+    assert len(data["paths"]["measurement"]["sections"]) == 1  # the damping filter
 
     start = len(suite["seen"]["lines"])
     scan = _call(

@@ -127,7 +127,11 @@ def test_the_binding_constraint_is_the_one_that_stops_the_gain(
         design = designs[structure]
         c = design.constraint
         variants = plant_variants(measurement.fit, gains, measurement.band_hz, 0.01)
-        plants = dict(zip(("as fitted", *variants.labels), (variants.nominal, *variants.shifted)))
+        plants = dict(
+            zip(
+                ("as fitted", *variants.labels), (variants.nominal, *variants.shifted), strict=True
+            )
+        )
         plant = plants[c.variant]
         f = variants.frequency_hz
         guarded = design.bounds.guarded()

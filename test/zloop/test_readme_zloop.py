@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -9,6 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from tube_modal_ros.zloop.export import read_export
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 
@@ -35,7 +38,7 @@ def _run(line: str, cwd: Path, timeout: float) -> subprocess.CompletedProcess[st
 
 def test_the_readme_z_loop_lines_are_these() -> None:
     assert _lines() == [
-        "tube-modal loop --structure I+notch --drive stroke",
+        "tube-modal loop --structure IRC --drive stroke --export irc.yaml --bits 18",
         "tube-modal scan --sample grating --pixels 64 --lines 8 --line-rate 10 --out scan_out",
         "tube-modal loop-report --out docs",
     ]
@@ -47,6 +50,24 @@ def test_loop_and_scan_lines_run(tmp_path: Path) -> None:
     done = _run(loop, tmp_path, 600)
     assert done.returncode == 0, done.stderr
     assert "measured: crossover" in done.stdout and "GM" in done.stdout
+    assert "exported to irc.yaml (18-bit fixed point" in done.stdout
+    exported = read_export(tmp_path / "irc.yaml")
+    assert exported["structure"] == "IRC" and exported["quantisation"]["bits"] == 18
+    assert exported["margins"]["worst"]["modulus_margin"] >= 0.5
+    json_line = "tube-modal loop --structure IRC --drive uniform --json"
+    done = _run(json_line, tmp_path, 600)
+    assert done.returncode == 0, done.stderr
+    figures = json.loads(done.stdout)
+    m, w = figures["measured"], figures["measured_worst"]
+    assert set(w) == set(m)
+    assert m["crossover_hz"] >= 3.8e3 and m["peaking_db"] <= 3.0
+    assert m["gain_margin_db"] >= 6 and m["phase_margin_deg"] >= 45 and m["modulus_margin"] >= 0.5
+    u = figures["measured_worst_uncertainty"]
+    assert w["gain_margin_db"] >= 6 - u["gain_margin_db"]
+    assert w["phase_margin_deg"] >= 45 - u["phase_margin_deg"]
+    assert w["modulus_margin"] >= 0.5 - u["modulus_margin"]
+    assert len(figures["measured_worst_benches"]) == 4
+    assert figures["binding"]["margin"] in ("gain margin", "phase margin", "modulus margin")
     done = _run(scan, tmp_path, 600)
     assert done.returncode == 0, done.stderr
     assert "step height in the image" in done.stdout

@@ -53,7 +53,7 @@ def rates_table(rows: Sequence[tuple[str, str, float, Any]]) -> list[str]:
 REPORT_RATES = (2.0, 5.0, 10.0, 30.0, 100.0)
 
 
-REPORT_STRUCTURES = ("I", "I+notch", "IRC")
+REPORT_STRUCTURES = ("I", "I+notch", "IRC", "PPF")
 
 
 WITHIN = 0.05  # tracking error rms, fraction of the step, for "the fastest line rate"
@@ -103,11 +103,22 @@ def _findings(rows: Sequence[Any], stress: Sequence[tuple[str, str, str, Any]]) 
     if ("uniform", "IRC") in by:
         irc = by[("uniform", "IRC")]
         lines.append(
-            f"- Integral resonant control damps mode 1 instead: "
-            f"{irc.measured.crossover_hz / 1e3:.2f} kHz with a gain margin of "
-            f"{irc.measured.gain_margin_db:.1f} dB, bound by {irc.design.binding}."
+            f"- Integral resonant control damps mode 1 instead, the integrator in its tracking "
+            f"form (through the damping loop, so that above the damping filter's corner it "
+            f"rolls off rather than cancel the damping): "
+            f"{irc.measured.crossover_hz / 1e3:.2f} kHz, peaking "
+            f"{irc.measured.peaking_db:.1f} dB, gain margin "
+            f"{irc.measured.gain_margin_db:.1f} dB, bound by {irc.design.binding}. "
+            f"{irc.design.search}."
         )
-    for structure in ("I+notch", "IRC"):
+    if ("uniform", "PPF") in by:
+        ppf = by[("uniform", "PPF")]
+        lines.append(
+            f"- Positive position feedback on mode 1, in the same tracking form: "
+            f"{ppf.measured.crossover_hz / 1e3:.2f} kHz, peaking {ppf.measured.peaking_db:.1f} "
+            f"dB, bound by {ppf.design.binding}. {ppf.design.search}."
+        )
+    for structure in ("I+notch", "IRC", "PPF"):
         u, m = by.get(("uniform", structure)), by.get(("modal (stroke)", structure))
         if u is None or m is None:
             continue
@@ -165,7 +176,7 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
             str(default_config("pt130_thick_disk")),
             None,
             DRIVES,
-            ("I+notch", "IRC"),
+            REPORT_STRUCTURES,
         ),
     )
     default_setup: LoopBench | None = None
@@ -284,8 +295,13 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
         "bandwidth); each controller is designed from the measured per-section responses "
         "with the drive's gains (GM >= 6 dB, PM >= 45 deg, modulus margin >= 0.5 with every "
         "fitted mode moved +-1 % together and one by one, one sample of computation delay), "
-        "then measured on the bench by closed-loop sweeps, and again on benches with every "
-        "mode moved -1 % and +1 %. Definitions: crossover where |L| falls through 1; -3 and "
+        "then measured on the bench by closed-loop sweeps, and again on four benches: every "
+        "mode moved -1 % and +1 %, and the binding mode alone moved -1 % and +1 % (a moved "
+        "mode keeps its damping ratio and its static contribution, in the design's variants "
+        "as on the bench). The design holds each margin 2 % above its bound, so that the "
+        "measurement, which reads it through the sensor's noise, finds it met. 'Bound by' "
+        "is the constraint active at the design's gain: which margin, where, on which "
+        "variant. Definitions: crossover where |L| falls through 1; -3 and "
         "-6 dB of the closed loop reference -> measured z; rejection: up to where a topography "
         "(a disturbance at the measured output) reaches the error 3 dB down or more; "
         "peaking the closed loop's largest gain; GM, PM, "

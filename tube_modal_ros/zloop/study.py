@@ -6,8 +6,8 @@ responses are measured with a multisine (the identification of the suite), fitte
 are uniform, the retuned modal gains (the paper's objective and the stroke objective, mode 2
 suppressed, from the same measurement) and any given; for each drive and structure a
 controller is designed at the margins (:mod:`.design`) and closed on the bench, where a
-closed-loop sweep measures it (:mod:`.measure`), and again on the bench with every mode moved
--1 % and +1 %. Beside each drive: the offline figure of :func:`..tuning.merit.integral_bandwidth`
+closed-loop sweep measures it (:mod:`.measure`), and again on the benches with every mode and
+the binding mode moved -1 % and +1 %. Beside each drive: the offline figure of :func:`..tuning.merit.integral_bandwidth`
 (nominal model, no sensor, amplifier or delays, an exact notch on mode 1).
 """
 
@@ -33,7 +33,7 @@ from .controller import STRUCTURES
 from .design import Design, DesignBounds, design_controller, plant_variants
 from .figures import LoopFigures
 from .loop import ZLoop
-from .measure import ClosedLoopSweep, closed_loop_sweep, shifted_bench
+from .measure import measure_moved
 
 __all__ = ["LoopRow", "Measurement", "identify", "loop_table", "retuned_drives", "table_lines"]
 
@@ -109,12 +109,12 @@ class LoopRow:
     design: Design | None
     refused: str
     measured: LoopFigures | None
-    shifted: tuple[LoopFigures, ...]  # measured with every mode -1 % and +1 %
+    shifted: tuple[LoopFigures, ...]  # measured with the modes moved (measure_moved)
     offline_hz: float
     rejection_hz: float = math.nan  # measured: topography -> error stays below -3 dB up to
 
     def worst_shifted(self) -> tuple[float, float, float]:
-        """Smallest GM, PM, MM measured with the modes shifted."""
+        """Smallest GM, PM, MM measured with the modes moved."""
         figures = [f for f in (self.measured, *self.shifted) if f is not None]
         return (
             min(f.gain_margin_db for f in figures),
@@ -123,24 +123,18 @@ class LoopRow:
         )
 
 
-def _measure(bench: Bench, gains: Array, design: Design, mode2_hz: float) -> ClosedLoopSweep:
-    bench.reset()
-    loop = ZLoop(bench, gains, design.controller)
-    loop.run(samples=int(0.05 * bench.sample_rate_hz))  # settle
-    return closed_loop_sweep(loop, mode2_hz=mode2_hz)
-
-
 def loop_table(
     bench: Bench,
     measurement: Measurement,
     drives: Mapping[str, Array],
     *,
-    structures: Sequence[str] = ("I", "I+notch", "IRC"),
+    structures: Sequence[str] = ("I", "I+notch", "IRC", "PPF"),
     bounds: DesignBounds | None = None,
     nominal_model: ModalModel | None = None,
-    shifts: Sequence[float] = (-0.01, 0.01),
 ) -> list[LoopRow]:
-    """Design, close and measure every drive with every structure."""
+    """Design, close and measure every drive with every structure: on the bench, and on the
+    four benches of :func:`.measure.measure_moved` (every mode, and the binding mode, moved
+    by the design's shift)."""
     bounds = bounds or DesignBounds()
     for s in structures:
         if s not in STRUCTURES:
@@ -151,7 +145,6 @@ def loop_table(
         if len(measurement.fit.modes) > 1
         else math.nan
     )
-    moved = [shifted_bench(bench, 1 + s) for s in shifts]
     rows: list[LoopRow] = []
     for name, gains in drives.items():
         g = np.asarray(gains, dtype=float)
@@ -176,8 +169,16 @@ def loop_table(
             except TuningError as error:
                 rows.append(LoopRow(name, structure, None, str(error), None, (), offline))
                 continue
-            sweep = _measure(bench, g, design, mode2)
-            others = tuple(_measure(b, g, design, mode2).figures for b in moved)
+            measured = measure_moved(
+                bench,
+                g,
+                design.controller,
+                design.constraint.mode_hz,
+                shift=bounds.shift,
+                mode2_hz=mode2,
+            )
+            sweep = measured.nominal
+            others = tuple(m.figures for _, m in measured.moved)
             rows.append(
                 LoopRow(
                     name, structure, design, "", sweep.figures, others, offline, sweep.rejection_hz
@@ -199,7 +200,7 @@ def table_lines(rows: Sequence[LoopRow]) -> list[str]:
     """The table as Markdown."""
     out = [
         "| drive | controller | crossover kHz (design / measured) | -3 dB kHz | -6 dB kHz | "
-        "rejection kHz | peaking dB | GM dB | PM deg | MM | worst of +-1 % (GM / PM / MM) | "
+        "rejection kHz | peaking dB | GM dB | PM deg | MM | worst with modes moved 1 % (GM / PM / MM) | "
         "loop gain at mode 2 dB | bound by | offline -3 dB kHz |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
