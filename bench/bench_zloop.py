@@ -3,7 +3,7 @@
 Baseline, measured in the same run: the same sample loop (``zloop.kernel.run_block`` and
 its helpers) run by the Python interpreter instead of compiled (their ``py_func``), on a
 shorter signal, scaled to simulated seconds per wall second. Also the open-loop bench
-(block algorithm, no feedback possible) for scale. Targets: the closed loop at least 2 x
+(block algorithm, no feedback possible) for scale. Targets: the closed loop at least 5 x
 real time; the image in under a minute of wall time.
 
     python bench/bench_zloop.py
@@ -81,8 +81,8 @@ def main() -> None:
     print(f"  the same loop interpreted         {interpreted:8.4f} x real time (baseline)")
     print(f"  open-loop bench, block algorithm  {open_loop:8.2f} x real time (no feedback)")
     print(
-        f"target: >= 2 x real time -> {compiled:.2f} x "
-        f"({'met' if compiled >= 2 else 'NOT met'}), {compiled / interpreted:.0f} x the baseline"
+        f"target: >= 5 x real time -> {compiled:.2f} x "
+        f"({'met' if compiled >= 5 else 'NOT met'}), {compiled / interpreted:.0f} x the baseline"
     )
     bench.reset()
     image_loop = ZLoop(bench, np.ones(5), controller, contact=True)

@@ -95,17 +95,22 @@ def _tube(
     amp_state: np.ndarray,
     amp_limits: np.ndarray,
     amp_out: np.ndarray,
-    lam: np.ndarray,
-    beta: np.ndarray,
-    residues: np.ndarray,
-    modal_gain: np.ndarray,
+    modal: np.ndarray,
+    gain_t: np.ndarray,
     direct: np.ndarray,
     modal_state: np.ndarray,
     counters: np.ndarray,
 ) -> float:
-    """One sample of the amplifier channels and the plant: the tip displacement."""
+    """One sample of the amplifier channels and the plant: the tip displacement.
+
+    The plant's arrays are laid out mode by mode in rows of one real quantity each, so that
+    every step is a loop over the modes in contiguous memory (vectorised): ``modal`` holds
+    the rows lam.real, lam.imag, beta.real, beta.imag, residue.real, residue.imag and a
+    scratch row for the modal force; ``gain_t`` the modal gains (channels, modes);
+    ``modal_state`` the rows of the state's real and imaginary parts."""
     step, v_lo, v_hi = amp_limits[0], amp_limits[1], amp_limits[2]
     channels = gains.shape[0]
+    modes = modal.shape[1]
     y = 0.0
     for c in range(channels):
         linear = _tdf2(amp_b[c], amp_a[c], amp_state[c], u * gains[c])
@@ -127,14 +132,23 @@ def _tube(
             counters[2] += 1
         amp_out[c] = v
         y += direct[c] * v
-    for i in range(lam.shape[0]):
-        f = 0.0
-        for c in range(channels):
-            f += modal_gain[i, c] * amp_out[c]
-        w = modal_state[i]
-        y += 2.0 * (residues[i].real * w.real - residues[i].imag * w.imag)
-        modal_state[i] = lam[i] * w + beta[i] * f
-    return y
+    force = modal[6]
+    v0 = amp_out[0]
+    for i in range(modes):
+        force[i] = gain_t[0, i] * v0
+    for c in range(1, channels):
+        v = amp_out[c]
+        for i in range(modes):
+            force[i] += gain_t[c, i] * v
+    lr, li, br, bi, rr, ri = modal[0], modal[1], modal[2], modal[3], modal[4], modal[5]
+    wr, wi = modal_state[0], modal_state[1]
+    acc = 0.0
+    for i in range(modes):
+        a, b = wr[i], wi[i]
+        acc += rr[i] * a - ri[i] * b
+        wr[i] = lr[i] * a - li[i] * b + br[i] * force[i]
+        wi[i] = lr[i] * b + li[i] * a + bi[i] * force[i]
+    return y + 2.0 * acc
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -159,10 +173,8 @@ def run_block(
     amp_state: np.ndarray,
     amp_limits: np.ndarray,  # step, low, high
     amp_out: np.ndarray,
-    lam: np.ndarray,
-    beta: np.ndarray,
-    residues: np.ndarray,
-    modal_gain: np.ndarray,
+    modal: np.ndarray,
+    gain_t: np.ndarray,
     direct: np.ndarray,
     modal_state: np.ndarray,
     sensor_b: np.ndarray,
@@ -208,10 +220,8 @@ def run_block(
             amp_state,
             amp_limits,
             amp_out,
-            lam,
-            beta,
-            residues,
-            modal_gain,
+            modal,
+            gain_t,
             direct,
             modal_state,
             counters,

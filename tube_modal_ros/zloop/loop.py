@@ -124,13 +124,22 @@ class ZLoop(Device):
         cfg = amp.config
         self._amp_limits = np.array([cfg.max_step_v, cfg.limit_low_v, cfg.limit_high_v])
         plant = bench.plant
-        self._plant = (
-            np.ascontiguousarray(plant.lam),
-            np.ascontiguousarray(plant.beta),
-            np.ascontiguousarray(plant.residues),
-            np.ascontiguousarray(plant.b),
-            np.ascontiguousarray(plant.d),
+        lam, beta, residues = plant.lam, plant.beta, plant.residues
+        self._modal = np.ascontiguousarray(
+            np.stack(
+                [
+                    lam.real,
+                    lam.imag,
+                    beta.real,
+                    beta.imag,
+                    residues.real,
+                    residues.imag,
+                    np.zeros(lam.size),
+                ]
+            )
         )
+        self._gain_t = np.ascontiguousarray(np.asarray(plant.b).T)
+        self._direct = np.ascontiguousarray(plant.d)
         sensor = bench.sensor
         order_s = max(sensor.filter.a.size, sensor.filter.b.size) - 1
         self._sensor_b = np.zeros(order_s + 1)
@@ -183,7 +192,7 @@ class ZLoop(Device):
         self.amp_state = np.zeros((channels, order))
         cfg = self.bench.amplifier.config
         self.amp_out = np.full(channels, min(max(0.0, cfg.limit_low_v), cfg.limit_high_v))
-        self.modal_state = np.zeros(modes, dtype=complex)
+        self.modal_state = np.zeros((2, modes))  # real and imaginary parts
         self.sensor_state = np.zeros(order_s)
         self._rng = np.random.default_rng(self.bench.sensor.config.seed)
         self._counters = np.zeros(len(COUNTERS), dtype=np.int64)
@@ -213,7 +222,6 @@ class ZLoop(Device):
         if cfg.noise_density_m_rthz > 0:
             noise = np.asarray(cfg.noise_std_m * self._rng.standard_normal(n))
         out = np.empty((n, len(OUTPUTS)))
-        lam, beta, residues, modal_gain, direct = self._plant
         run_block(
             np.ascontiguousarray(x[:, 0]),
             np.ascontiguousarray(x[:, 1]),
@@ -235,11 +243,9 @@ class ZLoop(Device):
             self.amp_state,
             self._amp_limits,
             self.amp_out,
-            lam,
-            beta,
-            residues,
-            modal_gain,
-            direct,
+            self._modal,
+            self._gain_t,
+            self._direct,
             self.modal_state,
             self._sensor_b,
             self._sensor_a,
