@@ -7,8 +7,8 @@ are uniform, the retuned modal gains (the paper's objective and the stroke objec
 suppressed, from the same measurement) and any given; for each drive and structure a
 controller is designed at the margins (:mod:`.design`) and closed on the bench, where a
 closed-loop sweep measures it (:mod:`.measure`), and again on the benches with every mode and
-the binding mode moved -1 % and +1 %. Beside each drive: the offline figure of :func:`..tuning.merit.integral_bandwidth`
-(nominal model, no sensor, amplifier or delays, an exact notch on mode 1).
+the binding mode moved -1 % and +1 %. Beside each drive: the offline figure of
+:func:`..tuning.merit.integral_bandwidth` (nominal model, no sensor, amplifier or delays, an exact notch on mode 1).
 """
 
 from __future__ import annotations
