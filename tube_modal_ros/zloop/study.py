@@ -8,7 +8,8 @@ suppressed, from the same measurement) and any given; for each drive and structu
 controller is designed at the margins (:mod:`.design`) and closed on the bench, where a
 closed-loop sweep measures it (:mod:`.measure`), and again on the benches with every mode and
 the binding mode moved -1 % and +1 %. Beside each drive: the offline figure of
-:func:`..tuning.merit.integral_bandwidth` (nominal model, no sensor, amplifier or delays, an exact notch on mode 1).
+:func:`..tuning.merit.integral_bandwidth` (nominal model, no sensor, amplifier or delays,
+an exact notch on mode 1).
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ from ..tuning.stroke import stroke_gains
 from .controller import STRUCTURES
 from .design import Design, DesignBounds, design_controller, plant_variants
 from .figures import LoopFigures
-from .loop import ZLoop
 from .measure import measure_moved
 
 __all__ = ["LoopRow", "Measurement", "identify", "loop_table", "retuned_drives", "table_lines"]
