@@ -200,7 +200,8 @@ def table_lines(rows: Sequence[LoopRow]) -> list[str]:
     """The table as Markdown."""
     out = [
         "| drive | controller | crossover kHz (design / measured) | -3 dB kHz | -6 dB kHz | "
-        "rejection kHz | peaking dB | GM dB | PM deg | MM | worst with modes moved 1 % (GM / PM / MM) | "
+        "rejection kHz | peaking dB | GM dB | PM deg | MM | "
+        "worst with modes moved 1 % (GM / PM / MM) | "
         "loop gain at mode 2 dB | bound by | offline -3 dB kHz |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
