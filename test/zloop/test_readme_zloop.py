@@ -54,25 +54,28 @@ def test_loop_and_scan_lines_run(tmp_path: Path) -> None:
     exported = read_export(tmp_path / "irc.yaml")
     assert exported["structure"] == "IRC" and exported["quantisation"]["bits"] == 18
     assert exported["margins"]["worst"]["modulus_margin"] >= 0.5
-    json_line = "tube-modal loop --structure IRC --drive uniform --json"
-    done = _run(json_line, tmp_path, 600)
-    assert done.returncode == 0, done.stderr
-    figures = json.loads(done.stdout)
-    m, w = figures["measured"], figures["measured_worst"]
-    assert set(w) == set(m)
-    assert m["crossover_hz"] >= 3.8e3 and m["peaking_db"] <= 3.0
-    assert m["gain_margin_db"] >= 6 and m["phase_margin_deg"] >= 45 and m["modulus_margin"] >= 0.5
-    u = figures["measured_worst_uncertainty"]
-    assert w["gain_margin_db"] >= 6 - u["gain_margin_db"]
-    assert w["phase_margin_deg"] >= 45 - u["phase_margin_deg"]
-    assert w["modulus_margin"] >= 0.5 - u["modulus_margin"]
-    assert len(figures["measured_worst_benches"]) == 4
-    assert figures["binding"]["margin"] in ("gain margin", "phase margin", "modulus margin")
+    for drive in ("uniform", "stroke"):
+        done = _run(f"tube-modal loop --structure IRC --drive {drive} --json", tmp_path, 600)
+        assert done.returncode == 0, done.stderr
+        figures = json.loads(done.stdout)
+        m, w = figures["measured"], figures["measured_worst"]
+        assert set(w) == set(m)
+        assert m["crossover_hz"] >= 3.8e3 and m["peaking_db"] <= 3.0
+        assert m["gain_margin_db"] >= 6 and m["phase_margin_deg"] >= 45
+        assert m["modulus_margin"] >= 0.5
+        u = figures["measured_worst_uncertainty"]
+        assert w["gain_margin_db"] >= 6 - u["gain_margin_db"]
+        assert w["phase_margin_deg"] >= 45 - u["phase_margin_deg"]
+        assert w["modulus_margin"] >= 0.5 - u["modulus_margin"]
+        assert len(figures["measured_worst_benches"]) == 4
+        assert figures["binding"]["margin"] in ("gain margin", "phase margin", "modulus margin")
     done = _run(scan, tmp_path, 600)
     assert done.returncode == 0, done.stderr
     assert "step height in the image" in done.stdout
     assert (tmp_path / "scan_out" / "scan.png").is_file()
     assert (tmp_path / "scan_out" / "scan.gwy").is_file()
+    bad = _run("tube-modal loop --bits 18", tmp_path, 120)
+    assert bad.returncode == 2 and "--bits 18 needs --export FILE" in bad.stderr
     bad = _run("tube-modal scan --sample grating:depth=2", tmp_path, 120)
     assert bad.returncode == 2 and "grating has no setting 'depth'" in bad.stderr
     assert "Traceback" not in bad.stderr

@@ -303,7 +303,8 @@ def _demo_zloop(client: Any, out: Path, say: Callable[..., None]) -> dict[str, A
         f"deg, MM {design.measured_modulus_margin:.2f} measured (worst designed with the modes "
         f"shifted: GM {design.worst_gain_margin_db:.1f} dB, PM "
         f"{design.worst_phase_margin_deg:.0f} deg); loop gain at mode 2 "
-        f"{design.measured_mode2_loop_gain_db:.1f} dB",
+        f"{design.measured_mode2_loop_gain_db:.1f} dB; bound by "
+        f"{design.binding.rsplit(' (', 1)[0]}",
         f"scan: {scan.message}",
         f"images in {out / 'scan'}/ (scan.png, scan.gwy)",
     ]
@@ -316,6 +317,7 @@ def _demo_zloop(client: Any, out: Path, say: Callable[..., None]) -> dict[str, A
         "measured_phase_margin_deg": design.measured_phase_margin_deg,
         "measured_modulus_margin": design.measured_modulus_margin,
         "measured_mode2_loop_gain_db": design.measured_mode2_loop_gain_db,
+        "binding": design.binding,
         "scan_state": int(scan.state),
         "scan_message": scan.message,
         "tracking_rms_m": scan.tracking_rms_m,
