@@ -107,7 +107,7 @@ def test_design_from_the_measurement_then_scan(suite: dict[str, Any]) -> None:
         suite,
         srv.DesignZLoop,
         "design_z_loop",
-        srv.DesignZLoop.Request(structure="IRC", export=True, export_bits=4),
+        srv.DesignZLoop.Request(structure="IRC", export_sections=True, export_bits=4),
     )
     assert (
         not bits.success and "export_bits must be 0 (float64) or in [8, 64], got 4" in bits.message
@@ -116,7 +116,7 @@ def test_design_from_the_measurement_then_scan(suite: dict[str, Any]) -> None:
         suite,
         srv.DesignZLoop,
         "design_z_loop",
-        srv.DesignZLoop.Request(structure="IRC", export=True, export_bits=18),
+        srv.DesignZLoop.Request(structure="IRC", export_sections=True, export_bits=18),
     )
     assert exported.success, exported.message
     data = yaml.safe_load(exported.export_yaml)

@@ -261,8 +261,8 @@ class ZControllerNode(SuiteNode, ScanOutputs):
         try:
             self._check_structure(structure)
             bits = int(request.export_bits)
-            if bits and not request.export:
-                message = f"export_bits {bits} needs export: true"
+            if bits and not request.export_sections:
+                message = f"export_bits {bits} needs export_sections: true"
                 raise TuningError(message)
             if bits and not MIN_BITS <= bits <= MAX_BITS:
                 message = (
@@ -290,7 +290,7 @@ class ZControllerNode(SuiteNode, ScanOutputs):
                 design, measured, variants = self._design(structure, gains, measurement, bounds)
                 figures_into(response, design, measured)
                 response.binding = design.binding
-                if request.export:
+                if request.export_sections:
                     response.export_yaml = dump_export(
                         export_controller(design, variants, bits=bits)
                     )
