@@ -13,7 +13,9 @@ bisection to the largest value at which every plant variant meets the margins:
   mass): :func:`..tuning.stroke.shifted` with ``keep_static`` on the fit, and
   :func:`.measure.shifted_bench` and :func:`.measure.modified_bench` on the bench, so that
   what is certified is what the bench is measured with;
-- gain margin, phase margin and modulus margin (:mod:`.figures`) at least the bounds.
+- gain margin, phase margin and modulus margin (:mod:`.figures`) at least the bounds, each
+  with a guard of ``guard`` (2 %) above it (:meth:`DesignBounds.guarded`): the bench
+  measures them through the sensor's noise.
 
 Each check is made on a grid over the measured band, fine enough (0.1 % steps) to resolve
 the lightest fitted mode; below the band the fit is extrapolated (the integral action
@@ -23,9 +25,14 @@ every margin is checked on the way up from a small gain, a loop that meets them 
 stable: its Nyquist curve cannot have crossed -1 on the way (each crossing of the negative
 real axis stays inside -1/2).
 
-Among the candidates the design with the highest crossover of the nominal loop wins. A
-structure none of whose candidates meets the margins at any gain is refused with the margins
-it reached.
+Among the candidates the design with the highest crossover of the nominal loop wins. The
+damping loops' shapes (IRC: feedthrough and corner; PPF: frequency, damping and gain) are
+searched from a grid by a pattern search that steps past the grid where its best lies on an
+edge and refines to 2 % steps; the design says whether the optimum is inside what was
+searched or on which hard limit of which parameter it sits (:attr:`Design.search`). What
+binds is the constraint past its bound just above the design's gain: which margin, where, on
+which variant (:class:`Binding`). A structure none of whose candidates meets the margins at
+any gain is refused with the margins it reached.
 """
 
 from __future__ import annotations
