@@ -37,7 +37,6 @@ any gain is refused with the margins it reached.
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -50,6 +49,7 @@ from ..identification.fit import ModalFit
 from ..tuning.stroke import shifted
 from .controller import STRUCTURES, Controller, Notch
 from .figures import LoopFigures, loop_figures
+from .search import IRC_PARAMETERS, PPF_PARAMETERS, pattern_search
 
 __all__ = ["Design", "DesignBounds", "PlantVariants", "design_controller", "plant_variants"]
 
@@ -443,28 +443,6 @@ LATER_NOTCHES = ((0.02, 40.0), (0.05, 40.0), (0.1, 40.0))
 PI_ZEROS = (20.0, 100.0, 400.0)  # PI zero over the I design's crossover
 
 
-@dataclass(frozen=True)
-class Parameter:
-    """A shape parameter of a damping loop: its first grid (ascending) and hard limits."""
-
-    name: str
-    grid: tuple[float, ...]
-    low: float
-    high: float
-
-
-IRC_PARAMETERS = (
-    Parameter("|D|/|P(0)|", (2.5, 3.5, 5.0, 7.0), 1.05, 50.0),
-    Parameter("Gamma |D|/w1", (0.05, 0.15, 0.4, 1.0), 0.003, 10.0),
-)
-PPF_PARAMETERS = (
-    Parameter("w_f/w1", (0.7, 1.0, 1.4), 0.2, 5.0),
-    Parameter("zeta_f", (0.1, 0.3, 0.6), 0.01, 0.95),
-    Parameter("g |P(0)|", (0.3, 0.6, 0.9), 0.01, 0.99),
-)
-SEARCH_RESOLUTION = 0.02  # relative step at which the pattern search stops
-
-
 def _damping_shape(
     structure: str, base: Controller, variants: PlantVariants
 ) -> Callable[[Sequence[float]], Controller]:
@@ -486,54 +464,19 @@ def _damping_shape(
 def _search(
     structure: str, base: Controller, variants: PlantVariants, bounds: DesignBounds
 ) -> tuple[list[Controller], int, str]:
-    """The damping loop's shape of the highest crossover: its grid, then a pattern search
-    from the grid's best that steps past the grid wherever the best lies on its edge and
-    refines to :data:`SEARCH_RESOLUTION`; the optimum is inside what was searched (a better
-    neighbour was looked for on every side) or on a hard limit, which the note names."""
+    """The damping loop's shape of the highest crossover (:func:`.search.pattern_search`)."""
     parameters = IRC_PARAMETERS if structure == "IRC" else PPF_PARAMETERS
     make = _damping_shape(structure, base, variants)
-    cache: dict[tuple[float, ...], tuple[float, Controller | None]] = {}
+    found: dict[tuple[float, ...], Controller | None] = {}
 
     def score(x: Sequence[float]) -> float:
-        key = tuple(round(math.log(v), 9) for v in x)
-        if key not in cache:
-            got = _largest_gain(make(x), variants, bounds)
-            cache[key] = (_crossover(got, variants) if got is not None else 0.0, got)
-        return cache[key][0]
+        got = _largest_gain(make(x), variants, bounds)
+        found[tuple(x)] = got
+        return _crossover(got, variants) if got is not None else 0.0
 
-    grid = [tuple(x) for x in itertools.product(*(p.grid for p in parameters))]
-    best = list(max(grid, key=score))
-    steps = [math.log(p.grid[1] / p.grid[0]) for p in parameters]
-    while score(best) > 0 and max(steps) > math.log(1 + SEARCH_RESOLUTION):
-        moved = False
-        for i, p in enumerate(parameters):
-            for direction in (1, -1):
-                trial = list(best)
-                trial[i] = min(max(best[i] * math.exp(direction * steps[i]), p.low), p.high)
-                if trial[i] != best[i] and score(trial) > score(best):
-                    best, moved = trial, True
-                    break
-        if not moved:
-            steps = [step / 2 for step in steps]
-    found = [c for _, c in cache.values() if c is not None]
-    values = ", ".join(f"{p.name} {v:.3g}" for p, v in zip(parameters, best, strict=True))
-    logs = np.array([k for k in cache])
-    spans = ", ".join(
-        f"{p.name} {math.exp(logs[:, i].min()):.3g}..{math.exp(logs[:, i].max()):.3g}"
-        for i, p in enumerate(parameters)
-    )
-    edges = [
-        f"the {'lower' if v <= p.low else 'upper'} bound {v:g} of {p.name}"
-        for p, v in zip(parameters, best, strict=True)
-        if v <= p.low or v >= p.high
-    ]
-    where = (
-        "sits on " + " and ".join(edges)
-        if edges
-        else f"is inside the searched region ({spans}) at {SEARCH_RESOLUTION:.0%} steps"
-    )
-    note = f"{structure} search: the optimum ({values}) {where}; {len(cache)} shapes"
-    return found, len(cache), note
+    result = pattern_search(parameters, score)
+    designs = [c for c in found.values() if c is not None]
+    return designs, result.evaluated, f"{structure} search: {result.text()}"
 
 
 def _candidates(
