@@ -100,23 +100,21 @@ def _findings(rows: Sequence[Any], stress: Sequence[tuple[str, str, str, Any]]) 
             f"it gives {notch.measured.crossover_hz / 1e3:.2f} kHz, still bound by mode 1 "
             "moved 1 % (the notch must be wide to hold that shift)."
         )
-    if ("uniform", "IRC") in by:
-        irc = by[("uniform", "IRC")]
+    damping = {
+        "IRC": "Integral resonant control damps mode 1 instead, the integrator in its tracking "
+        "form (through the damping loop, so that above the damping filter's corner it rolls "
+        "off rather than cancel the damping)",
+        "PPF": "Positive position feedback on mode 1, in the same tracking form",
+    }
+    for structure, what in damping.items():
+        row = by.get(("uniform", structure))
+        if row is None:
+            continue
+        m = row.measured
         lines.append(
-            f"- Integral resonant control damps mode 1 instead, the integrator in its tracking "
-            f"form (through the damping loop, so that above the damping filter's corner it "
-            f"rolls off rather than cancel the damping): "
-            f"{irc.measured.crossover_hz / 1e3:.2f} kHz, peaking "
-            f"{irc.measured.peaking_db:.1f} dB, gain margin "
-            f"{irc.measured.gain_margin_db:.1f} dB, bound by {irc.design.binding}. "
-            f"{irc.design.search}."
-        )
-    if ("uniform", "PPF") in by:
-        ppf = by[("uniform", "PPF")]
-        lines.append(
-            f"- Positive position feedback on mode 1, in the same tracking form: "
-            f"{ppf.measured.crossover_hz / 1e3:.2f} kHz, peaking {ppf.measured.peaking_db:.1f} "
-            f"dB, bound by {ppf.design.binding}. {ppf.design.search}."
+            f"- {what}: {m.crossover_hz / 1e3:.2f} kHz, peaking {m.peaking_db:.1f} dB, gain "
+            f"margin {m.gain_margin_db:.1f} dB, bound by {row.design.binding}. "
+            f"{row.design.search}."
         )
     for structure in ("I+notch", "IRC", "PPF"):
         u, m = by.get(("uniform", structure)), by.get(("modal (stroke)", structure))
