@@ -698,7 +698,9 @@ def test_z_controller_designs_and_scans_under_ros2(ros2: Ros2Session) -> None:
     designed = ros2.until(design, r"success=True", 300)
     assert "measured_crossover_hz=" in designed and "notch" in designed
     status = ros2.spawn("exec ros2 topic echo --no-daemon /tube/scan_status --field message")
-    ros2.until("ros2 topic info --no-daemon /tube/scan_status", r"Subscription count: [1-9]")
+    # on a busy CI machine Humble's nine participant indices of the domain have been seen
+    # all taken for over 60 s at this point ("Failed to find a free participant index")
+    ros2.until("ros2 topic info --no-daemon /tube/scan_status", r"Subscription count: [1-9]", 180)
     started = ros2.run(scan, timeout=60)
     assert "success=True" in started.stdout, started.stdout
     ros2.until(  # the scan has ended once there is nothing to abort
