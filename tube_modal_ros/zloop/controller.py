@@ -209,7 +209,7 @@ class Controller:
     def series_sos(self) -> Array:
         """The notches as biquads, (n, 5); one unit section when there are none."""
         if not self.notches:
-            return np.array([[1.0, 0.0, 0.0, 0.0, 0.0]])
+            return np.array([UNIT_SECTION])
         return np.stack([n.sos(self.sample_rate_hz) for n in self.notches])
 
     @property

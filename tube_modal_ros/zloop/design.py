@@ -194,10 +194,16 @@ def _parts(
     controller: Controller, variants: PlantVariants, plant: Complex
 ) -> tuple[Complex, Complex]:
     """``A`` and ``B`` with ``L = alpha A + B`` for the integral gain ``alpha ki``."""
+    e, y = _delayed_paths(controller, variants)
+    return e * plant, -y * plant
+
+
+def _delayed_paths(controller: Controller, variants: PlantVariants) -> tuple[Complex, Complex]:
+    """The controller's two paths times its computation delay, on the design grid."""
     f = variants.frequency_hz
     e, y = controller.paths(f)
     delay = np.exp(-2j * math.pi * f * controller.delay_samples / controller.sample_rate_hz)
-    return delay * e * plant, -delay * y * plant
+    return delay * e, delay * y
 
 
 def _closed(
@@ -379,11 +385,9 @@ def _feasible(bounds: DesignBounds, a: Complex, b: Complex, factor: float) -> bo
 
 def _stacked(controller: Controller, variants: PlantVariants) -> tuple[Complex, Complex]:
     """``A`` and ``B`` of :func:`_parts` for every plant (rows: nominal, then the shifted)."""
-    f = variants.frequency_hz
-    e, y = controller.paths(f)
-    delay = np.exp(-2j * math.pi * f * controller.delay_samples / controller.sample_rate_hz)
+    e, y = _delayed_paths(controller, variants)
     plants = np.stack((variants.nominal, *variants.shifted))
-    return (delay * e)[None, :] * plants, -(delay * y)[None, :] * plants
+    return e[None, :] * plants, -y[None, :] * plants
 
 
 TOP_LOOP_GAIN = 0.1  # the largest |L| allowed at the top of the measured band
