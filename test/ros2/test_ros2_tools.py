@@ -316,28 +316,32 @@ def test_a_crowded_humble_domain_refuses_the_participant_it_could_not_serve(
         pytest.skip("the participant index limit is Humble's (Jazzy takes up to 32)")
     import time
 
-    started, refused = [], None
+    started, refused, refused_k = [], None, -1
     for k in range(11):
         child = ros2.spawn(_dds_run("sensor", f"c{k}"), runtime="dds")
         deadline = time.monotonic() + 4.0  # a refusal comes as the domain is joined
         while child.poll() is None and time.monotonic() < deadline:
             time.sleep(0.2)
         if child.poll() is not None:
-            refused = Ros2Session.stop(child)
+            refused, refused_k = Ros2Session.stop(child), k
             ros2.children = [(a, c) for a, c in ros2.children if c is not child]
             break
         started.append((k, child))
     assert refused is not None, "eleven nodes started on a Humble localhost domain"
     assert "at most 9 per domain" in refused and "Traceback" not in refused, refused[-2000:]
     assert len(started) >= 6, (len(started), refused[-2000:])
-    started = [(k, c) for k, c in started if c.poll() is None]  # a late refusal
+    for k, c in [(k, c) for k, c in started if c.poll() is not None]:  # a late refusal
+        late = Ros2Session.stop(c)
+        assert "at most 9 per domain" in late and "Traceback" not in late, (k, late[-2000:])
+        ros2.children = [(a, d) for a, d in ros2.children if d is not c]
+    started = [(k, c) for k, c in started if c.poll() is None]
     last, child = started.pop()
     Ros2Session.stop(child)  # an index for the ros2 command
     ros2.children = [(a, c) for a, c in ros2.children if c is not child]
     for k, _ in started:
         got = ros2.until(f"ros2 param get --no-daemon /c{k}/sensor sensor.seed", "Integer value")
         assert "Integer value is" in got, (k, got)
-    print(f"{len(started) + 1} DDS-runtime nodes fit; node c{last + 1} was refused in one line")
+    print(f"{len(started) + 1} DDS-runtime nodes fit; node c{refused_k} was refused in one line")
     ros2.check_alive()
 
 
