@@ -335,7 +335,7 @@ def test_a_crowded_humble_domain_refuses_the_participant_it_could_not_serve(
         assert "at most 9 per domain" in late and "Traceback" not in late, (k, late[-2000:])
         ros2.children = [(a, d) for a, d in ros2.children if d is not c]
     started = [(k, c) for k, c in started if c.poll() is None]
-    last, child = started.pop()
+    _, child = started.pop()
     Ros2Session.stop(child)  # an index for the ros2 command
     ros2.children = [(a, c) for a, c in ros2.children if c is not child]
     for k, _ in started:

@@ -353,30 +353,62 @@ def _score(figures: LoopFigures, bounds: DesignBounds) -> float:
     )
 
 
-def _feasible(bounds: DesignBounds, a: Complex, b: Complex, factor: float) -> bool:
-    """Every plant (rows of ``a``, ``b``: ``L = factor a + b``) meets the margins, with the
+@dataclass(frozen=True)
+class _Rows:
+    """``L = factor a + b`` for every plant, the real and imaginary parts of ``a`` and
+    ``b`` held apart and contiguous (the feasibility test runs on them many times)."""
+
+    ar: Array
+    ai: Array
+    br: Array
+    bi: Array
+
+    @classmethod
+    def of(cls, a: Complex, b: Complex) -> _Rows:
+        parts = (a.real, a.imag, b.real, b.imag)
+        return cls(*(np.ascontiguousarray(x, dtype=float) for x in parts))
+
+    def loop(self, factor: float) -> tuple[Array, Array]:
+        """Real and imaginary parts of ``L`` at ``factor``."""
+        re = self.ar * factor
+        re += self.br
+        im = self.ai * factor
+        im += self.bi
+        return re, im
+
+
+def _feasible(bounds: DesignBounds, rows: _Rows, factor: float) -> bool:
+    """Every plant (``L = factor a + b``, one row each) meets the margins, with the
     definitions of :func:`.figures.loop_figures`, all plants at once."""
-    loop = factor * a + b
-    if np.abs(1 + loop).min() < bounds.modulus_margin:
+    re, im = rows.loop(factor)
+    if ((re + 1.0) ** 2 + im**2).min() < bounds.modulus_margin**2:
         return False
-    im = loop.imag
-    cross = np.signbit(im[:, :-1]) != np.signbit(im[:, 1:])
-    if cross.any():
-        r, k = np.nonzero(cross)
-        i0, i1 = im[r, k], im[r, k + 1]
+    width = re.shape[1]
+    flat_re, flat_im = re.reshape(-1), im.reshape(-1)
+    sign = np.signbit(flat_im)
+    cross = sign[:-1] != sign[1:]
+    cross[width - 1 :: width] = False  # not across two plants
+    k = np.flatnonzero(cross)
+    if k.size:
+        i0, i1 = flat_im[k], flat_im[k + 1]
         t = np.where(i0 != i1, i0 / np.where(i0 != i1, i0 - i1, 1.0), 0.0)
-        re = loop[r, k].real + t * (loop[r, k + 1].real - loop[r, k].real)
-        worst = (-re[re < 0]).max(initial=0.0)
+        real = flat_re[k] + t * (flat_re[k + 1] - flat_re[k])
+        worst = (-real[real < 0]).max(initial=0.0)
         if worst > 10 ** (-bounds.gain_margin_db / 20):
             return False
-    magnitude = np.abs(loop)
-    over = magnitude >= 1
-    change = over[:, :-1] != over[:, 1:]
-    if change.any():
-        r, k = np.nonzero(change)
-        m0, m1 = np.log(magnitude[r, k]), np.log(magnitude[r, k + 1])
+    squared = re**2
+    squared += im**2
+    flat = squared.reshape(-1)
+    over = flat >= 1
+    change = over[:-1] != over[1:]
+    change[width - 1 :: width] = False
+    k = np.flatnonzero(change)
+    if k.size:
+        m0, m1 = 0.5 * np.log(flat[k]), 0.5 * np.log(flat[k + 1])
         t = np.where(m1 != m0, -m0 / np.where(m1 != m0, m1 - m0, 1.0), 0.0)
-        value = loop[r, k] + t * (loop[r, k + 1] - loop[r, k])
+        value = (flat_re[k] + t * (flat_re[k + 1] - flat_re[k])) + 1j * (
+            flat_im[k] + t * (flat_im[k + 1] - flat_im[k])
+        )
         margin = 180.0 - np.abs(np.degrees(np.angle(value)))
         if margin.min() < bounds.phase_margin_deg:
             return False
@@ -400,17 +432,18 @@ def _largest_gain(
 ) -> Controller | None:
     """The controller with the largest ki (times its given value) meeting the bounds."""
     a, b = _stacked(controller, variants)
+    rows = _Rows.of(a, b)
     low = 1e-6
-    if not _feasible(bounds, a, b, low):
+    if not _feasible(bounds, rows, low):
         return None
     high = low * 10
-    while _feasible(bounds, a, b, high):
+    while _feasible(bounds, rows, high):
         low, high = high, high * 10
         if high > 1e12:
             return None
     for _ in range(40):
         mid = math.sqrt(low * high)
-        if _feasible(bounds, a, b, mid):
+        if _feasible(bounds, rows, mid):
             low = mid
         else:
             high = mid
