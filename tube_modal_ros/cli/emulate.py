@@ -1,5 +1,6 @@
-"""``tube-modal emulate nidaqmx``: a virtual NI device that is the bench, served over NI's
-gRPC Device Server protocol until SIGINT or SIGTERM."""
+"""``tube-modal emulate nidaqmx|redpitaya``: a virtual instrument that is the bench, served
+until SIGINT or SIGTERM: an NI device over NI's gRPC Device Server protocol, or a rack of Red
+Pitaya boards over their SCPI server's protocol (one port per board)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import argparse
 import signal
 import sys
 import threading
+from collections.abc import Callable
 
 from ..errors import ConfigError
 from .verb import VerbExtension
@@ -16,10 +18,12 @@ class EmulateVerb(VerbExtension):
     """serve a virtual instrument that is the bench"""
 
     name = "emulate"
-    help = "serve a virtual instrument that is the bench (nidaqmx)"
+    help = "serve a virtual instrument that is the bench (nidaqmx, redpitaya)"
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("kind", choices=["nidaqmx"], help="the instrument to emulate")
+        parser.add_argument(
+            "kind", choices=["nidaqmx", "redpitaya"], help="the instrument to emulate"
+        )
         parser.add_argument(
             "--params-file", help="parameter file whose bench it is (default: pt130)"
         )
@@ -30,7 +34,14 @@ class EmulateVerb(VerbExtension):
             "--clock",
             choices=["virtual", "wall"],
             default="virtual",
-            help="virtual: time advances as AI is read; wall: real time",
+            help="nidaqmx: virtual (time advances as AI is read) or wall (real time)",
+        )
+        parser.add_argument(
+            "--boards",
+            type=int,
+            choices=[1, 2, 3],
+            default=3,
+            help="redpitaya: boards in the rack (3: five sections and the loopback)",
         )
 
     def main(self, *, args: argparse.Namespace) -> int:
@@ -39,6 +50,9 @@ class EmulateVerb(VerbExtension):
 
 def _emulate(args: argparse.Namespace) -> int:
     from ..config import default_config
+
+    if args.kind == "redpitaya":
+        return _emulate_redpitaya(args, args.params_file or str(default_config("pt130")))
 
     try:
         from ..instruments.nidaqmx_server import serve
@@ -54,17 +68,35 @@ def _emulate(args: argparse.Namespace) -> int:
     except (OSError, RuntimeError) as exc:
         message = f"cannot serve on {args.address!r}: {exc}"
         raise ConfigError(message) from None
+    print(f"nidaqmx gRPC device server on {host}:{port}", flush=True)
+    _serve_until_signal(lambda: server.stop(1.0).wait())
+    return 0
+
+
+def _serve_until_signal(close: Callable[[], None]) -> None:
+    """Wait for SIGINT or SIGTERM, then ``close``."""
     stop = threading.Event()
     previous = {
         s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)
     }
-    print(f"nidaqmx gRPC device server on {host}:{port}", flush=True)
     try:
         while not stop.wait(0.2):
             pass
     finally:
-        server.stop(1.0).wait()
+        close()
         for number, handler in previous.items():
             signal.signal(number, handler)
     sys.stdout.flush()
+
+
+def _emulate_redpitaya(args: argparse.Namespace, path: str) -> int:
+    from ..instruments.virtual_redpitaya import serve_rack
+
+    try:
+        server = serve_rack(path, boards=args.boards, address=args.address)
+    except (OSError, ValueError) as exc:
+        message = f"cannot serve the virtual Red Pitaya rack on {args.address!r}: {exc}"
+        raise ConfigError(message) from None
+    print(f"Red Pitaya SCPI on {', '.join(server.addresses)}", flush=True)
+    _serve_until_signal(server.close)
     return 0

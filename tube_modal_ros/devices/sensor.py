@@ -119,6 +119,11 @@ class Sensor(Device):
         self.saturated_samples = 0
         self.last_saturated_samples = 0
 
+    def reseed(self, *key: int) -> None:
+        """Draw the noise from the config's seed and ``key`` from now on: another
+        reproducible realisation (a capture of a frame instrument each its own)."""
+        self._rng = np.random.default_rng((self.config.seed, *key))
+
     def frequency_response(self, frequency_hz: ArrayLike) -> NDArray[np.complex128]:
         """Response of the sensor's discrete filter, ``h[1, 1, n_freq]``."""
         return self.filter.frequency_response(frequency_hz)[None, None, :]

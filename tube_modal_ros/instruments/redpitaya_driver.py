@@ -1,0 +1,582 @@
+"""Red Pitaya boards in frame mode through ``pyvisa`` (``pyvisa-py``), over the stock SCPI
+server: each output plays one period of a periodic signal, the sensor's input captures
+:data:`FRAME`-sample frames.
+
+A rack of 1 to 3 boards: section ``j`` on board ``j // 2``, output ``j % 2 + 1``; the sensor on
+input 1 of board 0; the output left over (output 2 of the last board, with 5 sections on 3
+boards) plays a reference that is wired back into input 2 of board 0, so every capture
+measures the last board's timing against board 0 and a capture with skew, or without the
+reference (a trigger or clock that did not arrive), is refused. Board 0 is the master: its
+generators start on ``SOUR:TRig:INT`` and pass the trigger down the daisy chain; the other
+boards take its clock and trigger (``DAISY:SYNC:CLK``, ``DAISY:SYNC:TRig``), their generators
+on ``EXT_PE``.
+
+A capture: arm board 0's acquisition on the generator's trigger with a delay of the whole
+periods that last at least ``settle_s``, put a query on every board (writes are not
+acknowledged: the barrier makes sure each board has parsed everything sent before the
+trigger), trigger,
+wait until the buffer is full, read both inputs as big-endian float32 volts. Every frame
+starts a whole number of periods after its trigger, and the time since the previous frame
+is reported with it (:attr:`Frame.gap_s`), never hidden. After every configuration step the
+status byte is checked and the error queue drained: a refusal names the board and the step.
+Values past the board's range and periods longer than a frame are refused before anything is
+sent; outputs are switched off on :meth:`RedPitayaRack.off`, on every fault and on close.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..arrays import Array
+from .base import DeviceLostError, InstrumentError, SettingRefusedError
+
+__all__ = [
+    "ADC_HZ",
+    "FRAME",
+    "Frame",
+    "RedPitayaRack",
+    "SynchronisationError",
+    "TriggerTimeoutError",
+    "dac_grid",
+    "parse_addresses",
+]
+
+ADC_HZ = 125e6
+FRAME = 16384
+DAC_STEP = 2.0**-13  # 14-bit DAC over +-1 V
+PORT = 5000
+DECIMATION_FACTORS = (1, 2, 4, 8, *range(16, 65537))
+
+
+class SynchronisationError(InstrumentError):
+    """A board's outputs are not on board 0's clock or trigger (the loopback shows it)."""
+
+
+class TriggerTimeoutError(InstrumentError):
+    """A capture's trigger never fired, or its buffer never filled."""
+
+
+def parse_addresses(text: str | Sequence[str]) -> list[tuple[str, int]]:
+    """``host[:port]`` per board (comma-separated, or a sequence) as (host, port)."""
+    items = [t.strip() for t in text.split(",")] if isinstance(text, str) else list(text)
+    out = []
+    for item in items:
+        if not item:
+            message = f"an empty board address in {text!r}: give host or host:port per board"
+            raise SettingRefusedError(message)
+        host, sep, port = item.rpartition(":")
+        if not sep:
+            host, port = item, str(PORT)
+        if not port.isdigit() or not 0 < int(port) < 65536:
+            message = f"board address {item!r}: the port must be 1..65535"
+            raise SettingRefusedError(message)
+        out.append((host, int(port)))
+    if not 1 <= len(out) <= 3:
+        message = f"a rack has 1 to 3 boards, got {len(out)} addresses ({text!r})"
+        raise SettingRefusedError(message)
+    return out
+
+
+def dac_grid(volts: Array) -> Array:
+    """Volts on the boards' 14-bit DAC grid (what a board plays of them)."""
+    return np.round(np.asarray(volts, dtype=float) / DAC_STEP) * DAC_STEP
+
+
+def reference_bins(samples: int) -> NDArray[np.int64]:
+    """The DFT bins of the loopback's reference: every bin up to a quarter of the rate."""
+    return np.arange(1, samples // 4)
+
+
+def reference_period(samples: int) -> Array:
+    """The loopback's reference: a random-phase multisine on :func:`reference_bins`, 0.2 V
+    rms, on the DAC grid (a fixed seed: the same on every run)."""
+    rng = np.random.default_rng(20260)
+    spectrum = np.zeros(samples // 2 + 1, dtype=complex)
+    bins = reference_bins(samples)
+    spectrum[bins] = np.exp(1j * rng.uniform(-math.pi, math.pi, bins.size))
+    wave = np.fft.irfft(spectrum, samples)
+    return dac_grid(wave * 0.2 / np.sqrt(np.mean(wave**2)))
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One capture.
+
+    Attributes
+    ----------
+    index
+        Capture number since the waveforms were loaded (0, 1, ...).
+    first_period
+        Whole periods between the trigger and the frame's first sample (its settling).
+    sensor_v, loopback_v
+        Input 1 (the sensor) and input 2 (the reference, zeros without one) of board 0,
+        (FRAME,) volts.
+    triggered_s
+        Host time (``time.monotonic``) of the trigger.
+    gap_s
+        Host time between the previous frame's trigger and this one's (NaN for the first):
+        the signal between frames is not captured.
+    skew_samples
+        The last board's delay against board 0, from the reference (NaN without one).
+    """
+
+    index: int
+    first_period: int
+    sensor_v: Array
+    loopback_v: Array
+    triggered_s: float
+    gap_s: float
+    skew_samples: float
+
+
+class RedPitayaRack:
+    """The boards at ``addresses`` (``host[:port]`` each; see the module documentation).
+
+    Parameters
+    ----------
+    sections
+        Outputs used, in order (at most 2 per board).
+    decimation
+        ADC decimation (``ACQ:DEC:F``): the rate is 125 MHz / decimation (125: 1 MS/s).
+    settle_s
+        Time skipped after each trigger before the frame starts (rounded up to whole
+        periods), for the tube to settle: the outputs start from rest at every trigger.
+    range_v
+        Largest output value accepted, volts (the boards' +-1 V or less).
+    max_skew_samples
+        Largest delay of the last board against board 0 a capture may show.
+    """
+
+    def __init__(
+        self,
+        addresses: str | Sequence[str],
+        *,
+        sections: int = 5,
+        decimation: int = 125,
+        settle_s: float = 0.02,
+        timeout_s: float = 5.0,
+        range_v: float = 1.0,
+        max_skew_samples: float = 0.05,
+        outputs: bool = True,
+        inputs: bool = True,
+    ) -> None:
+        if not outputs and not inputs:
+            message = "a Red Pitaya rack needs its outputs or its inputs, or both"
+            raise SettingRefusedError(message)
+        self.owns_outputs = bool(outputs)
+        self.owns_inputs = bool(inputs)
+        self.addresses = parse_addresses(addresses)
+        boards = len(self.addresses)
+        if not 1 <= sections <= 2 * boards:
+            message = f"{sections} sections need {math.ceil(sections / 2)} boards, got {boards}"
+            raise SettingRefusedError(message)
+        if decimation not in DECIMATION_FACTORS:
+            message = f"decimation {decimation} is not 1, 2, 4, 8 or 16..65536"
+            raise SettingRefusedError(message)
+        if not 0 < range_v <= 1.0:
+            message = f"range_v {range_v} must be in (0, 1] V (the boards' fast outputs)"
+            raise SettingRefusedError(message)
+        if not 0 <= settle_s <= 10.0:
+            message = f"settle_s must be in [0, 10] s, got {settle_s}"
+            raise SettingRefusedError(message)
+        self.sections = int(sections)
+        self.decimation = int(decimation)
+        self.settle_s = float(settle_s)
+        self.timeout_s = float(timeout_s)
+        self.range_v = float(range_v)
+        self.max_skew_samples = float(max_skew_samples)
+        self.spare = 2 * boards - 1 if 2 * boards - 1 >= self.sections and boards > 1 else -1
+        self.identities: list[str] = []
+        self._visa: Any = None
+        self._boards: list[Any] = []
+        self._period_samples = 0
+        self._reference: Array | None = None
+        self._captures = 0
+        self._last_trigger = math.nan
+        self._on = False
+
+    @property
+    def settle_periods(self) -> int:
+        """Whole periods skipped after each trigger (at least :attr:`settle_s`)."""
+        if not self._period_samples:
+            return 0
+        return math.ceil(self.settle_s * self.rate_hz / self._period_samples - 1e-9)
+
+    @property
+    def rate_hz(self) -> float:
+        return ADC_HZ / self.decimation
+
+    @property
+    def where(self) -> str:
+        return ", ".join(f"{h}:{p}" for h, p in self.addresses)
+
+    # connection ----------------------------------------------------------------------------
+    def _name(self, board: int) -> str:
+        host, port = self.addresses[board]
+        return f"board {board} ({host}:{port})"
+
+    def _lost(self, board: int, exc: Exception, doing: str) -> DeviceLostError:
+        message = (
+            f"{self._name(board)} went away while {doing} ({type(exc).__name__}: {exc}); "
+            "its outputs may hold their last value: check them at the amplifier"
+        )
+        return DeviceLostError(message)
+
+    def _write(self, board: int, command: str) -> None:
+        try:
+            self._boards[board].write(command)
+        except Exception as exc:
+            raise self._lost(board, exc, f"sending {command[:40]!r}") from None
+
+    def _query(self, board: int, command: str) -> str:
+        import pyvisa
+
+        try:
+            return str(self._boards[board].query(command)).strip()
+        except pyvisa.errors.VisaIOError as exc:
+            if exc.error_code == pyvisa.constants.StatusCode.error_timeout:
+                errors = self._drain(board)
+                message = f"{self._name(board)} did not answer {command!r}" + (
+                    f": {'; '.join(errors)}" if errors else ""
+                )
+                raise InstrumentError(message) from None
+            raise self._lost(board, exc, f"asking {command!r}") from None
+        except Exception as exc:
+            raise self._lost(board, exc, f"asking {command!r}") from None
+
+    def _drain(self, board: int) -> list[str]:
+        """Every entry of the board's error queue (emptied)."""
+        errors = []
+        for _ in range(32):
+            try:
+                entry = str(self._boards[board].query("SYST:ERR:NEXT?")).strip()
+            except Exception:
+                break
+            if not entry or entry.startswith("0,"):
+                break
+            errors.append(entry)
+        return errors
+
+    def _check(self, board: int, step: str) -> None:
+        """The status byte after ``step``; the error queue drained into the refusal."""
+        status = self._query(board, "*STB?")
+        try:
+            byte = int(float(status))
+        except ValueError:
+            message = f"{self._name(board)} answered *STB? with {status!r}"
+            raise InstrumentError(message) from None
+        if byte & 0x4:
+            errors = self._drain(board)
+            message = f"{self._name(board)} refused {step}: {'; '.join(errors) or 'an error'}"
+            raise SettingRefusedError(message)
+
+    def open(self) -> list[str]:
+        """Connect to every board, check it is a Red Pitaya, reset it and set the daisy
+        chain and the acquisition up; the boards' ``*IDN?``."""
+        import pyvisa
+
+        self.close()
+        try:
+            self._visa = pyvisa.ResourceManager("@py")
+        except Exception as exc:
+            message = f"pyvisa-py is not usable here ({exc}): pip install pyvisa pyvisa-py"
+            raise SettingRefusedError(message) from None
+        wanted = self.addresses if self.owns_outputs else self.addresses[:1]
+        for board, (host, port) in enumerate(wanted):
+            try:
+                resource = self._visa.open_resource(
+                    f"TCPIP::{host}::{port}::SOCKET",
+                    read_termination="\r\n",
+                    write_termination="\r\n",
+                    timeout=int(self.timeout_s * 1000),
+                )
+            except Exception as exc:
+                self.close()
+                message = f"cannot reach {self._name(board)}: {type(exc).__name__}: {exc}"
+                raise DeviceLostError(message) from None
+            self._boards.append(resource)
+        try:
+            self.identities = [self._query(b, "*IDN?") for b in range(len(self._boards))]
+            for board, identity in enumerate(self.identities):
+                if not identity.upper().startswith("REDPITAYA"):
+                    message = f"{self._name(board)} is not a Red Pitaya: *IDN? {identity!r}"
+                    raise SettingRefusedError(message)
+            for board in range(len(self._boards)):
+                self._setup(board)
+        except InstrumentError:
+            self.close()
+            raise
+        return list(self.identities)
+
+    def _setup(self, board: int) -> None:
+        resets = ["*CLS"]
+        resets += ["GEN:RST"] if self.owns_outputs else []
+        resets += ["ACQ:RST"] if self.owns_inputs and board == 0 else []
+        for command in resets:
+            self._write(board, command)
+        self._check(board, "the reset (" + "; ".join(resets) + ")")
+        if self.owns_outputs:
+            if board == 0:
+                daisy = ["DAISY:TRig:Out:ENable ON", "DAISY:TRig:Out:SOUR DAC"]
+            else:
+                daisy = ["DAISY:SYNC:CLK ON", "DAISY:SYNC:TRig ON", "DAISY:TRig:Out:ENable ON"]
+                daisy.append("DAISY:TRig:Out:SOUR DAC")
+            for command in daisy:
+                self._write(board, command)
+            self._check(board, "the daisy chain (" + "; ".join(daisy) + ")")
+        if self.owns_inputs and board == 0:
+            acquisition = [
+                f"ACQ:DEC:F {self.decimation}",
+                "ACQ:DATA:UNITS VOLTS",
+                "ACQ:DATA:FORMAT BIN",
+                "ACQ:SOUR1:GAIN LV",
+                "ACQ:SOUR2:GAIN LV",
+            ]
+            for command in acquisition:
+                self._write(board, command)
+            self._check(board, "the acquisition (" + "; ".join(acquisition) + ")")
+
+    # generation ----------------------------------------------------------------------------
+    def frequency_hz(self, period_samples: int) -> float:
+        """The generator frequency that plays ``period_samples`` ADC samples per period."""
+        return ADC_HZ / (self.decimation * period_samples)
+
+    def load(self, period_v: Array) -> Array:
+        """Load one period per section (sections, N) in volts and switch the outputs on
+        (they play from the next trigger); what the boards play (on the DAC grid).
+
+        :raises SettingRefusedError: N is not a power of two up to :data:`FRAME`, a value is
+            past ``range_v`` or not finite, or the frequency is not exact in a C float.
+        """
+        if not self.owns_outputs:
+            message = "this rack object owns the inputs only: the outputs are loaded elsewhere"
+            raise SettingRefusedError(message)
+        period = np.asarray(period_v, dtype=float)
+        if period.ndim != 2 or period.shape[0] != self.sections:
+            message = f"a period must be ({self.sections}, samples), got {period.shape}"
+            raise SettingRefusedError(message)
+        samples = period.shape[1]
+        if samples > FRAME or samples < 2 or FRAME % samples:
+            message = (
+                f"a period of {samples} samples: a board plays a period that divides its "
+                f"{FRAME}-sample buffer (a power of two up to {FRAME}); nothing was sent"
+            )
+            raise SettingRefusedError(message)
+        if not np.isfinite(period).all():
+            message = "a period holds values that are not finite; nothing was sent"
+            raise SettingRefusedError(message)
+        peak = float(np.abs(period).max())
+        if peak > self.range_v:
+            message = (
+                f"a period reaches {peak:.4g} V, past the outputs' range +-{self.range_v:g} V "
+                "(a board would clip it silently); nothing was sent"
+            )
+            raise SettingRefusedError(message)
+        frequency = self.frequency_hz(samples)
+        if float(np.float32(frequency)) != frequency:
+            message = (
+                f"{frequency!r} Hz for {samples} samples at decimation {self.decimation} is "
+                "not exact in a C float (the server parses SOUR:FREQ:FIX as one): choose "
+                "another decimation"
+            )
+            raise SettingRefusedError(message)
+        played = np.clip(dac_grid(period), -1.0, 1.0 - DAC_STEP)
+        channels = [(j, played[j]) for j in range(self.sections)]
+        self.expect(samples)
+        if self._reference is not None:
+            channels.append((self.spare, self._reference))
+        self.off()
+        try:
+            for j, wave in channels:
+                self._load_output(j, wave, frequency)
+            self._on = True
+        except InstrumentError:
+            self.off()
+            raise
+        return played
+
+    def expect(self, period_samples: int) -> None:
+        """Capture frames of periods of ``period_samples`` from now on (set by :meth:`load`;
+        an object that owns the inputs only is told by its caller)."""
+        if period_samples < 2 or FRAME % period_samples:
+            message = f"a period of {period_samples} samples does not divide a {FRAME} frame"
+            raise SettingRefusedError(message)
+        self._period_samples = int(period_samples)
+        self._reference = reference_period(period_samples) if self.spare >= 0 else None
+        self._captures = 0
+        self._last_trigger = math.nan
+
+    def _load_output(self, output: int, wave: Array, frequency: float) -> None:
+        board, channel = divmod(output, 2)
+        channel += 1
+        stretched = np.repeat(wave, FRAME // wave.size)  # one buffer value per ADC sample
+        data = ",".join(repr(float(v)) for v in stretched)
+        source = "INT" if board == 0 else "EXT_PE"
+        commands = [
+            f"SOUR{channel}:FUNC ARBITRARY",
+            f"SOUR{channel}:TRAC:DATA:DATA {data}",
+            f"SOUR{channel}:FREQ:FIX {frequency!r}",
+            f"SOUR{channel}:VOLT 1",
+            f"SOUR{channel}:TRig:SOUR {source}",
+            f"OUTPUT{channel}:STATE ON",
+        ]
+        for command in commands:
+            self._write(board, command)
+        self._check(board, f"the waveform of output {channel} ({FRAME} values at {frequency} Hz)")
+
+    def off(self) -> None:
+        """Every output off (0 V), every board (never raises: it is the way out); nothing
+        for an object that owns the inputs only."""
+        if not self.owns_outputs:
+            return
+        for board in range(len(self._boards)):
+            for command in ("OUTPUT1:STATE OFF", "OUTPUT2:STATE OFF", "GEN:RST"):
+                try:
+                    self._boards[board].write(command)
+                except Exception:
+                    break
+        self._on = False
+
+    # capture -------------------------------------------------------------------------------
+    def capture(self) -> Frame:
+        """One frame of the loaded periods (see the module documentation).
+
+        :raises TriggerTimeoutError: the trigger never fired or the buffer never filled
+            (the outputs are switched off).
+        :raises SynchronisationError: the reference shows the last board off board 0's
+            clock or trigger.
+        """
+        if not self.owns_inputs:
+            message = "this rack object owns the outputs only: frames are captured elsewhere"
+            raise SettingRefusedError(message)
+        if not self._period_samples or (self.owns_outputs and not self._on):
+            message = "load the periods (or say which to expect) before capturing"
+            raise SettingRefusedError(message)
+        delay = FRAME // 2 + self.settle_periods * self._period_samples
+        try:
+            for command in (f"ACQ:TRig:DLY {delay}", "ACQ:START", "ACQ:TRig AWG_PE"):
+                self._write(0, command)
+            for board in range(len(self._boards)):  # the barrier: all parsed before the trigger
+                self._check(board, "arming the capture")  # (outputs elsewhere: checked there)
+            self._write(0, "SOUR:TRig:INT")
+            triggered = time.monotonic()
+            self._wait_full(triggered)
+            sensor = self._data(1)
+            loopback = self._data(2)
+        except InstrumentError:
+            self.off()
+            raise
+        skew = self._skew(loopback)
+        gap = triggered - self._last_trigger
+        self._last_trigger = triggered
+        frame = Frame(
+            index=self._captures,
+            first_period=self.settle_periods,
+            sensor_v=sensor,
+            loopback_v=loopback if self._reference is not None else np.zeros(FRAME),
+            triggered_s=triggered,
+            gap_s=gap,
+            skew_samples=skew,
+        )
+        self._captures += 1
+        return frame
+
+    def _wait_full(self, triggered: float) -> None:
+        state = fill = ""
+        while time.monotonic() - triggered < self.timeout_s:
+            state = self._query(0, "ACQ:TRig:STAT?")
+            if state == "TD":
+                fill = self._query(0, "ACQ:TRig:FILL?")
+                if fill == "1":
+                    return
+            time.sleep(0.005)
+        message = (
+            f"{self._name(0)}: the capture's trigger "
+            + ("fired but the buffer did not fill" if state == "TD" else "never fired")
+            + f" within {self.timeout_s:g} s; the outputs are off"
+        )
+        raise TriggerTimeoutError(message)
+
+    def _data(self, channel: int) -> Array:
+        import pyvisa
+
+        command = f"ACQ:SOUR{channel}:DATA?"
+        try:
+            values = self._boards[0].query_binary_values(
+                command, datatype="f", is_big_endian=True, container=np.array
+            )
+        except pyvisa.errors.VisaIOError as exc:
+            raise self._lost(0, exc, f"reading {command}") from None
+        except Exception as exc:
+            raise self._lost(0, exc, f"reading {command}") from None
+        data = np.asarray(values, dtype=float)
+        if data.shape != (FRAME,):
+            message = f"{self._name(0)} sent {data.size} samples for {command}, not {FRAME}"
+            raise InstrumentError(message)
+        return data
+
+    def _skew(self, loopback: Array) -> float:
+        """The last board's delay against board 0 in samples, from the reference it plays
+        into input 2 (NaN without one); refused past :attr:`max_skew_samples`."""
+        if self._reference is None:
+            return math.nan
+        n = self._period_samples
+        expected = np.fft.rfft(self._reference)
+        periods = loopback.reshape(FRAME // n, n)
+        got = np.fft.rfft(periods, axis=1).mean(axis=0)
+        bins = reference_bins(n)
+        ratio = got[bins] / expected[bins]
+        gain = float(np.median(np.abs(ratio)))
+        board = self.spare // 2
+        if not 0.5 < gain < 2.0:
+            message = (
+                f"{self._name(board)} did not play its reference (loopback gain {gain:.3f}): "
+                "the trigger or the clock of the daisy chain does not reach it; frame refused"
+            )
+            self.off()
+            raise SynchronisationError(message)
+        weights = np.abs(expected[bins]) ** 2
+        phase = np.angle(ratio)
+        omega = 2 * math.pi * bins / n
+        delay = float(-(weights * omega * phase).sum() / (weights * omega**2).sum())
+        residual = float(np.sqrt(np.average((phase + omega * delay) ** 2, weights=weights)))
+        if abs(delay) > self.max_skew_samples or residual > 0.05:
+            message = (
+                f"{self._name(board)} is {delay:+.3f} samples off board 0 (phase residual "
+                f"{residual:.3f} rad; at most {self.max_skew_samples:g} allowed): its clock "
+                "is not board 0's (DAISY:SYNC:CLK); frame refused"
+            )
+            self.off()
+            raise SynchronisationError(message)
+        return delay
+
+    def close(self) -> None:
+        """Outputs off and every connection closed (safe to repeat)."""
+        self.off()
+        for resource in self._boards:
+            try:
+                resource.close()
+            except Exception:
+                pass
+        self._boards = []
+        if self._visa is not None:
+            try:
+                self._visa.close()
+            except Exception:
+                pass
+            self._visa = None
+        self._period_samples = 0
+
+    def __enter__(self) -> RedPitayaRack:
+        self.open()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
