@@ -37,7 +37,7 @@ def server() -> Iterator[RackServer]:
 @pytest.fixture
 def boards(server: RackServer) -> Iterator[list[Any]]:
     manager = pyvisa.ResourceManager("@py")
-    opened = []
+    opened: list[Any] = []
     for address in server.addresses:
         host, port = address.split(":")
         opened.append(
