@@ -241,15 +241,25 @@ class RedPitayaRack:
         try:
             return str(self._boards[board].query(command)).strip()
         except pyvisa.errors.VisaIOError as exc:
-            if exc.error_code == pyvisa.constants.StatusCode.error_timeout:
+            if exc.error_code != pyvisa.constants.StatusCode.error_timeout:
+                raise self._lost(board, exc, f"asking {command!r}") from None
+            timeout = exc
+        except Exception as exc:
+            raise self._lost(board, exc, f"asking {command!r}") from None
+        # No reply: a query that failed (the server sends nothing then), or a board gone.
+        # A status byte always comes back from a board that is there.
+        if command != "*STB?":
+            try:
+                str(self._boards[board].query("*STB?"))
+            except Exception:
+                pass
+            else:
                 errors = self._drain(board)
                 message = f"{self._name(board)} did not answer {command!r}" + (
                     f": {'; '.join(errors)}" if errors else ""
                 )
                 raise InstrumentError(message) from None
-            raise self._lost(board, exc, f"asking {command!r}") from None
-        except Exception as exc:
-            raise self._lost(board, exc, f"asking {command!r}") from None
+        raise self._lost(board, timeout, f"asking {command!r} (no reply)") from None
 
     def _drain(self, board: int) -> list[str]:
         """Every entry of the board's error queue (emptied)."""
@@ -431,18 +441,22 @@ class RedPitayaRack:
             self._write(board, command)
         self._check(board, f"the waveform of output {channel} ({FRAME} values at {frequency} Hz)")
 
-    def off(self) -> None:
-        """Every output off (0 V), every board (never raises: it is the way out); nothing
-        for an object that owns the inputs only."""
+    def off(self) -> bool:
+        """Every output off (0 V) on every board, confirmed by a query on each (writes are
+        not acknowledged); whether every board confirmed. Never raises: it is the way out.
+        Nothing for an object that owns the inputs only."""
         if not self.owns_outputs:
-            return
+            return True
+        confirmed = True
         for board in range(len(self._boards)):
-            for command in ("OUTPUT1:STATE OFF", "OUTPUT2:STATE OFF", "GEN:RST"):
-                try:
+            try:
+                for command in ("OUTPUT1:STATE OFF", "OUTPUT2:STATE OFF", "GEN:RST"):
                     self._boards[board].write(command)
-                except Exception:
-                    break
+                confirmed &= str(self._boards[board].query("*OPC?")).strip() == "1"
+            except Exception:  # a board that went away: nothing more reaches it
+                confirmed = False
         self._on = False
+        return confirmed
 
     # capture -------------------------------------------------------------------------------
     def capture(self) -> Frame:

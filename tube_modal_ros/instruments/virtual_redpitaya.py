@@ -701,7 +701,13 @@ class _Handler(socketserver.BaseRequestHandler):
     server: _BoardServer
 
     def handle(self) -> None:
-        connection = _Connection()
+        self.server.open_requests.add(self.request)
+        try:
+            self._serve(_Connection())
+        finally:
+            self.server.open_requests.discard(self.request)
+
+    def _serve(self, connection: _Connection) -> None:
         pending = b""
         self.request.settimeout(0.5)
         while not self.server.closing.is_set():
@@ -736,7 +742,16 @@ class _BoardServer(socketserver.ThreadingTCPServer):
         self.rack = rack
         self.board = board
         self.closing = threading.Event()
+        self.open_requests: set[socket.socket] = set()
         super().__init__(address, _Handler)
+
+    def drop_connections(self) -> None:
+        """Reset every open connection (as a board that loses power or its cable)."""
+        for request in list(self.open_requests):
+            try:
+                request.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
 
 
 class RackServer:
@@ -769,6 +784,7 @@ class RackServer:
             self.rack.boards[board].present = False
         server = self.servers[board]
         server.closing.set()
+        server.drop_connections()
         server.shutdown()
         server.server_close()
 
