@@ -89,6 +89,12 @@ def _block(board: Any, channel: int) -> np.ndarray:
     )
 
 
+def _barrier(boards: list[Any]) -> None:
+    """A query on every board: everything written before has been parsed."""
+    for board in boards:
+        assert board.query("*OPC?") == "1"
+
+
 def _chain(boards: list[Any]) -> None:
     boards[0].write("DAISY:TRig:Out:ENable ON")
     for board in boards[1:]:
@@ -143,6 +149,7 @@ def test_values_past_one_volt_are_clipped_silently(server: RackServer, boards: l
     assert boards[2].query("*STB?") == "0"  # the server says nothing
     _load(boards[0], 1, np.zeros(BUFFER))
     _arm(boards[0], 0)  # the trigger in the middle of the buffer
+    _barrier(boards)
     boards[0].write("SOUR:TRig:INT")
     _wait_full(boards[0])
     loop = _block(boards[0], 2)
@@ -208,6 +215,7 @@ def test_a_slave_off_the_chain_plays_off_board_0(boards: list[Any], missing: str
     _load(boards[0], 1, np.zeros(BUFFER))
     delay = BUFFER // 2 + 8 * BUFFER
     _arm(boards[0], delay)
+    _barrier(boards)
     boards[0].write("SOUR:TRig:INT")
     _wait_full(boards[0])
     loop = _block(boards[0], 2)
@@ -219,3 +227,19 @@ def test_a_slave_off_the_chain_plays_off_board_0(boards: list[Any], missing: str
         drift = -np.angle(got / expected) / (2 * np.pi * 300 / BUFFER)
         # 60 ppm (its own crystal) over 8.5 frames: about 8 samples
         assert 6 < abs(drift) < 10, drift
+
+
+def test_a_write_not_yet_parsed_when_the_master_triggers_is_recorded(
+    server: RackServer, boards: list[Any]
+) -> None:
+    """Writes are not acknowledged: a slave may still be parsing its waveform when the
+    master triggers. The rack records it (the real boards would play the old waveform)."""
+    host, port = server.addresses[2].split(":")
+    with socket.create_connection((host, int(port)), timeout=2) as raw:
+        raw.sendall(b"SOUR2:TRAC:DATA:DATA " + b",".join([b"0.5"] * 1000))  # no CRLF yet
+        time.sleep(0.2)
+        boards[0].write("SOUR:TRig:INT")
+        assert boards[0].query("*OPC?") == "1"
+        raw.sendall(b"\r\n*OPC?\r\n")
+        assert raw.recv(10).startswith(b"1")
+    assert any("not yet parsed when board 0 triggered" in v for v in server.rack.violations)

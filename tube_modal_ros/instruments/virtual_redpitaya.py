@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import re
+import select
 import socket
 import socketserver
 import threading
@@ -151,11 +152,26 @@ class _Board:
 
 class _Connection:
     """One client's context: its error queue and data format (the server keeps them per
-    connection)."""
+    connection), and what it has received but not parsed yet."""
 
-    def __init__(self) -> None:
+    def __init__(self, board: int = 0, request: socket.socket | None = None) -> None:
         self.errors: deque[tuple[int, str]] = deque(maxlen=64)
         self.binary = False
+        self.board = board
+        self.request = request
+        self.unparsed = 0  # bytes received, not yet through the parser
+
+    def waiting(self) -> int:
+        """Bytes received or waiting in the socket, not yet parsed."""
+        waiting = self.unparsed
+        if self.request is not None:
+            try:
+                ready, _, _ = select.select([self.request], [], [], 0)
+                if ready:
+                    waiting += len(self.request.recv(1 << 16, socket.MSG_PEEK))
+            except (OSError, ValueError):
+                pass
+        return waiting
 
 
 class VirtualRack:
@@ -206,6 +222,7 @@ class VirtualRack:
         self._benches: dict[float, Any] = {}
         self.captures = 0
         self.noise_seed = int(noise_seed)
+        self.connections: set[_Connection] = set()
 
     @classmethod
     def for_parameters(cls, path: str, **options: Any) -> VirtualRack:
@@ -328,6 +345,12 @@ class VirtualRack:
             acq = self.boards[board].acquisition
             acq.trigger = "NOW"
             self._fire(board, "NOW")
+
+    def unparsed(self, current: _Connection) -> list[tuple[int, int]]:
+        """(board, bytes) of every other connection with input not yet parsed."""
+        return [
+            (c.board, w) for c in list(self.connections) if c is not current and (w := c.waiting())
+        ]
 
     def filled(self, board: int) -> bool:
         acq = self.boards[board].acquisition
@@ -543,7 +566,12 @@ def _gen_trigger(rack: VirtualRack, board: int, _c: Any, match: Any, argument: s
 
 
 @_scpi(_SOURS + r":" + _TRIG + r":INT")
-def _gen_fire(rack: VirtualRack, board: int, _c: Any, match: Any, _a: str) -> None:
+def _gen_fire(rack: VirtualRack, board: int, conn: _Connection, match: Any, _a: str) -> None:
+    for other, unread in rack.unparsed(conn):
+        rack.violations.append(
+            f"board {other}: {unread} bytes not yet parsed when board {board} triggered "
+            "(a write raced the trigger: no query barrier)"
+        )
     rack.trigger(board, _channels(match))
 
 
@@ -702,9 +730,12 @@ class _Handler(socketserver.BaseRequestHandler):
 
     def handle(self) -> None:
         self.server.open_requests.add(self.request)
+        connection = _Connection(self.server.board, self.request)
+        self.server.rack.connections.add(connection)
         try:
-            self._serve(_Connection())
+            self._serve(connection)
         finally:
+            self.server.rack.connections.discard(connection)
             self.server.open_requests.discard(self.request)
 
     def _serve(self, connection: _Connection) -> None:
@@ -720,11 +751,14 @@ class _Handler(socketserver.BaseRequestHandler):
             if not chunk:
                 return
             pending += chunk
+            connection.unparsed = len(pending)
             while b"\r\n" in pending:
                 line, _, pending = pending.partition(b"\r\n")
+                connection.unparsed = len(line) + 2 + len(pending)
                 reply = self.server.rack.handle(
                     self.server.board, connection, line.decode(errors="replace")
                 )
+                connection.unparsed = len(pending)
                 if not self.server.rack.boards[self.server.board].present:
                     return
                 if reply is not None:
