@@ -26,6 +26,7 @@ from tube_modal_ros.instruments.redpitaya_driver import (
     RedPitayaRack,
     SynchronisationError,
     TriggerTimeoutError,
+    frame_phase,
     parse_addresses,
 )
 from tube_modal_ros.instruments.virtual_redpitaya import SENSOR_V_PER_M, RackServer, serve_rack
@@ -45,7 +46,8 @@ def served(request: pytest.FixtureRequest) -> Iterator[RackServer]:
 
 
 def _excitation(period: int, frames: int) -> tuple[object, np.ndarray]:
-    """A zippered multisine of ``period`` samples, peak 0.9 V, over ``frames`` frames."""
+    """A zippered multisine of ``period`` samples, peak 0.75 V (room to start it at 0 V),
+    over ``frames`` frames."""
     per_frame = FRAME // period
     excitation = multisine(
         5,
@@ -55,7 +57,7 @@ def _excitation(period: int, frames: int) -> tuple[object, np.ndarray]:
         periods=frames * per_frame,
         transient_periods=0,
     )
-    volts = excitation.period * (0.9 / np.abs(excitation.period).max())
+    volts = excitation.period * (0.75 / np.abs(excitation.period).max())
     return excitation, volts
 
 
@@ -110,8 +112,10 @@ def test_the_protocol_of_one_capture(served: RackServer) -> None:
         rack.load(volts)
         loading = list(served.rack.transcript)
         served.rack.transcript.clear()
-        rack.capture()
+        frame = rack.capture()
         capture = list(served.rack.transcript)
+    phase = frame_phase(volts)  # the burst starts there; the frame at the period's sample 0
+    assert frame.trigger_to_frame == 2 * FRAME + (FRAME - phase) % FRAME
     # the frequency is sent exactly, one period of 16384 samples at 1 MS/s
     assert (0, "SOUR1:FREQ:FIX 61.03515625") in loading
     sources = [c for c in loading if ":TRig:SOUR" in c[1]]
@@ -126,7 +130,7 @@ def test_the_protocol_of_one_capture(served: RackServer) -> None:
     polls = {"ACQ:TRig:STAT?", "ACQ:TRig:FILL?"}
     kept = [c for c in capture if c[1] not in polls]
     assert kept == [
-        (0, f"ACQ:TRig:DLY {FRAME // 2 + 2 * FRAME}"),  # two settling frames, then the frame
+        (0, f"ACQ:TRig:DLY {FRAME // 2 + frame.trigger_to_frame}"),  # settled, then sample 0
         (0, "ACQ:START"),
         (0, "ACQ:TRig AWG_PE"),
         (0, "*STB?"),  # the barrier: every board has parsed all it was sent
@@ -143,7 +147,7 @@ def test_the_protocol_of_one_capture(served: RackServer) -> None:
 @pytest.mark.parametrize(
     ("period", "said"),
     [
-        (np.full((5, FRAME), 1.2), "past the outputs' range"),
+        (np.tile(np.linspace(-1.2, 1.2, FRAME), (5, 1)), "past the outputs' limits"),
         (np.zeros((5, 2 * FRAME)), "a period of 32768 samples"),
         (np.zeros((5, 3000)), "a period of 3000 samples"),
         (np.zeros((4, FRAME)), "(5, samples)"),
@@ -210,3 +214,34 @@ def test_a_board_off_the_daisy_chain_is_caught_by_the_loopback(
         with pytest.raises(SynchronisationError, match=said):
             rack.capture()
         assert _outputs_off(served)
+
+
+def test_every_burst_leaves_0_v_and_comes_back_to_it(served: RackServer) -> None:
+    """Each trigger plays whole periods from the sample where every section is nearest 0 V,
+    shifted to 0 V there: no step at the start or the end of a burst, 0 V between."""
+    _, volts = _excitation(2048, 1)
+    with RedPitayaRack(served.addresses) as rack:
+        played = rack.load(volts)
+        rack.capture()
+        end = rack.burst_periods * 2048
+        phase = frame_phase(volts)
+        for j in range(5):
+            board, channel = divmod(j, 2)
+            n = np.arange(-3, end + 3)
+            out = served.rack._output(board, channel, n, RATE)
+            assert np.all(out[:3] == 0) and np.all(out[-3:] == 0)
+            assert out[3] == 0.0  # the period at its phase, shifted there to 0 V
+            assert np.array_equal(out[3 : 3 + 2048], np.roll(played[j], -phase))
+            steps = np.abs(np.diff(out))
+            assert steps.max() <= np.abs(np.diff(played[j], append=played[j, :1])).max() + 1e-12
+    assert _outputs_off(served)
+
+
+def test_a_period_steeper_than_the_slew_limit_is_refused(served: RackServer) -> None:
+    _, volts = _excitation(2048, 1)
+    largest = float(np.abs(np.diff(volts, axis=1)).max())
+    with RedPitayaRack(served.addresses, max_step_v=largest / 2) as rack:
+        with pytest.raises(SettingRefusedError, match="past the slew limit"):
+            rack.load(volts)
+    with RedPitayaRack(served.addresses, max_step_v=largest * 1.01) as rack:
+        rack.load(volts)

@@ -45,6 +45,7 @@ __all__ = [
     "SynchronisationError",
     "TriggerTimeoutError",
     "dac_grid",
+    "frame_phase",
     "parse_addresses",
 ]
 
@@ -86,7 +87,14 @@ def parse_addresses(text: str | Sequence[str]) -> list[tuple[str, int]]:
 
 def dac_grid(volts: Array) -> Array:
     """Volts on the boards' 14-bit DAC grid (what a board plays of them)."""
-    return np.round(np.asarray(volts, dtype=float) / DAC_STEP) * DAC_STEP
+    grid = np.round(np.asarray(volts, dtype=float) / DAC_STEP) * DAC_STEP
+    return np.clip(grid, -1.0, 1.0 - DAC_STEP)
+
+
+def frame_phase(period_v: Array) -> int:
+    """The sample of a period (channels, N) where every channel is nearest 0 V: where the
+    boards start and end their bursts."""
+    return int(np.argmin(np.abs(np.asarray(period_v, dtype=float)).max(axis=0)))
 
 
 def reference_bins(samples: int) -> NDArray[np.int64]:
@@ -95,14 +103,15 @@ def reference_bins(samples: int) -> NDArray[np.int64]:
 
 
 def reference_period(samples: int) -> Array:
-    """The loopback's reference: a random-phase multisine on :func:`reference_bins`, 0.2 V
-    rms, on the DAC grid (a fixed seed: the same on every run)."""
+    """The loopback's reference: a random-phase multisine on :func:`reference_bins`, 0.12 V
+    rms (room to start it at 0 V anywhere), on the DAC grid (a fixed seed: the same on every
+    run)."""
     rng = np.random.default_rng(20260)
     spectrum = np.zeros(samples // 2 + 1, dtype=complex)
     bins = reference_bins(samples)
     spectrum[bins] = np.exp(1j * rng.uniform(-math.pi, math.pi, bins.size))
     wave = np.fft.irfft(spectrum, samples)
-    return dac_grid(wave * 0.2 / np.sqrt(np.mean(wave**2)))
+    return dac_grid(wave * 0.12 / np.sqrt(np.mean(wave**2)))
 
 
 @dataclass(frozen=True)
@@ -114,7 +123,10 @@ class Frame:
     index
         Capture number since the waveforms were loaded (0, 1, ...).
     first_period
-        Whole periods between the trigger and the frame's first sample (its settling).
+        Whole periods of settling between the trigger and the frame.
+    trigger_to_frame
+        ADC samples from the trigger to the frame's first sample (the settling and the
+        part of a period before the period's sample 0, where the burst started).
     sensor_v, loopback_v
         Input 1 (the sensor) and input 2 (the reference, zeros without one) of board 0,
         (FRAME,) volts.
@@ -129,6 +141,7 @@ class Frame:
 
     index: int
     first_period: int
+    trigger_to_frame: int
     sensor_v: Array
     loopback_v: Array
     triggered_s: float
@@ -148,8 +161,10 @@ class RedPitayaRack:
     settle_s
         Time skipped after each trigger before the frame starts (rounded up to whole
         periods), for the tube to settle: the outputs start from rest at every trigger.
-    range_v
-        Largest output value accepted, volts (the boards' +-1 V or less).
+    limits_v
+        Lowest and highest output value accepted, volts (within the boards' +-1 V).
+    max_step_v
+        Largest change from one output sample to the next (the slew limit), or None.
     max_skew_samples
         Largest delay of the last board against board 0 a capture may show.
     """
@@ -162,7 +177,8 @@ class RedPitayaRack:
         decimation: int = 125,
         settle_s: float = 0.02,
         timeout_s: float = 5.0,
-        range_v: float = 1.0,
+        limits_v: tuple[float, float] = (-1.0, 1.0),
+        max_step_v: float | None = None,
         max_skew_samples: float = 0.05,
         outputs: bool = True,
         inputs: bool = True,
@@ -180,8 +196,9 @@ class RedPitayaRack:
         if decimation not in DECIMATION_FACTORS:
             message = f"decimation {decimation} is not 1, 2, 4, 8 or 16..65536"
             raise SettingRefusedError(message)
-        if not 0 < range_v <= 1.0:
-            message = f"range_v {range_v} must be in (0, 1] V (the boards' fast outputs)"
+        low, high = (float(v) for v in limits_v)
+        if not -1.0 <= low < high <= 1.0:
+            message = f"limits_v {limits_v} must lie in [-1, 1] V (the boards' fast outputs)"
             raise SettingRefusedError(message)
         if not 0 <= settle_s <= 10.0:
             message = f"settle_s must be in [0, 10] s, got {settle_s}"
@@ -190,7 +207,9 @@ class RedPitayaRack:
         self.decimation = int(decimation)
         self.settle_s = float(settle_s)
         self.timeout_s = float(timeout_s)
-        self.range_v = float(range_v)
+        self.limits_v = (low, high)
+        self.max_step_v = None if max_step_v is None else float(max_step_v)
+        self._phase = 0
         self.max_skew_samples = float(max_skew_samples)
         self.spare = 2 * boards - 1 if 2 * boards - 1 >= self.sections and boards > 1 else -1
         self.identities: list[str] = []
@@ -360,10 +379,17 @@ class RedPitayaRack:
 
     def load(self, period_v: Array) -> Array:
         """Load one period per section (sections, N) in volts and switch the outputs on
-        (they play from the next trigger); what the boards play (on the DAC grid).
+        (each trigger plays a burst of whole periods from 0 V back to 0 V); what the boards
+        play of it, in the period's own sample order (on the DAC grid).
 
-        :raises SettingRefusedError: N is not a power of two up to :data:`FRAME`, a value is
-            past ``range_v`` or not finite, or the frequency is not exact in a C float.
+        The outputs must start and end at 0 V without a step: the boards start the period at
+        the sample ``r`` where every section is nearest 0 V (:func:`frame_phase`) and play it
+        shifted by its value there (the DC line is not one the identification uses), so the
+        burst leaves 0 V and comes back to it as smoothly as the period moves.
+
+        :raises SettingRefusedError: N is not a power of two up to :data:`FRAME`, a value
+            (once shifted) is past ``limits_v`` or not finite, a step is larger than
+            ``max_step_v``, or the frequency is not exact in a C float.
         """
         if not self.owns_outputs:
             message = "this rack object owns the inputs only: the outputs are loaded elsewhere"
@@ -382,13 +408,10 @@ class RedPitayaRack:
         if not np.isfinite(period).all():
             message = "a period holds values that are not finite; nothing was sent"
             raise SettingRefusedError(message)
-        peak = float(np.abs(period).max())
-        if peak > self.range_v:
-            message = (
-                f"a period reaches {peak:.4g} V, past the outputs' range +-{self.range_v:g} V "
-                "(a board would clip it silently); nothing was sent"
-            )
-            raise SettingRefusedError(message)
+        phase = frame_phase(period)
+        shifted = period - period[:, phase : phase + 1]
+        self._check_values(shifted, phase)
+        played = dac_grid(shifted)
         frequency = self.frequency_hz(samples)
         if float(np.float32(frequency)) != frequency:
             message = (
@@ -397,31 +420,73 @@ class RedPitayaRack:
                 "another decimation"
             )
             raise SettingRefusedError(message)
-        played = np.clip(dac_grid(period), -1.0, 1.0 - DAC_STEP)
+        self.expect(samples, phase)
         channels = [(j, played[j]) for j in range(self.sections)]
-        self.expect(samples)
         if self._reference is not None:
             channels.append((self.spare, self._reference))
         self.off()
         try:
             for j, wave in channels:
-                self._load_output(j, wave, frequency)
+                self._load_output(j, np.roll(wave, -phase), frequency)
             self._on = True
         except InstrumentError:
             self.off()
             raise
         return played
 
-    def expect(self, period_samples: int) -> None:
-        """Capture frames of periods of ``period_samples`` from now on (set by :meth:`load`;
-        an object that owns the inputs only is told by its caller)."""
+    def _check_values(self, played: Array, phase: int) -> None:
+        """Refuse a period past the limits, or with a step past ``max_step_v`` (the burst
+        leaves 0 V at sample ``phase`` and comes back to it after the sample before)."""
+        low, high = self.limits_v
+        if played.min() < low or played.max() > high:
+            message = (
+                f"a period reaches [{played.min():.4g}, {played.max():.4g}] V once it starts "
+                f"at 0 V, past the outputs' limits [{low:g}, {high:g}] V (a board would clip "
+                "it silently); nothing was sent"
+            )
+            raise SettingRefusedError(message)
+        if self.max_step_v is None:
+            return
+        steps = np.abs(np.diff(played, axis=1, append=played[:, :1]))
+        largest = max(float(steps.max()), float(np.abs(played[:, phase - 1]).max()))
+        if largest > self.max_step_v:
+            message = (
+                f"a period steps {largest:.4g} V from one sample to the next, past the slew "
+                f"limit of {self.max_step_v:g} V per sample; nothing was sent"
+            )
+            raise SettingRefusedError(message)
+
+    def expect(self, period_samples: int, phase: int = 0) -> None:
+        """Capture frames of periods of ``period_samples`` that the boards start at sample
+        ``phase`` (set by :meth:`load`; an object that owns the inputs only is told by its
+        caller, from :func:`frame_phase` of what the outputs play)."""
         if period_samples < 2 or FRAME % period_samples:
             message = f"a period of {period_samples} samples does not divide a {FRAME} frame"
             raise SettingRefusedError(message)
+        if not 0 <= phase < period_samples:
+            message = f"phase {phase} must be in [0, {period_samples})"
+            raise SettingRefusedError(message)
         self._period_samples = int(period_samples)
-        self._reference = reference_period(period_samples) if self.spare >= 0 else None
+        self._phase = int(phase)
+        reference = reference_period(period_samples) if self.spare >= 0 else None
+        if reference is not None:
+            reference = dac_grid(reference - reference[phase])
+        self._reference = reference
         self._captures = 0
         self._last_trigger = math.nan
+
+    @property
+    def frame_start(self) -> int:
+        """ADC samples from a trigger to the first sample of its frame: the settling periods
+        and the rest of the period the burst starts in (the frame starts at sample 0)."""
+        n = self._period_samples
+        return self.settle_periods * n + (n - self._phase) % n
+
+    @property
+    def burst_periods(self) -> int:
+        """Whole periods a burst plays: to the end of the frame and one more."""
+        n = self._period_samples
+        return math.ceil((self.frame_start + FRAME) / n) + 1
 
     def _load_output(self, output: int, wave: Array, frequency: float) -> None:
         board, channel = divmod(output, 2)
@@ -434,6 +499,11 @@ class RedPitayaRack:
             f"SOUR{channel}:TRAC:DATA:DATA {data}",
             f"SOUR{channel}:FREQ:FIX {frequency!r}",
             f"SOUR{channel}:VOLT 1",
+            f"SOUR{channel}:BURS:STAT BURST",
+            f"SOUR{channel}:BURS:NCYC {self.burst_periods}",
+            f"SOUR{channel}:BURS:NOR 1",
+            f"SOUR{channel}:INITValue 0",
+            f"SOUR{channel}:BURS:LASTValue 0",
             f"SOUR{channel}:TRig:SOUR {source}",
             f"OUTPUT{channel}:STATE ON",
         ]
@@ -473,7 +543,7 @@ class RedPitayaRack:
         if not self._period_samples or (self.owns_outputs and not self._on):
             message = "load the periods (or say which to expect) before capturing"
             raise SettingRefusedError(message)
-        delay = FRAME // 2 + self.settle_periods * self._period_samples
+        delay = FRAME // 2 + self.frame_start
         try:
             for command in (f"ACQ:TRig:DLY {delay}", "ACQ:START", "ACQ:TRig AWG_PE"):
                 self._write(0, command)
@@ -493,6 +563,7 @@ class RedPitayaRack:
         frame = Frame(
             index=self._captures,
             first_period=self.settle_periods,
+            trigger_to_frame=self.frame_start,
             sensor_v=sensor,
             loopback_v=loopback if self._reference is not None else np.zeros(FRAME),
             triggered_s=triggered,

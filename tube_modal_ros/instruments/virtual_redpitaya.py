@@ -122,6 +122,11 @@ class _Generator:
     on: bool = False
     trigger: str = "INT"
     started: bool = False  # triggered since the last reset
+    burst: bool = False  # else continuous
+    cycles: int = 1  # periods per burst
+    repetitions: int = 1
+    init_v: float = 0.0  # before a burst
+    last_v: float = 0.0  # after it
 
 
 @dataclass
@@ -261,21 +266,29 @@ class VirtualRack:
 
     def _output(self, board: int, channel: int, n: NDArray[Any], rate_hz: float) -> Array:
         """What output ``channel`` of ``board`` plays at the ADC samples ``n`` after the
-        trigger (0 V before it, or where its generator did not start)."""
+        trigger: 0 V where it is off or its board is gone; before the trigger and where the
+        generator did not start, its initial value; after a burst, its last value."""
         gen = self.boards[board].generators[channel]
-        if not (gen.on and gen.started and self.boards[board].present):
+        if not (gen.on and self.boards[board].present):
             return np.zeros(n.shape)
+        if not gen.started:
+            return np.full(n.shape, _dac(np.asarray(gen.init_v)))
         ppm = 0.0 if self._reaches(board, "clock") else self.clock_ppm[board]
         time_s = n * (1 + ppm * 1e-6) / rate_hz
+        step = np.floor(time_s * float(gen.frequency_hz) * BUFFER + 1e-9).astype(np.int64)
         if gen.function == "DC":
             wave = np.ones(n.shape)
+        elif gen.function == "ARBITRARY":
+            wave = gen.data[step % BUFFER]
         else:
-            phase = np.floor(time_s * float(gen.frequency_hz) * BUFFER + 1e-9).astype(np.int64)
-            wave = gen.data[phase % BUFFER]
-            if gen.function != "ARBITRARY":
-                wave = np.sin(2 * math.pi * (phase % BUFFER) / BUFFER)
+            wave = np.sin(2 * math.pi * (step % BUFFER) / BUFFER)
         out = _dac(wave * gen.amplitude_v + gen.offset_v)
-        return np.where(n >= 0, out, 0.0)
+        out = np.where(n >= 0, out, _dac(np.asarray(gen.init_v)))
+        if gen.burst:
+            out = np.where(
+                step >= gen.cycles * gen.repetitions * BUFFER, _dac(np.asarray(gen.last_v)), out
+            )
+        return out
 
     def _capture(self, delay: int, rate_hz: float) -> Array:
         """Board 0's two inputs over the samples ``delay - 8192 .. + BUFFER`` after the
@@ -546,6 +559,44 @@ def _offset(rack: VirtualRack, board: int, _c: Any, match: Any, argument: str) -
     if not -1.0 <= value <= 1.0:
         raise ScpiError(DATA_OUT_OF_RANGE, f"offset {argument}")
     rack.boards[board].generators[_channel(match)].offset_v = value
+
+
+@_scpi(_SOUR + r":BURS(?:T)?:STAT(?:E)?")
+def _burst_state(rack: VirtualRack, board: int, _c: Any, match: Any, argument: str) -> None:
+    value = _choice(argument, ("BURST", "CONTINUOUS"))
+    rack.boards[board].generators[_channel(match)].burst = value == "BURST"
+
+
+@_scpi(_SOUR + r":BURS(?:T)?:NCYC")
+def _burst_cycles(rack: VirtualRack, board: int, _c: Any, match: Any, argument: str) -> None:
+    value = _int(argument)
+    if not 1 <= value <= 50000:
+        raise ScpiError(DATA_OUT_OF_RANGE, f"burst cycles {value}, 1..50000")
+    rack.boards[board].generators[_channel(match)].cycles = value
+
+
+@_scpi(_SOUR + r":BURS(?:T)?:NOR")
+def _burst_repetitions(rack: VirtualRack, board: int, _c: Any, match: Any, argument: str) -> None:
+    value = _int(argument)
+    if not 1 <= value <= 50000:
+        raise ScpiError(DATA_OUT_OF_RANGE, f"burst repetitions {value}, 1..50000")
+    rack.boards[board].generators[_channel(match)].repetitions = value
+
+
+@_scpi(_SOUR + r":(?:BURS(?:T)?:)?INITV(?:ALUE)?")
+def _init_value(rack: VirtualRack, board: int, _c: Any, match: Any, argument: str) -> None:
+    value = _float32(argument)
+    if not -1.0 <= value <= 1.0:
+        raise ScpiError(DATA_OUT_OF_RANGE, f"initial value {argument}")
+    rack.boards[board].generators[_channel(match)].init_v = value
+
+
+@_scpi(_SOUR + r":BURS(?:T)?:LASTV(?:ALUE)?")
+def _last_value(rack: VirtualRack, board: int, _c: Any, match: Any, argument: str) -> None:
+    value = _float32(argument)
+    if not -1.0 <= value <= 1.0:
+        raise ScpiError(DATA_OUT_OF_RANGE, f"last value {argument}")
+    rack.boards[board].generators[_channel(match)].last_v = value
 
 
 @_scpi(r"OUTPUT(?P<ch>\d)?:STATE")
