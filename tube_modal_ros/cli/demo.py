@@ -32,10 +32,12 @@ class DemoVerb(VerbExtension):
         )
         parser.add_argument(
             "--instrument",
-            choices=["simulated", "nidaqmx"],
+            choices=["simulated", "nidaqmx", "redpitaya"],
             default="simulated",
             help="simulated: plant_sim is the tube; nidaqmx: the amplifier and the sensor "
-            "drive a virtual NI device that is the bench, through the real nidaqmx client",
+            "drive a virtual NI device that is the bench, through the real nidaqmx client; "
+            "redpitaya: a virtual rack of three Red Pitaya boards, over their SCPI protocol "
+            "through pyvisa, in frames",
         )
         parser.add_argument("--json", action="store_true", help="machine-readable output")
 
@@ -112,28 +114,46 @@ def _demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     say = (lambda *_: None) if args.json else print
-    device = None
+    device: Any = None
+    rack: Any = None
     instrument: dict[str, Any] = {"kind": args.instrument}
+    address = ""
     try:
         if args.instrument == "nidaqmx":
             device = _virtual_daq(params)
-            instrument["address"] = device[1]
+            address = instrument["address"] = device[1]
             say(
                 f"the tube is a virtual NI device on {device[1]} (NI's gRPC protocol; its "
                 "analogue side is the bench): amplifier and sensor drive it through the real "
                 "nidaqmx client, plant_sim does not run"
             )
+        elif args.instrument == "redpitaya":
+            rack = _virtual_rack(params)
+            address = instrument["address"] = ",".join(rack.addresses)
+            instrument["boards"] = len(rack.addresses)
+            params = str(_frame_parameters(params, out))
+            say(
+                f"the tube is a virtual rack of {len(rack.addresses)} Red Pitaya boards on "
+                f"{address} (their SCPI protocol; its analogue side is the bench): amplifier "
+                "and sensor drive it through pyvisa in 16384-sample frames, with sweeps of "
+                f"{FRAME_RESOLUTION_HZ} Hz lines (parameters in {params}), plant_sim does "
+                "not run"
+            )
+        simulated = device is None and rack is None
         say(
-            f"starting the {'five' if device is None else 'four'} nodes "
+            f"starting the {'five' if simulated else 'four'} nodes "
             f"({'one process each' if args.processes else 'one process'}, DDS domain "
             f"{domain}) for {scanner.name}"
         )
-        address = "" if device is None else device[1]
         response, reply, zloop = _run_suite(args, params, domain, out, say, address)
     finally:
         lease.release()
         if device is not None:
             device[0].stop(1.0).wait()
+        if rack is not None:
+            instrument["violations"] = list(rack.rack.violations)
+            instrument["captures"] = rack.rack.captures
+            rack.close()
     model = modal_model(scanner, n_modes=30, channels=True)
     # The bench the nodes simulated (the truth), as their parameters describe it: the
     # identification is checked against its exact response, the retune on its true peaks.
@@ -161,7 +181,7 @@ def _demo(args: argparse.Namespace) -> int:
         "",
         "## The demo's bench",
         "",
-        f"{'plant_sim' if device is None else 'The virtual NI device'} simulated the "
+        f"{_simulator(args.instrument)} simulated the "
         f"{truth.method} model with a {truth.piezo_spread:.0%} piezo "
         f"spread; measured modes "
         + ", ".join(f"{f / 1e3:.3f}" for f in fit.natural_frequency_hz)
@@ -213,6 +233,44 @@ def _demo(args: argparse.Namespace) -> int:
     else:
         _print(result, reply, fit, model, truth, disk_lines)
     return 0 if reply.success else 1
+
+
+FRAME_RESOLUTION_HZ = 488.28125  # 1 MS/s / 2048: eight periods in a 16384-sample frame
+FRAME_AMPLITUDE_V = 3.0  # RMS per section at the amplifier input: room within +-10 V
+
+
+def _simulator(kind: str) -> str:
+    return {
+        "simulated": "plant_sim",
+        "nidaqmx": "The virtual NI device",
+        "redpitaya": "The virtual Red Pitaya rack",
+    }[kind]
+
+
+def _frame_parameters(params: str, out: Path) -> Path:
+    """``params`` with the identifier's sweeps fitted to the frames (a period that divides
+    16384 samples, an amplitude the boards reach), written into ``out``."""
+    import yaml
+
+    tree = yaml.safe_load(Path(params).read_text(encoding="utf-8"))
+    node = tree.setdefault("/**/frf_identifier", {}).setdefault("ros__parameters", {})
+    sweep = node.setdefault("sweep", {})
+    sweep["resolution_hz"] = FRAME_RESOLUTION_HZ
+    sweep["amplitude_v"] = FRAME_AMPLITUDE_V
+    path = out / "params_redpitaya.yaml"
+    header = f"# {params} with the sweeps fitted to the Red Pitaya rack's frames\n"
+    path.write_text(header + yaml.safe_dump(tree, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def _virtual_rack(params: str) -> Any:
+    """The virtual rack of three Red Pitaya boards of the bench of ``params`` on loopback."""
+    try:
+        from ..instruments.virtual_redpitaya import serve_rack
+    except ImportError as exc:
+        message = f"--instrument redpitaya needs pyvisa ({exc}): pip install pyvisa pyvisa-py"
+        raise ConfigError(message) from None
+    return serve_rack(params, boards=3)
 
 
 def _virtual_daq(params: str) -> tuple[Any, str]:

@@ -222,6 +222,22 @@ class RedPitayaRack:
         self._on = False
 
     @property
+    def configured(self) -> bool:
+        """Connected to its boards (opened, and not closed since)."""
+        return bool(self._boards)
+
+    @property
+    def expecting(self) -> bool:
+        """A period to capture frames of is known (loaded, or said by :meth:`expect`)."""
+        return bool(self._period_samples)
+
+    def stop(self) -> None:
+        """Outputs off (where this object owns them) and the period forgotten: the next
+        stream loads or says its own (never raises)."""
+        self.off()
+        self._period_samples = 0
+
+    @property
     def settle_periods(self) -> int:
         """Whole periods skipped after each trigger (at least :attr:`settle_s`)."""
         if not self._period_samples:

@@ -25,6 +25,7 @@ within the output stage's rails (:data:`RAILS_V`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import secrets
@@ -39,7 +40,8 @@ from ..errors import ParameterError, TubeModalError
 from ..runtime import api
 from ..runtime.interfaces import msg, srv
 from .common import DeviceNode, declare, main_for, now, scanner_parameters
-from .instrument_io import InstrumentOutput, dac_limiter, declare_instrument
+from .frame_io import FrameOutput
+from .instrument_io import InstrumentOutput, dac_config, dac_limiter, declare_instrument
 from .managed import ManagedDevice
 from .streams import SignalWriter
 
@@ -160,9 +162,17 @@ class AmplifierNode(DeviceNode, ManagedDevice):
         self.gains_file = Path(gains_file) if gains_file else None
         self.config = config
         instrument = declare_instrument(self, "ao0:4")
-        self.output: InstrumentOutput | None = None
+        self.output: InstrumentOutput | FrameOutput | None = None
         if instrument is None:
             self.device: Amplifier = Amplifier(config, gains=np.ones(channels))
+        elif instrument.kind == "redpitaya":  # limits before the boards; a period, not slewed
+            reach = instrument.output_gain_v_per_v  # the boards' +-1 V at the amplifier
+            limits = dac_config(config, reach)
+            unslewed = dataclasses.replace(config, slew_rate_v_per_us=1e9)
+            self.device = dac_limiter(unslewed, reach)
+            self.output = FrameOutput(
+                self, instrument, (limits.limit_low_v, limits.limit_high_v), limits.max_step_v
+            )
         else:  # the real amplifier has the dynamics: the limits go before the DAC
             self.device = dac_limiter(config, instrument.range_v)
             self.output = InstrumentOutput(self, instrument, self.device.config.max_step_v)

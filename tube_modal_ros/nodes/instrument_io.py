@@ -51,7 +51,7 @@ __all__ = [
     "declare_instrument",
 ]
 
-KINDS = ("simulated", "nidaqmx")
+KINDS = ("simulated", "nidaqmx", "redpitaya")
 
 
 @dataclass(frozen=True)
@@ -68,10 +68,15 @@ class InstrumentParameters:
     idle_s: float
     autostart: bool
     watchdog_s: float
+    decimation: int = 125
+    settle_s: float = 0.02
+    output_gain_v_per_v: float = 10.0
 
     @property
     def where(self) -> str:
         """The device as a user names it."""
+        if self.kind == "redpitaya":
+            return f"the Red Pitaya rack at {self.address}"
         return f"{self.device} on {self.address or 'the local NI-DAQmx driver'}"
 
 
@@ -85,7 +90,8 @@ def declare_instrument(node: Any, channels: str) -> InstrumentParameters | None:
             node,
             "instrument.address",
             "",
-            "host:port of NI's gRPC Device Server ('' for the local NI-DAQmx driver)",
+            "nidaqmx: host:port of NI's gRPC Device Server ('' for the local driver); "
+            "redpitaya: host[:port] of each board, comma-separated",
             read_only=True,
         ),
         device=declare(node, "instrument.device", "Dev1", "device name", read_only=True),
@@ -143,6 +149,33 @@ def declare_instrument(node: Any, channels: str) -> InstrumentParameters | None:
             "instrument.autostart",
             True,
             "configure and activate at start and after a fault (else wait for ros2 lifecycle)",
+            read_only=True,
+        ),
+        decimation=declare(
+            node,
+            "instrument.decimation",
+            125,
+            "redpitaya: ADC decimation (125 MHz / decimation = sample_rate_hz)",
+            low=1,
+            high=65536,
+            read_only=True,
+        ),
+        settle_s=declare(
+            node,
+            "instrument.settle_s",
+            0.02,
+            "redpitaya: settling skipped after each trigger before a frame, in s",
+            low=0.0,
+            high=10.0,
+            read_only=True,
+        ),
+        output_gain_v_per_v=declare(
+            node,
+            "instrument.output_gain_v_per_v",
+            10.0,
+            "redpitaya: amplifier-input volts per volt of a board's output (the line driver)",
+            low=0.01,
+            high=100.0,
             read_only=True,
         ),
     )

@@ -23,6 +23,7 @@ from ..devices.sensor import Sensor, SensorConfig
 from ..runtime import api
 from ..runtime.interfaces import msg
 from .common import DeviceNode, declare, main_for
+from .frame_io import FrameInput
 from .instrument_io import InstrumentInput, declare_instrument
 from .managed import ManagedDevice
 from .streams import SignalWriter
@@ -71,13 +72,24 @@ class SensorNode(DeviceNode, ManagedDevice):
             high=1.0,
             read_only=True,
         )
-        self.input: InstrumentInput | None = None
+        self.input: InstrumentInput | FrameInput | None = None
         if instrument is None:
             self.create_subscription(
                 msg.SignalBlock, "displacement", self.on_displacement, api.SIGNAL
             )
         else:
-            self.input = InstrumentInput(self, instrument, m_per_v)
+            if instrument.kind == "redpitaya":
+                frames = FrameInput(self, instrument, m_per_v)
+                self.input = frames
+                ended = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
+                self.create_subscription(
+                    msg.SweepStatus,
+                    "sweep_status",
+                    lambda s: frames.on_sweep_status(s, msg.SweepStatus.RUNNING, ended),
+                    50,
+                )
+            else:
+                self.input = InstrumentInput(self, instrument, m_per_v)
             self.create_subscription(
                 msg.SignalBlock, "section_voltages", self.on_written, api.SIGNAL
             )
@@ -130,6 +142,8 @@ class SensorNode(DeviceNode, ManagedDevice):
         if self.input is not None:
             self.health.values["instrument"] = self.input.params.where
             self.health.values["lifecycle_state"] = self.lifecycle_label()
+            if isinstance(self.input, FrameInput):
+                self.health.values.update(self.input.health())
         self.health.publish()
 
 
