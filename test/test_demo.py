@@ -10,6 +10,7 @@ import json
 import re
 import warnings
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -131,7 +132,8 @@ def test_the_demo_refuses_a_domain_where_a_suite_answers(tmp_path) -> None:
 
 def _readme_instrument_lines() -> list[str]:
     text = (ROOT / "README.md").read_text()
-    block = text.split("## On an NI-DAQmx device", 1)[1].split("```bash\n", 1)[1]
+    block = text.split("## On an NI-DAQmx device, or Red Pitaya boards", 1)[1]
+    block = block.split("```bash\n", 1)[1]
     return [line for line in block.split("```", 1)[0].splitlines() if line.strip()]
 
 
@@ -141,7 +143,9 @@ def test_the_readme_demo_through_the_virtual_nidaqmx_device_prints_the_simulated
     """The README's line verbatim (in a scratch folder): the demo through the virtual NI
     device prints every line the simulated demo prints, with the same numbers."""
     pytest.importorskip("nidaqmx")
-    (line,) = [x for x in _readme_instrument_lines() if x.startswith("tube-modal demo ")]
+    (line,) = [
+        x for x in _readme_instrument_lines() if x == "tube-modal demo --instrument nidaqmx"
+    ]
     args = line.split()[1:]
     done = run_cli(*args, timeout=600, cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
@@ -162,3 +166,58 @@ def test_the_readme_demo_through_the_virtual_nidaqmx_device_prints_the_simulated
         alike = [got for got in printed if NUMBER.sub("#", got) == skeleton]
         assert alike, f"the demo on the device does not print a line like: {want}"
         assert any(_close(want, got) for got in alike), (want, alike)
+
+
+def test_the_readme_demo_through_the_virtual_red_pitaya_rack(tmp_path) -> None:
+    """The README's line verbatim (in a scratch folder): the demo through a virtual rack of
+    three Red Pitaya boards, in frames; every section within 1 % median and 5 % maximum of
+    the bench's exact response, the retune verified on the bench, the z loop designed."""
+    pytest.importorskip("pyvisa")
+    (line,) = [x for x in _readme_instrument_lines() if x.endswith("--instrument redpitaya")]
+    done = run_cli(*line.split()[1:], timeout=600, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    first = done.stdout.splitlines()[0]
+    assert first.startswith("the tube is a virtual rack of 3 Red Pitaya boards on 127.0.0.1:")
+    assert "plant_sim does not run" in first
+    check_redpitaya_demo(json.loads((tmp_path / "demo_out" / "demo.json").read_text()))
+
+
+def _seeded_params(tmp_path: Path, seed: int) -> Path:
+    """pt130 with the sensor's noise of ``seed`` (the virtual rack's bench reads it)."""
+    import yaml
+
+    base = yaml.safe_load(Path(default_config("pt130")).read_text())
+    entry = base.setdefault("/**/sensor", {"ros__parameters": {}})["ros__parameters"]
+    entry.setdefault("sensor", {})["seed"] = seed
+    path = tmp_path / f"seed{seed}.yaml"
+    path.write_text(yaml.safe_dump(base))
+    return path
+
+
+@pytest.mark.slow
+def test_the_red_pitaya_demo_on_a_second_noise_seed(tmp_path: Path) -> None:
+    """The README's line runs on the sensor's seed of pt130; here another seed of the
+    sensor's noise (the rack's bench reads it from the parameter file)."""
+    params = _seeded_params(tmp_path, 7)
+    done = run_cli(
+        "demo", "--instrument", "redpitaya", "--json", "--params-file", str(params),
+        "--out", str(tmp_path / "out"), timeout=600, cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    check_redpitaya_demo(json.loads(done.stdout))
+
+
+def check_redpitaya_demo(result: dict[str, Any]) -> None:
+    """What the issue asks of ``tube-modal demo --instrument redpitaya --json``."""
+    instrument = result["instrument"]
+    assert instrument["kind"] == "redpitaya" and instrument["boards"] == 3
+    assert len(instrument["address"].split(",")) == 3
+    assert instrument["violations"] == [], instrument["violations"]
+    assert instrument["captures"] >= 30  # a frame per 16384 samples of the sweep
+    for k, section in enumerate(result["frf_sections"]):
+        assert section["lines"] >= 30, (k, section)
+        assert section["median_error"] < 0.01 and section["max_error"] < 0.05, (k, section)
+    assert result["retune_success"], result["retune_message"]
+    before, after = result["truth"]["mode_2_peak_db"]
+    assert after < before - 15, (before, after)  # verified on the bench, not the fit
+    assert result["zloop"]["design_success"], result["zloop"]

@@ -243,3 +243,47 @@ def test_a_write_not_yet_parsed_when_the_master_triggers_is_recorded(
         raw.sendall(b"\r\n*OPC?\r\n")
         assert raw.recv(10).startswith(b"1")
     assert any("not yet parsed when board 0 triggered" in v for v in server.rack.violations)
+
+
+def test_the_readme_emulate_line_serves_a_rack_until_sigterm() -> None:
+    """The README's line verbatim: the first line names every board's address, a plain
+    pyvisa client gets each board's identity, SIGTERM ends it with status 0."""
+    import re
+    import shlex
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    (line,) = [x for x in readme.splitlines() if x.startswith("tube-modal emulate redpitaya")]
+    child = subprocess.Popen(
+        [sys.executable, "-m", "tube_modal_ros.cli", *shlex.split(line)[1:]],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert child.stdout is not None
+        first = child.stdout.readline().strip()
+        found = re.fullmatch(r"Red Pitaya SCPI on (.+)", first)
+        assert found is not None, first
+        addresses = found[1].split(", ")
+        assert len(addresses) == 3 and all(a.startswith("127.0.0.1:") for a in addresses)
+        manager = pyvisa.ResourceManager("@py")
+        for address in addresses:
+            host, port = address.split(":")
+            board = manager.open_resource(
+                f"TCPIP::{host}::{port}::SOCKET",
+                read_termination="\r\n",
+                write_termination="\r\n",
+                timeout=5000,
+            )
+            assert board.query("*IDN?").startswith("REDPITAYA")
+            board.close()
+        manager.close()
+        child.send_signal(signal.SIGTERM)
+        assert child.wait(timeout=10) == 0, child.stderr.read() if child.stderr else ""
+    finally:
+        if child.poll() is None:
+            child.kill()

@@ -31,7 +31,8 @@ warnings.simplefilter("ignore", ThinShellWarning)
 
 def _readme_lines() -> list[str]:
     text = (ROOT / "README.md").read_text()
-    block = text.split("## On an NI-DAQmx device", 1)[1].split("```bash\n", 1)[1]
+    block = text.split("## On an NI-DAQmx device, or Red Pitaya boards", 1)[1]
+    block = block.split("```bash\n", 1)[1]
     return [line for line in block.split("```", 1)[0].splitlines() if line.strip()]
 
 
@@ -44,7 +45,7 @@ def test_the_readme_instrument_lines_run_on_humble(ros2: Ros2Session) -> None:
     lines = _readme_lines()
     emulate, launch, lifecycle = (
         next(x for x in lines if x.startswith(w))
-        for w in ("tube-modal emulate ", "ros2 launch ", "ros2 lifecycle ")
+        for w in ("tube-modal emulate nidaqmx", "ros2 launch ", "ros2 lifecycle ")
     )
     device = subprocess.Popen(
         [sys.executable, "-m", "tube_modal_ros.cli", *shlex.split(emulate)[1:]],

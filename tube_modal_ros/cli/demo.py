@@ -211,6 +211,7 @@ def _demo(args: argparse.Namespace) -> int:
         },
         "natural_frequency_std_hz": [m.frequency_std_hz for m in fit.modes],
         "frf_lines": int(good.sum()),
+        "frf_sections": _section_errors(response.h[0], exact, good),
         "frf_max_error": float(np.abs(np.abs(ratio) - 1).max()),
         "frf_max_phase_error_deg": float(np.degrees(np.abs(np.angle(ratio))).max()),
         "retune_success": bool(reply.success),
@@ -237,6 +238,23 @@ def _demo(args: argparse.Namespace) -> int:
 
 FRAME_RESOLUTION_HZ = 488.28125  # 1 MS/s / 2048: eight periods in a 16384-sample frame
 FRAME_AMPLITUDE_V = 3.0  # RMS per section at the amplifier input: room within +-10 V
+
+
+def _section_errors(h: Any, exact: Any, good: Any) -> list[dict[str, float]]:
+    """Per section, the relative complex error |H / H_exact - 1| over its good lines."""
+    import numpy as np
+
+    out = []
+    for j in range(h.shape[0]):
+        error = np.abs(h[j][good[j]] / exact[j][good[j]] - 1)
+        out.append(
+            {
+                "lines": int(good[j].sum()),
+                "median_error": float(np.median(error)) if error.size else float("nan"),
+                "max_error": float(error.max()) if error.size else float("nan"),
+            }
+        )
+    return out
 
 
 def _simulator(kind: str) -> str:

@@ -231,6 +231,15 @@ class RedPitayaRack:
         """A period to capture frames of is known (loaded, or said by :meth:`expect`)."""
         return bool(self._period_samples)
 
+    def check(self) -> None:
+        """Ask every board for its status (a board that went away is found between
+        captures, not only at the next one).
+
+        :raises DeviceLostError: a board does not answer.
+        """
+        for board in range(len(self._boards)):
+            self._check(board, "a status poll")
+
     def stop(self) -> None:
         """Outputs off (where this object owns them) and the period forgotten: the next
         stream loads or says its own (never raises)."""
@@ -260,7 +269,7 @@ class RedPitayaRack:
     def _lost(self, board: int, exc: Exception, doing: str) -> DeviceLostError:
         message = (
             f"{self._name(board)} went away while {doing} ({type(exc).__name__}: {exc}); "
-            "its outputs may hold their last value: check them at the amplifier"
+            "its outputs may play on: check them at the amplifier"
         )
         return DeviceLostError(message)
 

@@ -164,19 +164,25 @@ class _Connection:
         self.binary = False
         self.board = board
         self.request = request
-        self.unparsed = 0  # bytes received, not yet through the parser
+        self.unparsed = b""  # received, not yet through the parser
 
-    def waiting(self) -> int:
-        """Bytes received or waiting in the socket, not yet parsed."""
+    def waiting(self) -> bytes:
+        """What was received or waits in the socket, not yet parsed."""
         waiting = self.unparsed
         if self.request is not None:
             try:
                 ready, _, _ = select.select([self.request], [], [], 0)
                 if ready:
-                    waiting += len(self.request.recv(1 << 16, socket.MSG_PEEK))
+                    waiting += self.request.recv(1 << 16, socket.MSG_PEEK)
             except (OSError, ValueError):
                 pass
         return waiting
+
+
+def _changes_state(waiting: bytes) -> bool:
+    """Whether unparsed input holds more than whole queries (a query changes nothing)."""
+    *lines, rest = waiting.split(b"\r\n")
+    return bool(rest) or any(not line.strip().endswith(b"?") for line in lines if line.strip())
 
 
 class VirtualRack:
@@ -360,10 +366,15 @@ class VirtualRack:
             self._fire(board, "NOW")
 
     def unparsed(self, current: _Connection) -> list[tuple[int, int]]:
-        """(board, bytes) of every other connection with input not yet parsed."""
-        return [
-            (c.board, w) for c in list(self.connections) if c is not current and (w := c.waiting())
-        ]
+        """(board, bytes) of every other connection with commands not yet parsed (whole
+        queries aside: they change nothing)."""
+        found = []
+        for connection in list(self.connections):
+            if connection is not current:
+                waiting = connection.waiting()
+                if _changes_state(waiting):
+                    found.append((connection.board, len(waiting)))
+        return found
 
     def filled(self, board: int) -> bool:
         acq = self.boards[board].acquisition
@@ -802,15 +813,15 @@ class _Handler(socketserver.BaseRequestHandler):
             if not chunk:
                 return
             pending += chunk
-            connection.unparsed = len(pending)
+            connection.unparsed = pending
             while b"\r\n" in pending:
                 line, _, pending = pending.partition(b"\r\n")
-                connection.unparsed = len(line) + 2 + len(pending)
+                connection.unparsed = line + b"\r\n" + pending
                 reply = self.server.rack.handle(
                     self.server.board, connection, line.decode(errors="replace")
                 )
-                connection.unparsed = len(pending)
-                if not self.server.rack.boards[self.server.board].present:
+                connection.unparsed = pending
+                if self.server.closing.is_set():
                     return
                 if reply is not None:
                     try:
@@ -863,10 +874,13 @@ class RackServer:
     def addresses(self) -> list[str]:
         return [f"{s.server_address[0]!s}:{s.server_address[1]!s}" for s in self.servers]
 
-    def remove(self, board: int) -> None:
-        """Take ``board`` off the network (its connections drop, it no longer listens)."""
-        with self.rack.lock:
-            self.rack.boards[board].present = False
+    def remove(self, board: int, *, power: bool = False) -> None:
+        """Take ``board`` off the network: its connections drop and it no longer listens.
+        It plays on as it was (the FPGA does not need the network), unless ``power``: then
+        its outputs are dead too."""
+        if power:
+            with self.rack.lock:
+                self.rack.boards[board].present = False
         server = self.servers[board]
         server.closing.set()
         server.drop_connections()

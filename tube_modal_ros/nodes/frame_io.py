@@ -38,6 +38,9 @@ from .instrument_io import InstrumentParameters, _Part
 
 __all__ = ["FrameInput", "FrameOutput", "open_redpitaya"]
 
+POLL_S = 0.5  # how often the amplifier asks every board how it is, while a stream plays
+STATUS_WAIT_S = 2.0  # how long blocks wait for their sweep's status
+
 
 def open_redpitaya(
     params: InstrumentParameters,
@@ -75,6 +78,35 @@ class _Frames(_Part):
         super().__init__(node, params, rack)
         self.cycles: dict[int, int] = {}  # sweep id -> its period, from sweep_status
         self.totals: dict[int, int] = {}
+        # Blocks of a sweep whose sweep_status has not come yet (two topics: no order)
+        self.stash: list[tuple[float, int, tuple[Any, ...]]] = []
+
+    def stashed(self, sweep: int, *args: Any) -> bool:
+        """Keep a block for later if its sweep's period is not known yet (or blocks before
+        it wait): whether it was kept."""
+        if not self.stash and (sweep in self.cycles or sweep == self.sweep_id):
+            return False
+        self.stash.append((time.monotonic(), sweep, args))
+        return True
+
+    def release(self) -> list[tuple[Any, ...]]:
+        """The blocks kept for a sweep whose period is now known, in order; a sweep whose
+        status has not come within :data:`STATUS_WAIT_S` is a fault."""
+        if not self.stash:
+            return []
+        since, sweep, _ = self.stash[0]
+        if sweep in self.cycles:
+            out, self.stash = [a for _, _, a in self.stash], []
+            return out
+        if time.monotonic() - since > STATUS_WAIT_S:
+            self.stash = []
+            message = (
+                f"sweep {sweep} sent blocks but no sweep_status with its period within "
+                f"{STATUS_WAIT_S:g} s: a frame instrument plays periodic sweeps only, one "
+                "period loaded into the boards"
+            )
+            self.fault(SettingRefusedError(message), sweep, 0)
+        return []
 
     def configure(self) -> None:
         if self.instrument.configured:
@@ -128,7 +160,6 @@ class _Frames(_Part):
 class FrameOutput(_Frames):
     """The amplifier's outputs on the rack (see the module documentation)."""
 
-
     def __init__(
         self,
         node: Any,
@@ -150,11 +181,14 @@ class FrameOutput(_Frames):
         self.played: np.ndarray | None = None  # (sections, P) amplifier volts, as played
         self.written = 0
         self.cycle = 0
+        self.polled = 0.0
         self.watchdog = "none: a Red Pitaya has no watchdog timer (outputs off on every fault)"
 
     def take(self, block: Any, dac_v: np.ndarray, gain_v_per_v: float) -> list[Any]:
         """One block of amplifier-input volts; the ``section_voltages`` blocks to publish."""
         first, sweep = int(block.first_sample), int(block.sweep_id)
+        if self.stashed(sweep, block, dac_v, gain_v_per_v):
+            return []
         again = first == 0 and sweep == self.sweep_id and self.period is not None
         try:
             if first == 0 and not again:  # (the first blocks sent again: the boards play on)
@@ -221,10 +255,22 @@ class FrameOutput(_Frames):
         has captured the last frame (the stream ends with its sweep, or when idle)."""
 
     def tick(self) -> list[Any]:
-        """End an idle stream (outputs off)."""
-        if self.sweep_id is not None and time.monotonic() - self.last_block > self.params.idle_s:
+        """Poll every board while a stream plays (a board gone is a fault of the stream,
+        named); end an idle stream (outputs off)."""
+        out = [b for args in self.release() for b in self.take(*args)]
+        if self.sweep_id is None:
+            return out
+        now = time.monotonic()
+        if now - self.polled >= POLL_S:
+            self.polled = now
+            try:
+                self.instrument.check()
+            except TubeModalError as exc:
+                self.fault(exc, self.sweep_id, self.written)
+                return out
+        if now - self.last_block > self.params.idle_s:
             self.end_idle()
-        return []
+        return out
 
     def report_watchdog(self) -> None:
         """A rack has no watchdog."""
@@ -247,6 +293,8 @@ class FrameInput(_Frames):
         from ..instruments.redpitaya_driver import FRAME, frame_phase
 
         first, sweep = int(block.first_sample), int(block.sweep_id)
+        if self.stashed(sweep, block):
+            return None
         count = len(block.data) // max(int(block.channels), 1)
         again = first == 0 and sweep == self.sweep_id and self.instrument.expecting
         try:
@@ -314,6 +362,10 @@ class FrameInput(_Frames):
             "frames_note": "the signal between frames is not measured",
         }
 
-    def tick(self) -> None:
+    def tick(self) -> list[Any]:
+        """The measurements of blocks that waited for their sweep's status; end an idle
+        stream."""
+        out = [m for args in self.release() if (m := self.take(*args)) is not None]
         if self.sweep_id is not None and time.monotonic() - self.last_block > self.params.idle_s:
             self.end_idle()
+        return out

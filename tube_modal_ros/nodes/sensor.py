@@ -93,7 +93,7 @@ class SensorNode(DeviceNode, ManagedDevice):
             self.create_subscription(
                 msg.SignalBlock, "section_voltages", self.on_written, api.SIGNAL
             )
-            self.create_timer(0.2, self.input.tick)
+            self.create_timer(0.05 if isinstance(self.input, FrameInput) else 0.2, self.tick_input)
             self.start_lifecycle(self.input, None)
             self.get_logger().info(f"input on {instrument.channels} of {instrument.where}")
         self.create_timer(1.0, self.publish_health)
@@ -128,6 +128,12 @@ class SensorNode(DeviceNode, ManagedDevice):
             return
         measured = self.input.take(block)
         if measured is not None:
+            self.measured.publish(measured)
+
+    def tick_input(self) -> None:
+        """End an idle stream; publish what a frame instrument measured late."""
+        assert self.input is not None
+        for measured in self.input.tick() or ():
             self.measured.publish(measured)
 
     def on_stop(self) -> None:

@@ -1,0 +1,130 @@
+"""The suite on a Red Pitaya rack: the amplifier and the sensor nodes drive the virtual rack
+of three boards (the bench) through ``pyvisa`` over TCP on loopback, in frames; ``plant_sim``
+does not run. A board that goes away mid-sweep fails the sweep naming it, with the outputs
+of the others off; a sweep whose period the boards cannot play is refused naming the
+parameter to set. (The demo through the rack, on two noise seeds: ``test/test_demo.py``.)"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+pytest.importorskip("pyvisa")
+pytest.importorskip("pyvisa_py")
+
+from tube_modal_ros.config import default_config
+from tube_modal_ros.instruments.virtual_redpitaya import RackServer, serve_rack
+from tube_modal_ros.physics.scanner import ThinShellWarning
+from tube_modal_ros.runtime.domains import lease_domain
+from tube_modal_ros.runtime.interfaces import msg, srv
+from tube_modal_ros.suite import Suite, SuiteClient
+
+warnings.simplefilter("ignore", ThinShellWarning)
+pytestmark = pytest.mark.slow
+ENDED = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
+
+
+def _params(tmp_path: Path, *, seed: int = 0, resolution_hz: float = 488.28125) -> Path:
+    """pt130 with the sensor's noise of ``seed`` and sweeps of ``resolution_hz`` lines."""
+    base = yaml.safe_load(Path(default_config("pt130")).read_text())
+    nodes = {
+        "sensor": {"sensor": {"seed": seed}},
+        "frf_identifier": {
+            "sweep": {"resolution_hz": resolution_hz, "amplitude_v": 3.0, "timeout_s": 30.0}
+        },
+    }
+    for name, values in nodes.items():
+        entry = base.setdefault(f"/**/{name}", {"ros__parameters": {}})["ros__parameters"]
+        for key, value in values.items():
+            entry.setdefault(key, {}).update(value)
+    path = tmp_path / f"seed{seed}.yaml"
+    path.write_text(yaml.safe_dump(base))
+    return path
+
+
+@pytest.fixture
+def rack() -> Iterator[RackServer]:
+    served = serve_rack(str(default_config("pt130")), boards=3)
+    try:
+        yield served
+    finally:
+        served.close()
+
+
+class _Running:
+    """A suite on the rack in this process, with a client."""
+
+    def __init__(self, params: Path, rack: RackServer) -> None:
+        self.lease = lease_domain()
+        address = ",".join(rack.addresses)
+        self.suite = Suite(
+            params, domain_id=self.lease.domain_id, instrument="redpitaya",
+            instrument_address=address,
+        ).start()  # fmt: skip
+        self.client = SuiteClient(domain_id=self.lease.domain_id)
+        self.statuses: list[Any] = []
+        self.client.on_progress = self.statuses.append
+
+    def start(self) -> int:
+        reply = self.client.call(
+            "run_sweep", srv.RunSweep.Request(per_section=True, duration_s=2.0), 60.0
+        )
+        assert reply.success, reply.message
+        return int(reply.sweep_id)
+
+    def close(self) -> None:
+        self.client.close()
+        self.suite.close()
+        self.lease.release()
+
+    def wait(self, sweep: int, progress: float = 2.0, timeout: float = 120.0) -> Any:
+        """The sweep's status once it reached ``progress`` or ended."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for status in list(self.statuses):
+                if status.sweep_id == sweep and (
+                    status.state in ENDED or status.progress >= progress
+                ):
+                    return status
+            time.sleep(0.02)
+        raise AssertionError(f"sweep {sweep} did not get there within {timeout} s")
+
+
+def test_a_board_that_goes_away_fails_the_sweep_naming_it(
+    rack: RackServer, tmp_path: Path
+) -> None:
+    running = _Running(_params(tmp_path), rack)
+    try:
+        sweep = running.start()
+        status = running.wait(sweep, progress=0.1)
+        assert status.state == msg.SweepStatus.RUNNING, status.message
+        rack.remove(1)
+        ended = running.wait(sweep)
+        assert ended.state == msg.SweepStatus.FAILED, ended.message
+        assert f"board 1 ({rack.addresses[1]})" in ended.message, ended.message
+        time.sleep(0.5)
+        for board in (0, 2):  # the boards still there: every output off
+            assert not any(g.on for g in rack.rack.boards[board].generators), board
+    finally:
+        running.close()
+
+
+def test_a_sweep_the_boards_cannot_play_is_refused_naming_the_setting(
+    rack: RackServer, tmp_path: Path
+) -> None:
+    running = _Running(_params(tmp_path, resolution_hz=500.0), rack)  # 2000 samples
+    try:
+        sweep = running.start()
+        ended = running.wait(sweep)
+        assert ended.state == msg.SweepStatus.FAILED, ended.message
+        assert "a period of 2000 samples" in ended.message, ended.message
+        assert "sweep.resolution_hz to 488.281 Hz" in ended.message, ended.message
+        assert not any(g.on for b in rack.rack.boards for g in b.generators)
+    finally:
+        running.close()
