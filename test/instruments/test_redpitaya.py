@@ -13,6 +13,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+import yaml
 
 pytest.importorskip("pyvisa")
 pytest.importorskip("pyvisa_py")
@@ -245,3 +246,40 @@ def test_a_period_steeper_than_the_slew_limit_is_refused(served: RackServer) -> 
             rack.load(volts)
     with RedPitayaRack(served.addresses, max_step_v=largest * 1.01) as rack:
         rack.load(volts)
+
+
+def test_the_lab_script_measures_the_loopback_in_the_racks_terms() -> None:
+    """bench/hil_redpitaya.py on a virtual rack whose loopback is calibrated (a delay of 1.3
+    samples, a gain of 0.97): it prints them back, in the keys the rack takes; the driver
+    told that delay takes frames its skew check refused without it."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "bench" / "hil_redpitaya.py"
+    calibration = {"loopback_delay_samples": 1.3, "loopback_gain": 0.97}
+    served = serve_rack(str(default_config("pt130")), boards=3, **calibration)
+    try:
+        done = subprocess.run(
+            [sys.executable, str(script), ",".join(served.addresses), "--frames", "2"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        printed = yaml.safe_load(done.stdout)
+        assert len(printed["boards"]) == 3
+        for key, value in calibration.items():
+            assert abs(printed[key] - value) < 1e-3, (key, printed[key])
+        assert abs(printed["loopback_latency_us"] - 1.3) < 1e-3
+        _, volts = _excitation(FRAME, 1)
+        with RedPitayaRack(served.addresses) as rack:
+            rack.load(volts)
+            with pytest.raises(SynchronisationError, match="samples off board 0"):
+                rack.capture()
+        with RedPitayaRack(served.addresses, loopback_delay_samples=1.3) as rack:
+            rack.load(volts)
+            assert abs(rack.capture().skew_samples) < 0.01
+    finally:
+        served.close()

@@ -167,6 +167,9 @@ class RedPitayaRack:
         Largest change from one output sample to the next (the slew limit), or None.
     max_skew_samples
         Largest delay of the last board against board 0 a capture may show.
+    loopback_delay_samples
+        The loopback's own delay with the boards synchronised (the DAC's and the ADC's,
+        measured by ``bench/hil_redpitaya.py``), taken off before the skew is judged.
     """
 
     def __init__(
@@ -180,6 +183,7 @@ class RedPitayaRack:
         limits_v: tuple[float, float] = (-1.0, 1.0),
         max_step_v: float | None = None,
         max_skew_samples: float = 0.05,
+        loopback_delay_samples: float = 0.0,
         outputs: bool = True,
         inputs: bool = True,
     ) -> None:
@@ -211,6 +215,7 @@ class RedPitayaRack:
         self.max_step_v = None if max_step_v is None else float(max_step_v)
         self._phase = 0
         self.max_skew_samples = float(max_skew_samples)
+        self.loopback_delay_samples = float(loopback_delay_samples)
         self.spare = 2 * boards - 1 if 2 * boards - 1 >= self.sections and boards > 1 else -1
         self.identities: list[str] = []
         self._visa: Any = None
@@ -632,11 +637,11 @@ class RedPitayaRack:
             raise InstrumentError(message)
         return data
 
-    def _skew(self, loopback: Array) -> float:
-        """The last board's delay against board 0 in samples, from the reference it plays
-        into input 2 (NaN without one); refused past :attr:`max_skew_samples`."""
+    def loopback(self, loopback: Array) -> tuple[float, float, float]:
+        """What input 2 shows of the reference: (gain, delay in samples, the phase's rms
+        residual about that delay in rad); NaNs without a reference."""
         if self._reference is None:
-            return math.nan
+            return math.nan, math.nan, math.nan
         n = self._period_samples
         expected = np.fft.rfft(self._reference)
         periods = loopback.reshape(FRAME // n, n)
@@ -644,6 +649,21 @@ class RedPitayaRack:
         bins = reference_bins(n)
         ratio = got[bins] / expected[bins]
         gain = float(np.median(np.abs(ratio)))
+        weights = np.abs(expected[bins]) ** 2
+        phase = np.angle(ratio)
+        omega = 2 * math.pi * bins / n
+        delay = float(-(weights * omega * phase).sum() / (weights * omega**2).sum())
+        residual = float(np.sqrt(np.average((phase + omega * delay) ** 2, weights=weights)))
+        return gain, delay, residual
+
+    def _skew(self, loopback: Array) -> float:
+        """The last board's delay against board 0 in samples, from the reference it plays
+        into input 2, less the loopback's own (:attr:`loopback_delay_samples`); NaN without
+        a reference; refused past :attr:`max_skew_samples`."""
+        if self._reference is None:
+            return math.nan
+        gain, delay, residual = self.loopback(loopback)
+        skew = delay - self.loopback_delay_samples
         board = self.spare // 2
         if not 0.5 < gain < 2.0:
             message = (
@@ -652,20 +672,15 @@ class RedPitayaRack:
             )
             self.off()
             raise SynchronisationError(message)
-        weights = np.abs(expected[bins]) ** 2
-        phase = np.angle(ratio)
-        omega = 2 * math.pi * bins / n
-        delay = float(-(weights * omega * phase).sum() / (weights * omega**2).sum())
-        residual = float(np.sqrt(np.average((phase + omega * delay) ** 2, weights=weights)))
-        if abs(delay) > self.max_skew_samples or residual > 0.05:
+        if abs(skew) > self.max_skew_samples or residual > 0.05:
             message = (
-                f"{self._name(board)} is {delay:+.3f} samples off board 0 (phase residual "
+                f"{self._name(board)} is {skew:+.3f} samples off board 0 (phase residual "
                 f"{residual:.3f} rad; at most {self.max_skew_samples:g} allowed): its clock "
                 "is not board 0's (DAISY:SYNC:CLK); frame refused"
             )
             self.off()
             raise SynchronisationError(message)
-        return delay
+        return skew
 
     def close(self) -> None:
         """Outputs off and every connection closed (safe to repeat)."""

@@ -203,6 +203,10 @@ class VirtualRack:
         The real time a buffer takes to fill, over the time its samples span.
     noise_seed
         With the sensor's seed and the capture's number, the sensor noise of a capture.
+    loopback_delay_samples, loopback_gain
+        The loopback's delay (DAC and ADC; a fraction of a sample is a band-limited delay
+        over the buffer) and gain, as
+        ``bench/hil_redpitaya.py`` measures them on boards.
     """
 
     def __init__(
@@ -216,6 +220,8 @@ class VirtualRack:
         clock_ppm: tuple[float, ...] = (0.0, 40.0, -60.0),
         fill_scale: float = 1.0,
         noise_seed: int = 0,
+        loopback_delay_samples: float = 0.0,
+        loopback_gain: float = 1.0,
     ) -> None:
         if not 1 <= boards <= 3:
             message = f"a rack has 1 to 3 boards, got {boards}"
@@ -233,6 +239,8 @@ class VirtualRack:
         self._benches: dict[float, Any] = {}
         self.captures = 0
         self.noise_seed = int(noise_seed)
+        self.loopback_delay_samples = float(loopback_delay_samples)
+        self.loopback_gain = float(loopback_gain)
         self.connections: set[_Connection] = set()
 
     @classmethod
@@ -319,7 +327,13 @@ class VirtualRack:
         sensor = measured[keep] * SENSOR_V_PER_M * self.input_gain
         spare = 2 * len(self.boards) - 1
         if spare >= self.sections:
-            loop = self._output(spare // 2, spare % 2, n[keep], rate_hz)
+            whole = math.floor(self.loopback_delay_samples)
+            loop = self._output(spare // 2, spare % 2, n[keep] - whole, rate_hz)
+            part = self.loopback_delay_samples - whole
+            if part:  # the analogue path's fraction of a sample, as a band-limited delay
+                omega = 2 * math.pi * np.fft.rfftfreq(BUFFER)
+                loop = np.fft.irfft(np.fft.rfft(loop) * np.exp(-1j * omega * part), BUFFER)
+            loop = loop * self.loopback_gain
         else:
             loop = np.zeros(BUFFER)
         return np.vstack([sensor, loop])

@@ -64,6 +64,7 @@ def open_redpitaya(
             settle_s=params.settle_s,
             limits_v=limits_v,
             max_step_v=max_step_v,
+            loopback_delay_samples=params.loopback_delay_samples,
             outputs=outputs,
             inputs=not outputs,
         )

@@ -71,6 +71,7 @@ class InstrumentParameters:
     decimation: int = 125
     settle_s: float = 0.02
     output_gain_v_per_v: float = 10.0
+    loopback_delay_samples: float = 0.0
 
     @property
     def where(self) -> str:
@@ -175,6 +176,15 @@ def declare_instrument(node: Any, channels: str) -> InstrumentParameters | None:
             10.0,
             "redpitaya: amplifier-input volts per volt of a board's output (the line driver)",
             low=0.01,
+            high=100.0,
+            read_only=True,
+        ),
+        loopback_delay_samples=declare(
+            node,
+            "instrument.loopback_delay_samples",
+            0.0,
+            "redpitaya: the loopback's own delay, synchronised (bench/hil_redpitaya.py)",
+            low=-100.0,
             high=100.0,
             read_only=True,
         ),
