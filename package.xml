@@ -30,7 +30,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-qpsolvers-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <!-- control, scikit-fem, numba (>= 0.60), gwyfile, nidaqmx (with its grpc extra), daqp and cyclonedds have no rosdep
+  <!-- control, scikit-fem, numba (>= 0.60), gwyfile, nidaqmx (with its grpc extra), pyvisa and
+       pyvisa-py (Debian's are older than pyproject.toml's minimum), daqp and cyclonedds have no rosdep
        keys, and Debian 12 and Ubuntu 22.04 ship numpy and scipy older than pyproject.toml's
        minimum: after rosdep, python3 -m pip install -r requirements.txt installs them all. -->
 

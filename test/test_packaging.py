@@ -23,6 +23,8 @@ ROSDEP = {
     "gwyfile": None,
     "cyclonedds": None,
     "nidaqmx": None,
+    "pyvisa": None,
+    "pyvisa-py": None,
 }
 
 

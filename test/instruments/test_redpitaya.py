@@ -30,7 +30,8 @@ from tube_modal_ros.instruments.redpitaya_driver import (
     frame_phase,
     parse_addresses,
 )
-from tube_modal_ros.instruments.virtual_redpitaya import SENSOR_V_PER_M, RackServer, serve_rack
+from tube_modal_ros.instruments.redpitaya_scpi import RackServer, serve_rack
+from tube_modal_ros.instruments.virtual_redpitaya import SENSOR_V_PER_M
 from tube_modal_ros.physics.scanner import ThinShellWarning
 
 warnings.simplefilter("ignore", ThinShellWarning)

@@ -20,7 +20,8 @@ pytest.importorskip("pyvisa_py")
 import pyvisa
 
 from tube_modal_ros.config import default_config
-from tube_modal_ros.instruments.virtual_redpitaya import BUFFER, RackServer, serve_rack
+from tube_modal_ros.instruments.redpitaya_scpi import RackServer, serve_rack
+from tube_modal_ros.instruments.virtual_redpitaya import BUFFER
 from tube_modal_ros.physics.scanner import ThinShellWarning
 
 warnings.simplefilter("ignore", ThinShellWarning)

@@ -19,7 +19,7 @@ pytest.importorskip("pyvisa")
 pytest.importorskip("pyvisa_py")
 
 from tube_modal_ros.config import default_config
-from tube_modal_ros.instruments.virtual_redpitaya import RackServer, serve_rack
+from tube_modal_ros.instruments.redpitaya_scpi import RackServer, serve_rack
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime.domains import lease_domain
 from tube_modal_ros.runtime.interfaces import msg, srv

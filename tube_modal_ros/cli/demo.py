@@ -284,7 +284,7 @@ def _frame_parameters(params: str, out: Path) -> Path:
 def _virtual_rack(params: str) -> Any:
     """The virtual rack of three Red Pitaya boards of the bench of ``params`` on loopback."""
     try:
-        from ..instruments.virtual_redpitaya import serve_rack
+        from ..instruments.redpitaya_scpi import serve_rack
     except ImportError as exc:
         message = f"--instrument redpitaya needs pyvisa ({exc}): pip install pyvisa pyvisa-py"
         raise ConfigError(message) from None

@@ -90,7 +90,7 @@ def _serve_until_signal(close: Callable[[], None]) -> None:
 
 
 def _emulate_redpitaya(args: argparse.Namespace, path: str) -> int:
-    from ..instruments.virtual_redpitaya import serve_rack
+    from ..instruments.redpitaya_scpi import serve_rack
 
     try:
         server = serve_rack(path, boards=args.boards, address=args.address)

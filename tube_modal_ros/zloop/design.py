@@ -355,8 +355,7 @@ def _score(figures: LoopFigures, bounds: DesignBounds) -> float:
 
 @dataclass(frozen=True)
 class _Rows:
-    """``L = factor a + b`` for every plant, the real and imaginary parts of ``a`` and
-    ``b`` held apart and contiguous (the feasibility test runs on them many times)."""
+    """``L = factor a + b`` per plant, the parts of ``a`` and ``b`` apart and contiguous."""
 
     ar: Array
     ai: Array
@@ -370,11 +369,7 @@ class _Rows:
 
     def loop(self, factor: float) -> tuple[Array, Array]:
         """Real and imaginary parts of ``L`` at ``factor``."""
-        re = self.ar * factor
-        re += self.br
-        im = self.ai * factor
-        im += self.bi
-        return re, im
+        return self.ar * factor + self.br, self.ai * factor + self.bi
 
 
 def _feasible(bounds: DesignBounds, rows: _Rows, factor: float) -> bool:
