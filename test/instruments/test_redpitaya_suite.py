@@ -23,6 +23,7 @@ from tube_modal_ros.instruments.redpitaya_scpi import RackServer, serve_rack
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime.domains import lease_domain
 from tube_modal_ros.runtime.interfaces import msg, srv
+from tube_modal_ros.runtime.testing import run_cli
 from tube_modal_ros.suite import Suite, SuiteClient
 
 warnings.simplefilter("ignore", ThinShellWarning)
@@ -128,3 +129,30 @@ def test_a_sweep_the_boards_cannot_play_is_refused_naming_the_setting(
         assert not any(g.on for b in rack.rack.boards for g in b.generators)
     finally:
         running.close()
+
+
+@pytest.mark.parametrize(
+    ("settings", "named"),
+    [
+        ((2, "instrument.boards:=3"), "names 2 boards, instrument.boards is 3"),
+        ((2, "instrument.boards:=2"), "5 sections need 3 boards, got 2"),
+        ((3, "instrument.decimation:=64"), "samples at 1.95312e+06 S/s"),
+        ((3, "instrument.decimation:=12"), "decimation 12"),
+    ],
+)
+def test_a_setting_the_rack_lacks_is_refused_before_start(
+    rack: RackServer, settings: tuple[int, str], named: str
+) -> None:
+    """The sensor on the rack's boards, with settings that do not fit: one line."""
+    boards, setting = settings
+    address = ",".join(rack.addresses[:boards])
+    extra = ["-p", setting]
+    done = run_cli(
+        "run", "sensor", "--ros-args", "-p", "instrument.kind:=redpitaya",
+        "-p", f"instrument.address:={address}", *extra, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr[-2000:]
+    lines = [line for line in done.stderr.splitlines() if line.startswith("[ERROR]")]
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert named in lines[0], lines[0]
+    assert not any(g.on for b in rack.rack.boards for g in b.generators)

@@ -56,6 +56,13 @@ def open_redpitaya(
     except ImportError as exc:  # pragma: no cover - pyvisa is a dependency
         message = f"instrument.kind redpitaya needs pyvisa ({exc}): pip install pyvisa pyvisa-py"
         raise ParameterError(message) from None
+    named = [a for a in params.address.split(",") if a.strip()]
+    if len(named) != params.boards:
+        message = (
+            f"instrument.address {params.address!r} names {len(named)} boards, "
+            f"instrument.boards is {params.boards}: give host[:port] of each board"
+        )
+        raise ParameterError(message)
     try:
         return RedPitayaRack(
             params.address,

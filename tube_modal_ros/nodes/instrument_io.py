@@ -72,6 +72,7 @@ class InstrumentParameters:
     settle_s: float = 0.02
     output_gain_v_per_v: float = 10.0
     loopback_delay_samples: float = 0.0
+    boards: int = 3
 
     @property
     def where(self) -> str:
@@ -177,6 +178,15 @@ def declare_instrument(node: Any, channels: str) -> InstrumentParameters | None:
             "redpitaya: amplifier-input volts per volt of a board's output (the line driver)",
             low=0.01,
             high=100.0,
+            read_only=True,
+        ),
+        boards=declare(
+            node,
+            "instrument.boards",
+            3,
+            "redpitaya: boards in the rack (instrument.address names each)",
+            low=1,
+            high=3,
             read_only=True,
         ),
         loopback_delay_samples=declare(
