@@ -114,8 +114,13 @@ def test_the_protocol_of_one_capture(served: RackServer) -> None:
         rack.load(volts)
         loading = list(served.rack.transcript)
         served.rack.transcript.clear()
+        served.rack.wire.clear()
         frame = rack.capture()
         capture = list(served.rack.transcript)
+        wire = list(served.rack.wire)
+    # every command ends with CRLF, and nothing else (a bare LF would end nothing)
+    assert [(b, line.decode()) for b, line in wire] == [(b, c + "\r\n") for b, c in capture]
+    assert not any(b"\n" in line[:-2] or b"\r" in line[:-2] for _, line in wire)
     phase = frame_phase(volts)  # the burst starts there; the frame at the period's sample 0
     assert frame.trigger_to_frame == 2 * FRAME + (FRAME - phase) % FRAME
     # the frequency is sent exactly, one period of 16384 samples at 1 MS/s

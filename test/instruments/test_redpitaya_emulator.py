@@ -288,3 +288,19 @@ def test_the_readme_emulate_line_serves_a_rack_until_sigterm() -> None:
     finally:
         if child.poll() is None:
             child.kill()
+
+
+def test_a_line_without_end_is_bounded(server: RackServer) -> None:
+    """More than a megabyte without a CRLF: the connection is dropped, not buffered on."""
+    host, port = server.addresses[1].split(":")
+    with socket.create_connection((host, int(port)), timeout=5) as raw:
+        try:
+            raw.sendall(b"SOUR1:TRAC:DATA:DATA " + b"0.1," * 300_000)
+        except OSError:
+            pass  # the rack may drop it while it is still sending
+        raw.settimeout(5)
+        try:
+            assert raw.recv(10) == b""  # closed by the rack
+        except ConnectionResetError:
+            pass
+    assert any("without a CRLF" in v for v in server.rack.violations)

@@ -26,6 +26,7 @@ from .virtual_redpitaya import (
     GEN_TRIGGERS,
     IDN,
     INPUT_RANGE,
+    MAX_LINE,
     MISSING_PARAMETER,
     TRIGGERS,
     UNDEFINED_HEADER,
@@ -471,9 +472,17 @@ class _Handler(socketserver.BaseRequestHandler):
             if not chunk:
                 return
             pending += chunk
+            if len(pending) > MAX_LINE and b"\r\n" not in pending:
+                self.server.rack.violations.append(
+                    f"board {self.server.board}: {len(pending)} bytes without a CRLF: "
+                    "the connection is dropped"
+                )
+                return
             connection.unparsed = pending
             while b"\r\n" in pending:
                 line, _, pending = pending.partition(b"\r\n")
+                with self.server.rack.lock:
+                    self.server.rack.wire.append((self.server.board, line + b"\r\n"))
                 connection.unparsed = line + b"\r\n" + pending
                 reply = handle(
                     self.server.rack, self.server.board, connection, line.decode(errors="replace")

@@ -28,7 +28,8 @@ Time: each trigger starts the generators from the start of their waveform, on a 
 rest (what rang before decays within the settling periods a capture skips). Misuses the
 real server lets pass silently are kept in :attr:`VirtualRack.violations` (data read
 before the buffer filled, values clipped, a waveform loaded while a capture was filling);
-every command each board received is in :attr:`VirtualRack.transcript`.
+every command each board received is in :attr:`VirtualRack.transcript`, and every line as it
+came over the wire, terminator and all, in :attr:`VirtualRack.wire`.
 """
 
 from __future__ import annotations
@@ -63,6 +64,8 @@ BITS = 14
 SENSOR_V_PER_M = 10.0 / 50e-6
 """The sensor's output: +-10 V over its +-50 um range (as on the virtual NI device)."""
 IDN = "REDPITAYA,INSTR2020,2.07-48,tube_modal_ros-virtual"
+KEPT_LINES = 4096  # of the transcript: a rack served for hours keeps the last ones
+MAX_LINE = 1 << 20  # bytes without a CRLF after which a connection is dropped
 DEC_POWERS = tuple(2**k for k in range(17))
 INPUT_RANGE = {"LV": 1.0, "HV": 20.0}
 TRIGGERS = (
@@ -235,7 +238,9 @@ class VirtualRack:
         self.fill_scale = float(fill_scale)
         self.lock = threading.RLock()
         self.violations: list[str] = []
-        self.transcript: list[tuple[int, str]] = []
+        # the last commands each board received, and the lines as they came (with CRLF)
+        self.transcript: deque[tuple[int, str]] = deque(maxlen=KEPT_LINES)
+        self.wire: deque[tuple[int, bytes]] = deque(maxlen=KEPT_LINES)
         self._benches: dict[float, Any] = {}
         self.captures = 0
         self.noise_seed = int(noise_seed)
