@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
@@ -20,6 +21,7 @@ pytest.importorskip("pyvisa_py")
 
 from tube_modal_ros.config import default_config
 from tube_modal_ros.instruments.redpitaya_scpi import RackServer, serve_rack
+from tube_modal_ros.messages.convert import frequency_response_from_msg
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime.domains import lease_domain
 from tube_modal_ros.runtime.interfaces import msg, srv
@@ -31,13 +33,21 @@ pytestmark = pytest.mark.slow
 ENDED = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
 
 
-def _params(tmp_path: Path, *, seed: int = 0, resolution_hz: float = 488.28125) -> Path:
-    """pt130 with the sensor's noise of ``seed`` and sweeps of ``resolution_hz`` lines."""
+def _params(
+    tmp_path: Path, *, seed: int = 0, resolution_hz: float = 488.28125, block: int = 20000
+) -> Path:
+    """pt130 with the sensor's noise of ``seed``, sweeps of ``resolution_hz`` lines in blocks
+    of ``block`` samples."""
     base = yaml.safe_load(Path(default_config("pt130")).read_text())
     nodes = {
         "sensor": {"sensor": {"seed": seed}},
         "frf_identifier": {
-            "sweep": {"resolution_hz": resolution_hz, "amplitude_v": 3.0, "timeout_s": 30.0}
+            "sweep": {
+                "resolution_hz": resolution_hz,
+                "amplitude_v": 3.0,
+                "timeout_s": 30.0,
+                "block_samples": block,
+            }
         },
     }
     for name, values in nodes.items():
@@ -72,9 +82,9 @@ class _Running:
         self.statuses: list[Any] = []
         self.client.on_progress = self.statuses.append
 
-    def start(self) -> int:
+    def start(self, duration_s: float = 2.0) -> int:
         reply = self.client.call(
-            "run_sweep", srv.RunSweep.Request(per_section=True, duration_s=2.0), 60.0
+            "run_sweep", srv.RunSweep.Request(per_section=True, duration_s=duration_s), 60.0
         )
         assert reply.success, reply.message
         return int(reply.sweep_id)
@@ -156,3 +166,27 @@ def test_a_setting_the_rack_lacks_is_refused_before_start(
     assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
     assert named in lines[0], lines[0]
     assert not any(g.on for b in rack.rack.boards for g in b.generators)
+
+
+def test_blocks_shorter_than_a_period_are_measured_once_the_period_is_whole(
+    rack: RackServer, tmp_path: Path
+) -> None:
+    """Blocks of 1000 samples, periods of 2048: the amplifier loads the period once it has
+    come, the sensor measures the first blocks then, in order; the sweep is the bench's."""
+    running = _Running(_params(tmp_path, block=1000), rack)
+    try:
+        sweep = running.start(duration_s=0.1)
+        ended = running.wait(sweep)
+        assert ended.state == msg.SweepStatus.DONE, ended.message
+        deadline = time.monotonic() + 30
+        while sweep not in running.client.responses:
+            assert time.monotonic() < deadline, "no frequency_response"
+            time.sleep(0.05)
+        response = frequency_response_from_msg(running.client.responses[sweep])
+        exact = rack.rack._bench(1e6).frequency_response(response.frequency_hz)[0]
+        good = response.excited[0] & (response.coherence[0] >= 0.99)
+        error = np.abs(response.h[0][good] / exact[good] - 1)
+        assert good.sum() > 100 and np.median(error) < 0.01, (good.sum(), np.median(error))
+        assert rack.rack.violations == []
+    finally:
+        running.close()

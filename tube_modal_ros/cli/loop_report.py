@@ -34,6 +34,64 @@ def _loop_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _table(
+    setup: LoopBench, title: str, drives: Sequence[str], structures: Sequence[str]
+) -> tuple[list[Any], list[str]]:
+    """One bench's closed-loop table: its rows and its Markdown section."""
+    from ..zloop.study import loop_table, table_lines
+
+    chosen = {d: g for d, g in setup.drives.items() if d in drives}
+    rows = loop_table(
+        setup.bench, setup.measurement, chosen, structures=structures, nominal_model=setup.nominal
+    )
+    gains = "; ".join(f"{k} {np.round(v, 2).tolist()}" for k, v in chosen.items())
+    missing = [d for d in drives if d not in setup.drives]
+    note = (
+        f" No {', '.join(missing)} gains: the stroke retune found none that suppress mode "
+        "2 by 20 dB or more with the other modes 1 dB below its old peak."
+        if missing
+        else ""
+    )
+    return rows, [f"### {title}", "", f"Gains: {gains}.{note}", "", *table_lines(rows), ""]
+
+
+def table_section(
+    title: str,
+    params: str | None,
+    sensor: float | None,
+    drives: Sequence[str],
+    structures: Sequence[str],
+) -> list[str]:
+    """The Markdown section of one bench's table (run in a worker process)."""
+    return _table(load_bench(params, sensor), title, drives, structures)[1]
+
+
+class _InProcess:
+    """A pool of no worker: the jobs run when their result is asked for."""
+
+    def shutdown(self) -> None:
+        return None
+
+    def submit(self, function: Callable[..., Any], *args: Any) -> Any:
+        class _Later:
+            def result(self) -> Any:
+                return function(*args)
+
+        return _Later()
+
+
+def _pool() -> Any:
+    """A worker process where this machine has a second core, else none."""
+    import concurrent.futures
+    import multiprocessing
+    import os
+
+    if (os.cpu_count() or 1) < 2:
+        return _InProcess()
+    context = multiprocessing.get_context("spawn")
+    return concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=context)
+
+
 def rates_table(rows: Sequence[tuple[str, str, float, Any]]) -> list[str]:
     """Markdown rows of (drive, controller, line rate, ScanResult)."""
     out = [
@@ -143,10 +201,6 @@ def _findings(rows: Sequence[Any], stress: Sequence[tuple[str, str, str, Any]]) 
 def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
     """Measure everything docs/zloop.md shows and write it (with its images)."""
     from ..config import default_config
-    from ..zloop.loop import ZLoop
-    from ..zloop.measure import closed_loop_sweep, modified_bench, step_response
-    from ..zloop.scan import Grating, ScanSettings, raster_scan, save_png
-    from ..zloop.study import loop_table, table_lines
 
     images = out / "zloop"
     images.mkdir(parents=True, exist_ok=True)
@@ -177,34 +231,35 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
             REPORT_STRUCTURES,
         ),
     )
-    default_setup: LoopBench | None = None
-    default_rows: list[Any] = []
-    for title, params, sensor, drives, structures in setups:
-        progress(f"closed-loop table: {title}")
-        setup = load_bench(params, sensor)
-        first = default_setup is None
-        if default_setup is None:
-            default_setup = setup
-        chosen = {d: g for d, g in setup.drives.items() if d in drives}
-        rows = loop_table(
-            setup.bench,
-            setup.measurement,
-            chosen,
-            structures=structures,
-            nominal_model=setup.nominal,
-        )
-        if first:
-            default_rows = rows
-        gains = "; ".join(f"{k} {np.round(v, 2).tolist()}" for k, v in chosen.items())
-        missing = [d for d in drives if d not in setup.drives]
-        note = (
-            f" No {', '.join(missing)} gains: the stroke retune found none that suppress mode "
-            "2 by 20 dB or more with the other modes 1 dB below its old peak."
-            if missing
-            else ""
-        )
-        sections += [f"### {title}", "", f"Gains: {gains}.{note}", "", *table_lines(rows), ""]
-    assert default_setup is not None
+    # The other benches' tables in a worker process beside the first one and the images
+    # (where there is a second core): the same numbers, computed apart.
+    pool = _pool()
+    later = [pool.submit(table_section, *spec) for spec in setups[1:]]
+    try:
+        return _write(out, images, started, sections, setups, later, progress)
+    finally:
+        pool.shutdown()
+
+
+def _write(
+    out: Path,
+    images: Path,
+    started: float,
+    sections: list[str],
+    setups: Sequence[Any],
+    later: Sequence[Any],
+    progress: Callable[[str], None],
+) -> Path:
+    """The report, with the tables of ``setups[1:]`` coming from ``later``."""
+    from ..zloop.loop import ZLoop
+    from ..zloop.measure import closed_loop_sweep, modified_bench, step_response
+    from ..zloop.scan import Grating, ScanSettings, raster_scan, save_png
+
+    title, params, sensor, drives, structures = setups[0]
+    progress(f"closed-loop table: {title}")
+    default_setup = load_bench(params, sensor)
+    default_rows, first = _table(default_setup, title, drives, structures)
+    sections += first
     setup = default_setup
     grating = Grating()
     compared = ("uniform", "modal (stroke)")
@@ -282,6 +337,9 @@ def write_report(out: Path, progress: Callable[[str], None] = print) -> Path:
                 f"{r.height_error_rms_m * 1e9:.2f} nm",
             )
             pictures.append(f"![{drive}, {rate:g} lines/s](zloop/{name})")
+    for spec, job in zip(setups[1:], later, strict=True):
+        progress(f"closed-loop table: {spec[0]}")
+        sections += job.result()
     path = out / "zloop.md"
     text = [
         "# The z loop, closed on the bench",

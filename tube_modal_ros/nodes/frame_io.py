@@ -292,17 +292,19 @@ class FrameInput(_Frames):
         self.m_per_v = m_per_v
         self.frames: dict[int, np.ndarray] = {}
         self.drive: list[np.ndarray] = []  # the first period's drive, as played
+        self.early: list[tuple[int, int]] = []  # blocks before the first period was whole
         self.cycle = 0
         self.gaps: list[float] = []
 
-    def take(self, block: Any) -> Any:
-        """The measurement of one ``section_voltages`` block, or ``None`` after a fault (or
-        while the first period of the drive is still coming)."""
+    def take(self, block: Any) -> list[Any]:
+        """The measurements to publish for one ``section_voltages`` block: none after a
+        fault, or while the drive's first period is still coming (the blocks wait, then go
+        out together, in order)."""
         from ..instruments.redpitaya_driver import FRAME, frame_phase
 
         first, sweep = int(block.first_sample), int(block.sweep_id)
         if self.stashed(sweep, block):
-            return None
+            return []
         count = len(block.data) // max(int(block.channels), 1)
         again = first == 0 and sweep == self.sweep_id and self.instrument.expecting
         try:
@@ -311,34 +313,36 @@ class FrameInput(_Frames):
                 self.configure()
                 self.instrument.stop()  # the last stream's period forgotten
                 self.cycle = self.period_of(sweep)
-                self.frames, self.drive, self.gaps = {}, [], []
+                self.frames, self.drive, self.gaps, self.early = {}, [], [], []
                 self.sweep_id, self.failed_sweep = sweep, None
                 self.node.health.clear_error()
             if not self.instrument.expecting:
-                data = np.asarray(block.data, dtype=float).reshape(count, -1)
-                self.drive.append(data)
+                self.drive.append(np.asarray(block.data, dtype=float).reshape(count, -1))
+                self.early.append((first, count))
                 stacked = np.concatenate(self.drive)
-                if stacked.shape[0] < self.cycle:
-                    message = (
-                        f"the first block of sweep {sweep} holds {count} samples, less than "
-                        f"its period of {self.cycle}: a frame needs the whole period first"
-                    )
-                    raise SettingRefusedError(message)
+                if stacked.shape[0] < self.cycle:  # (at most a period: a frame's worth)
+                    return []
                 self.instrument.expect(self.cycle, frame_phase(stacked[: self.cycle].T))
-            samples = self._samples(first, count, FRAME)
+                wanted, self.early, self.drive = self.early, [], []
+            else:
+                wanted = [(first, count)]
+            measured = [(f, self._samples(f, n, FRAME)) for f, n in wanted]
         except TubeModalError as exc:
             self.fault(exc, sweep, first)
-            return None
+            return []
         self.last_block = time.monotonic()
-        return signal_block(
-            first,
-            samples.reshape(-1, 1) * self.m_per_v,
-            self.node.sample_rate_hz,
-            names=("measured_displacement",),
-            unit="m",
-            sweep_id=sweep,
-            frame_id=self.node.get_name(),
-        )
+        return [
+            signal_block(
+                f,
+                samples.reshape(-1, 1) * self.m_per_v,
+                self.node.sample_rate_hz,
+                names=("measured_displacement",),
+                unit="m",
+                sweep_id=sweep,
+                frame_id=self.node.get_name(),
+            )
+            for f, samples in measured
+        ]
 
     def _samples(self, first: int, count: int, frame: int) -> np.ndarray:
         """The stream's samples ``first ..`` from the frames that hold them (captured as
@@ -373,7 +377,7 @@ class FrameInput(_Frames):
     def tick(self) -> list[Any]:
         """The measurements of blocks that waited for their sweep's status; end an idle
         stream."""
-        out = [m for args in self.release() if (m := self.take(*args)) is not None]
+        out = [m for args in self.release() for m in self.take(*args)]
         if self.sweep_id is not None and time.monotonic() - self.last_block > self.params.idle_s:
             self.end_idle()
         return out

@@ -127,8 +127,9 @@ class SensorNode(DeviceNode, ManagedDevice):
         if not self.input.usable(block):
             return
         measured = self.input.take(block)
-        if measured is not None:
-            self.measured.publish(measured)
+        for out in measured if isinstance(measured, list) else [measured]:
+            if out is not None:
+                self.measured.publish(out)
 
     def tick_input(self) -> None:
         """End an idle stream; publish what a frame instrument measured late."""
