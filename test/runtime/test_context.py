@@ -68,3 +68,55 @@ def test_on_a_humble_localhost_domain_only_the_indices_humble_calls_are_taken() 
         {"ROS_LOCALHOST_ONLY": "1", "TUBE_MODAL_MAX_PARTICIPANTS": "20"}, "humble"
     )
     assert "<MaxAutoParticipantIndex>20</MaxAutoParticipantIndex>" in raised
+
+
+def test_an_enforced_security_environment_stops_the_dds_runtime_in_one_line(tmp_path) -> None:
+    """ROS_SECURITY_ENABLE=true with Enforce: a node on the DDS runtime (no DDS Security in
+    the PyPI wheel) refuses to start, in one line, instead of joining unsecured."""
+    import os
+
+    from tube_modal_ros.runtime.testing import run_cli
+
+    env = {
+        **os.environ,
+        "TUBE_MODAL_RUNTIME": "dds",
+        "ROS_SECURITY_ENABLE": "true",
+        "ROS_SECURITY_STRATEGY": "Enforce",
+        "ROS_SECURITY_KEYSTORE": str(tmp_path / "keystore"),
+    }
+    done = run_cli("run", "sensor", timeout=60, env=env)
+    assert done.returncode == 2, done.stderr[-2000:]
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    errors = [line for line in lines if line.startswith("[ERROR]")]
+    assert len(errors) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert "ROS_SECURITY_STRATEGY=Enforce" in errors[0] and "no DDS Security" in errors[0]
+
+
+@pytest.mark.parametrize("strategy", ["Permissive", ""])
+def test_a_permissive_security_environment_warns_once_and_runs(
+    monkeypatch, capsys, strategy: str
+) -> None:
+    """Permissive (rcl's default when the strategy is not Enforce): one warning, then the
+    node runs unsecured, as rcl runs without a keystore."""
+    from tube_modal_ros.runtime.dds import context as dds_context
+
+    monkeypatch.setenv("ROS_SECURITY_ENABLE", "true")
+    monkeypatch.setenv("ROS_SECURITY_STRATEGY", strategy)
+    monkeypatch.setattr(dds_context, "_SECURITY_WARNED", dds_context.threading.Event())
+    for _ in range(2):
+        context = dds_context.Context()
+        context.init([])
+        api.Node("probe", context=context)
+        context.shutdown()
+    said = capsys.readouterr().err
+    assert said.count("ROS_SECURITY_ENABLE=true, strategy Permissive") == 1, said
+    assert "runs unsecured" in said
+
+
+@pytest.mark.parametrize("value", ["TRUE", "1", "false", ""])
+def test_security_is_on_only_for_true_as_rcl_reads_it(value: str) -> None:
+    from tube_modal_ros.runtime.dds.context import check_security
+
+    check_security({"ROS_SECURITY_ENABLE": value, "ROS_SECURITY_STRATEGY": "Enforce"})
+    with pytest.raises(InterfaceError, match="Enforce"):
+        check_security({"ROS_SECURITY_ENABLE": "true", "ROS_SECURITY_STRATEGY": "Enforce"})

@@ -19,6 +19,7 @@ import re
 import sys
 import threading
 import weakref
+from collections.abc import Mapping
 from typing import Any
 
 from cyclonedds.core import DDSException, GuardCondition
@@ -207,6 +208,39 @@ def expand_topic_name(name: str, node_name: str, namespace: str) -> str:
     return "/" + "/".join(tokens)
 
 
+
+_SECURITY_WARNED = threading.Event()
+
+
+def check_security(environ: Mapping[str, str] | None = None) -> None:
+    """What ``ROS_SECURITY_ENABLE`` asks of this runtime, read as rcl reads it (``true``
+    turns security on; ``ROS_SECURITY_STRATEGY`` ``Enforce``, else permissive). Its Cyclone
+    DDS (the PyPI wheel) has no DDS Security: under ``Enforce`` it refuses to start rather
+    than join unsecured; under ``Permissive`` it says so once and runs unsecured.
+
+    :raises InterfaceError: security enabled and enforced.
+    """
+    env = os.environ if environ is None else environ
+    if env.get("ROS_SECURITY_ENABLE", "") != "true":
+        return
+    why = (
+        "this runtime's Cyclone DDS (the cyclonedds wheel from PyPI) has no DDS Security "
+        "plugins, so it cannot authenticate or encrypt"
+    )
+    if env.get("ROS_SECURITY_STRATEGY", "") == "Enforce":
+        message = (
+            f"ROS_SECURITY_ENABLE=true with ROS_SECURITY_STRATEGY=Enforce: {why}; run the "
+            "node under rclpy on a ROS 2 with security (ros2 run, with its enclave), or unset "
+            "ROS_SECURITY_ENABLE"
+        )
+        raise InterfaceError(message)
+    if not _SECURITY_WARNED.is_set():
+        _SECURITY_WARNED.set()
+        sys.stderr.write(
+            f"[WARN] [tube_modal_ros.runtime]: ROS_SECURITY_ENABLE=true, strategy "
+            f"Permissive: {why}; the node runs unsecured\n"
+        )
+
 class Context:
     """State of one ROS 2 context: arguments, domain participant, wake-up condition."""
 
@@ -238,6 +272,7 @@ class Context:
                 message = "context is already initialised"
                 raise InterfaceError(message)
             self.ros_arguments, self.remaining_arguments = parse_ros_arguments(args)
+            check_security()
             self.distro = ros_distro()
             if domain_id is None:
                 text = os.environ.get("ROS_DOMAIN_ID", "0").strip() or "0"
