@@ -33,8 +33,8 @@ for _ in $(seq 1 "${TUBE_MODAL_HOGS:-0}"); do
 done
 trap '[ "${#hogs[@]}" -gt 0 ] && kill "${hogs[@]}" 2>/dev/null' EXIT
 [ "${#hogs[@]}" -gt 0 ] && echo "running the tests beside ${#hogs[@]} CPU-bound processes"
-# Two workers (pytest-xdist): most tests wait on processes and DDS rather than compute, so the
-# suite takes about half the time; TUBE_MODAL_TEST_WORKERS=0 runs it in one process. One BLAS
+# Three workers (pytest-xdist) on two cores: most tests wait on processes and DDS rather than
+# compute, so a third worker fills the waits; TUBE_MODAL_TEST_WORKERS=0 runs it in one process. One BLAS
 # thread per process: two pools of spinning BLAS threads on two cores slow each other down.
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
-.venv/bin/python -m pytest -n "${TUBE_MODAL_TEST_WORKERS:-2}" --dist loadgroup "$@"
+.venv/bin/python -m pytest -n "${TUBE_MODAL_TEST_WORKERS:-3}" --dist loadgroup "$@"
