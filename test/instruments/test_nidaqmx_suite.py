@@ -28,13 +28,12 @@ from tube_modal_ros.instruments.virtual_nidaqmx import VirtualDaq
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime.domains import lease_domain
 from tube_modal_ros.runtime.interfaces import msg, srv
-from tube_modal_ros.runtime.testing import run_cli
+from tube_modal_ros.runtime.testing import run_cli, sweep_status
 from tube_modal_ros.suite import Suite, SuiteClient, run_command
 
 warnings.simplefilter("ignore", ThinShellWarning)
 pytestmark = pytest.mark.slow
 NS = "tube"
-ENDED = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
 
 
 class Device:
@@ -152,15 +151,7 @@ class Graph:
 
     def wait(self, sweep: int, *, progress: float = 2.0, timeout: float = 60.0) -> Any:
         """The sweep's status once it reached ``progress`` or ended."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for status in list(self.statuses):
-                if status.sweep_id == sweep and (
-                    status.state in ENDED or status.progress >= progress
-                ):
-                    return status
-            time.sleep(0.01)
-        raise AssertionError(f"sweep {sweep}: nothing within {timeout} s")
+        return sweep_status(self.statuses, sweep, progress=progress, timeout=timeout)
 
     def close(self) -> None:
         self.client.close()

@@ -25,12 +25,11 @@ from tube_modal_ros.messages.convert import frequency_response_from_msg
 from tube_modal_ros.physics.scanner import ThinShellWarning
 from tube_modal_ros.runtime.domains import lease_domain
 from tube_modal_ros.runtime.interfaces import msg, srv
-from tube_modal_ros.runtime.testing import run_cli
+from tube_modal_ros.runtime.testing import run_cli, sweep_status
 from tube_modal_ros.suite import Suite, SuiteClient
 
 warnings.simplefilter("ignore", ThinShellWarning)
 pytestmark = pytest.mark.slow
-ENDED = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
 
 
 def _params(
@@ -96,15 +95,7 @@ class _Running:
 
     def wait(self, sweep: int, progress: float = 2.0, timeout: float = 120.0) -> Any:
         """The sweep's status once it reached ``progress`` or ended."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for status in list(self.statuses):
-                if status.sweep_id == sweep and (
-                    status.state in ENDED or status.progress >= progress
-                ):
-                    return status
-            time.sleep(0.02)
-        raise AssertionError(f"sweep {sweep} did not get there within {timeout} s")
+        return sweep_status(self.statuses, sweep, progress=progress, timeout=timeout)
 
 
 def test_a_board_that_goes_away_fails_the_sweep_naming_it(

@@ -26,9 +26,26 @@ from typing import Any, TypeVar
 
 from . import api
 
-__all__ = ["TestGraph", "private_domain_id", "run_cli"]
+__all__ = ["TestGraph", "private_domain_id", "run_cli", "sweep_status"]
 
 N = TypeVar("N")
+
+
+def sweep_status(
+    statuses: list[Any], sweep: int, *, progress: float = 2.0, timeout: float = 60.0
+) -> Any:
+    """From ``statuses`` (appended to as ``sweep_status`` messages come), the first of
+    ``sweep`` that reached ``progress`` or ended (DONE, FAILED or ABORTED)."""
+    from .interfaces import msg
+
+    ended = (msg.SweepStatus.DONE, msg.SweepStatus.FAILED, msg.SweepStatus.ABORTED)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for status in list(statuses):
+            if status.sweep_id == sweep and (status.state in ended or status.progress >= progress):
+                return status
+        time.sleep(0.01)
+    raise AssertionError(f"sweep {sweep}: nothing within {timeout} s")
 
 
 def run_cli(

@@ -208,7 +208,6 @@ def expand_topic_name(name: str, node_name: str, namespace: str) -> str:
     return "/" + "/".join(tokens)
 
 
-
 _SECURITY_WARNED = threading.Event()
 
 
@@ -240,6 +239,7 @@ def check_security(environ: Mapping[str, str] | None = None) -> None:
             f"[WARN] [tube_modal_ros.runtime]: ROS_SECURITY_ENABLE=true, strategy "
             f"Permissive: {why}; the node runs unsecured\n"
         )
+
 
 class Context:
     """State of one ROS 2 context: arguments, domain participant, wake-up condition."""
