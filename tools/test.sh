@@ -5,14 +5,17 @@
 #                                           # as on a busy lab PC
 # Debian packages: python3-rosidl and python3-empy (the ROS 2 IDL tool chain the interface
 # tests run), and what the real ROS 2 tree of ../shared/ros2 needs to run and to build this
-# package's interfaces against it (tools/ros2_tree.py extracts and builds it on first use).
+# package's interfaces against it (tools/ros2_tree.py extracts and builds it on first use),
+# python3-lxml and python3-cryptography for its `ros2 security` (the SROS2 tests), and
+# iproute2 for the two-host tests' network namespaces.
 # Python packages: this project with its [test] extra, in .venv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 debs=(python3-rosidl python3-empy python3-numpy python3-yaml python3-lark python3-catkin-pkg
       python3-netifaces python3-psutil python3-packaging python3-argcomplete libssl3
-      libpython3.11 python3-pytest cmake g++ make python3-dev)
+      libpython3.11 python3-pytest cmake g++ make python3-dev python3-lxml python3-cryptography
+      iproute2)
 missing=()
 for deb in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$deb" 2>/dev/null | grep -q "install ok installed" || missing+=("$deb")

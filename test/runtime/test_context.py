@@ -120,3 +120,43 @@ def test_security_is_on_only_for_true_as_rcl_reads_it(value: str) -> None:
     check_security({"ROS_SECURITY_ENABLE": value, "ROS_SECURITY_STRATEGY": "Enforce"})
     with pytest.raises(InterfaceError, match="Enforce"):
         check_security({"ROS_SECURITY_ENABLE": "true", "ROS_SECURITY_STRATEGY": "Enforce"})
+
+
+def test_an_interface_gives_its_configuration_and_a_missing_one_is_named(tmp_path) -> None:
+    """``TUBE_MODAL_DDS_INTERFACE``: that interface only, multicast on; by name or by one
+    of its addresses. One this host has not stops the start, naming it and the interfaces
+    there are; loopback is never the silent fall back."""
+    import socket
+
+    from tube_modal_ros.runtime.dds.context import discovery_config
+    from tube_modal_ros.runtime.dds.network import resolve_interface
+
+    config = discovery_config({"TUBE_MODAL_DDS_INTERFACE": "lo"}, "humble")
+    assert '<NetworkInterface name="lo" multicast="true"/>' in config
+    assert "<AllowMulticast>true</AllowMulticast>" in config and "127.0.0.1" not in config
+    assert resolve_interface("127.0.0.1") == ("address", "127.0.0.1")
+    names = [name for _, name in socket.if_nameindex()]
+    for bad in ("tube9", "10.254.254.254"):
+        with pytest.raises(ConfigError) as caught:
+            discovery_config({"TUBE_MODAL_DDS_INTERFACE": bad}, "jazzy")
+        assert repr(bad) in str(caught.value) and "not on this host" in str(caught.value)
+        assert all(name in str(caught.value) for name in names)
+    with pytest.raises(ConfigError, match="contradicts ROS_LOCALHOST_ONLY=1"):
+        discovery_config({"TUBE_MODAL_DDS_INTERFACE": "lo", "ROS_LOCALHOST_ONLY": "1"}, "humble")
+    # the file of tube-modal dds-config for the same interface, or nothing else
+    written = tmp_path / "dds.xml"
+    written.write_text(config)
+    both = {"TUBE_MODAL_DDS_INTERFACE": "lo", "CYCLONEDDS_URI": f"file://{written}"}
+    assert discovery_config(both, "humble") == config
+    other = {**both, "CYCLONEDDS_URI": "<CycloneDDS/>"}
+    with pytest.raises(ConfigError, match="both configure the network"):
+        discovery_config(other, "humble")
+
+
+def test_run_with_a_missing_interface_refuses_in_one_line() -> None:
+    from tube_modal_ros.runtime.testing import run_cli
+
+    done = run_cli("run", "sensor", "--interface", "tube9", timeout=60)
+    assert done.returncode == 2, done.stderr[-2000:]
+    errors = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(errors) == 1 and "network interface 'tube9' is not on this host" in errors[0]

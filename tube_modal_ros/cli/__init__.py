@@ -6,7 +6,8 @@ parser from the table and dispatches. Verbs: ``demo`` (the main job: start the n
 retune, the z loop, report), ``run NODE`` (one node, as ``ros2 run``), ``sweep`` and
 ``retune`` (clients of a running suite), ``record``, ``play``, ``analyze`` and ``reindex``
 (bags), ``model``, ``optimize`` and ``report`` (the models, no nodes), ``interfaces``, and
-the z loop's ``loop``, ``scan`` and ``loop-report``, and ``emulate`` (a virtual instrument).
+the z loop's ``loop``, ``scan`` and ``loop-report``, ``emulate`` (a virtual instrument), and
+``dds-config`` (the DDS configuration of one network interface, to reach other hosts).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ VERBS = {
     "scan": "scan:ScanVerb",
     "loop-report": "loop_report:LoopReportVerb",
     "emulate": "emulate:EmulateVerb",
+    "dds-config": "dds_config:DdsConfigVerb",
 }
 """Verb name -> ``module:class`` in this package, in the order ``--help`` lists them."""
 

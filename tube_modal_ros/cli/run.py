@@ -20,6 +20,11 @@ class RunVerb(VerbExtension):
         parser.add_argument("--params-file", help="ROS 2 parameter file (default: pt130)")
         parser.add_argument("--namespace", default="tube", help="node namespace (default: tube)")
         parser.add_argument("--domain-id", type=int, help="DDS domain (default: ROS_DOMAIN_ID)")
+        parser.add_argument(
+            "--interface",
+            help="network interface (name or address) to reach other hosts on, multicast on "
+            "(default: TUBE_MODAL_DDS_INTERFACE, else loopback only)",
+        )
 
     def main(self, *, args: argparse.Namespace) -> int:
         return _run(args)
@@ -43,5 +48,10 @@ def _run(args: argparse.Namespace) -> int:
     main_of = node_main(args.node)
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    if args.interface:
+        from ..runtime.dds.network import INTERFACE_ENV, resolve_interface
+
+        resolve_interface(args.interface)
+        os.environ[INTERFACE_ENV] = args.interface
     params = args.params_file or str(default_config("pt130"))
     return main_of(ros_arguments(params, args.namespace) + list(args.ros_args or []))

@@ -9,7 +9,8 @@ Discovery is configured as rmw_cyclonedds_cpp configures it (:func:`discovery_co
 ``ROS_LOCALHOST_ONLY=1`` (Humble and later), ``ROS_AUTOMATIC_DISCOVERY_RANGE`` and
 ``ROS_STATIC_PEERS`` (Iron and later) give the same Cyclone configuration fragments, followed
 by ``CYCLONEDDS_URI``. Where none of these is set, all traffic stays on the loopback interface
-without multicast, with the local host as the only peer.
+without multicast, with the local host as the only peer. ``TUBE_MODAL_DDS_INTERFACE`` names
+the one interface to use instead, multicast on (:mod:`.network`), to reach other hosts.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from ...errors import ConfigError, InterfaceError
 from ..distro import ros_distro
 from ..parameters import RosArguments, parse_ros_arguments
 from .graph import ENCLAVE_USER_DATA, GraphInfo
+from .network import INTERFACE_ENV, interface_config
 
 __all__ = [
     "LOOPBACK_CONFIG",
@@ -97,6 +99,23 @@ def discovery_config(environ: dict[str, str] | None = None, distro: str | None =
     localhost_only = env.get("ROS_LOCALHOST_ONLY", "").strip()
     range_text = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip()
     peers_text = env.get("ROS_STATIC_PEERS", "").strip()
+    interface = env.get(INTERFACE_ENV, "").strip()
+    if interface:
+        if localhost_only == "1" or range_text.upper() == "LOCALHOST":
+            setting = "ROS_LOCALHOST_ONLY=1" if localhost_only == "1" else "LOCALHOST"
+            message = (
+                f"{INTERFACE_ENV}={interface} (another host's reach) contradicts {setting} "
+                "(this host only): unset one of them"
+            )
+            raise ConfigError(message)
+        config = interface_config(interface, env)
+        if uri and _file_text(uri) != config:
+            message = (
+                f"{INTERFACE_ENV}={interface} and CYCLONEDDS_URI={uri} both configure the "
+                "network: give one (the file of tube-modal dds-config names the interface)"
+            )
+            raise ConfigError(message)
+        return config
     loopback = LOOPBACK_CONFIG.format(
         max_participants=max_participant_index(env, distro),
         whc_high=env.get("TUBE_MODAL_WHC_HIGH", "8MB"),
@@ -116,6 +135,17 @@ def discovery_config(environ: dict[str, str] | None = None, distro: str | None =
     if range_text or peers_text or localhost_only or uri:
         return _range_config(range_text or "SUBNET", peers_text) + uri
     return loopback
+
+
+def _file_text(uri: str) -> str:
+    """The text of a ``file://`` configuration, ``""`` for anything else."""
+    if not uri.startswith("file://"):
+        return ""
+    try:
+        with open(uri.removeprefix("file://"), encoding="utf-8") as handle:
+            return handle.read()
+    except OSError:
+        return ""
 
 
 def max_participant_index(environ: Any = None, distro: str | None = None) -> int:
@@ -273,6 +303,7 @@ class Context:
                 raise InterfaceError(message)
             self.ros_arguments, self.remaining_arguments = parse_ros_arguments(args)
             check_security()
+            discovery_config()  # a bad interface or setting stops the start, with its reason
             self.distro = ros_distro()
             if domain_id is None:
                 text = os.environ.get("ROS_DOMAIN_ID", "0").strip() or "0"
@@ -312,6 +343,12 @@ class Context:
                         self.domain_id, qos=Qos(Policy.Userdata(data=ENCLAVE_USER_DATA))
                     )
                 except DDSException as exc:
+                    if os.environ.get(INTERFACE_ENV, "").strip():
+                        message = (
+                            f"cannot join DDS domain {self.domain_id} ({exc}) on interface "
+                            f"{os.environ[INTERFACE_ENV]}: Cyclone DDS's own line above says why"
+                        )
+                        raise InterfaceError(message) from exc
                     limit = max_participant_index()
                     message = (
                         f"cannot join DDS domain {self.domain_id} ({exc}): on loopback without "
