@@ -27,7 +27,7 @@ install(DIRECTORY tube_modal_ros
   PATTERN "__pycache__" EXCLUDE
   PATTERN "share" EXCLUDE)
 
-install(DIRECTORY config launch msg srv action DESTINATION share/${PROJECT_NAME})
+install(DIRECTORY config launch msg srv action security DESTINATION share/${PROJECT_NAME})
 
 # Node executables for `ros2 run tube_modal_ros <node>`.
 file(GLOB _executables ${CMAKE_CURRENT_SOURCE_DIR}/scripts/*)

@@ -1,4 +1,5 @@
-"""pip install on machines without ROS 2: the package plus its msg/, srv/ and config/ files.
+"""pip install on machines without ROS 2: the package plus its msg/, srv/, config/ and
+security/ files.
 
 Under ROS 2, CMakeLists.txt builds the interfaces with rosidl and installs the same Python
 package; this file is not used there.
@@ -12,11 +13,11 @@ from pathlib import Path
 from setuptools import setup
 from setuptools.command.build_py import build_py
 
-SHARED = ("msg", "srv", "action", "config")
+SHARED = ("msg", "srv", "action", "config", "security")
 
 
 class BuildWithShare(build_py):
-    """Copy msg/, srv/, action/ and config/ into tube_modal_ros/share of the built package."""
+    """Copy msg/, srv/, action/, config/ and security/ into tube_modal_ros/share."""
 
     def run(self) -> None:
         super().run()

@@ -11,7 +11,10 @@
 ``z_controller`` runs too, its bench from the same file. With ``instrument:=nidaqmx`` the
 ``amplifier`` and the ``sensor`` drive an NI-DAQmx device (``instrument_address``: NI's gRPC
 Device Server, empty for the local driver) and ``plant_sim`` does not run: the tube is real.
-Ctrl-C stops every node.
+Ctrl-C stops every node. Each node runs in its SROS2 enclave, ``/tube_modal_ros/<node>``
+(``--ros-args --enclave``): with ``ROS_SECURITY_KEYSTORE`` from ``tube-modal security init``,
+``ROS_SECURITY_ENABLE=true`` and ``ROS_SECURITY_STRATEGY=Enforce`` the suite is secured;
+without them the enclave is only the node's name in the graph (docs/security.md).
 """
 
 from __future__ import annotations
@@ -27,6 +30,11 @@ from launch_ros.actions import Node
 from launch import LaunchDescription
 
 NODES = ("amplifier", "plant_sim", "sensor", "frf_identifier", "gain_optimizer")
+
+
+def enclave(name: str) -> list[str]:
+    """The node's SROS2 enclave, as ROS arguments."""
+    return ["--enclave", f"/tube_modal_ros/{name}"]
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -87,6 +95,7 @@ def generate_launch_description() -> LaunchDescription:
                     namespace=namespace,
                     parameters=[params],
                     output="screen",
+                    ros_arguments=enclave(name),
                     condition=IfCondition(PythonExpression(simulated))
                     if name == "plant_sim"
                     else None,
@@ -102,6 +111,7 @@ def generate_launch_description() -> LaunchDescription:
                     namespace=namespace,
                     parameters=[params, *extra],
                     output="screen",
+                    ros_arguments=enclave(name),
                     condition=IfCondition(PythonExpression(test)),
                 )
             )
@@ -115,6 +125,7 @@ def generate_launch_description() -> LaunchDescription:
                 namespace=namespace,
                 parameters=[params, {"bag.path": bag}] if given else [params],
                 output="screen",
+                ros_arguments=enclave("bag_recorder"),
                 condition=IfCondition(
                     PythonExpression(
                         ["'", record, "'.lower() == 'true' and '", bag, f"' {test} ''"]
@@ -130,6 +141,7 @@ def generate_launch_description() -> LaunchDescription:
             namespace=namespace,
             parameters=[params, {"bench.params_file": params}],
             output="screen",
+            ros_arguments=enclave("z_controller"),
             condition=IfCondition(zloop),
         )
     )

@@ -114,6 +114,11 @@ def _two_hosts(command: str, prefix: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+def _need_namespaces() -> None:
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("two hosts need network namespaces: root and iproute2's ip")
+
+
 def _namespaces() -> str:
     listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, check=True)
     return listed.stdout
@@ -122,8 +127,7 @@ def _namespaces() -> str:
 @pytest.fixture
 def prefix() -> Iterator[str]:
     """Two fresh hosts (``two_hosts.sh up``), removed at the end whatever happened."""
-    if os.geteuid() != 0 or shutil.which("ip") is None:
-        pytest.skip("two hosts need network namespaces: root and iproute2's ip")
+    _need_namespaces()
     name = f"tm{os.getpid() % 100000}"
     made = _two_hosts("up", name)
     if made.returncode != 0:
@@ -258,14 +262,17 @@ def _every_block_in_the_bag(bag: Path, sweep_id: int) -> None:
     print(f"bag on the analysis host: sweep {sweep_id}, {total // BLOCK} blocks of each stream")
 
 
-def test_the_two_hosts_demo_script(prefix: str, tmp_path: Path) -> None:
-    """``tools/two_hosts.sh demo`` (the README's line) on hosts of its own: the DDS runtime
-    split across, a sweep and a retune from the instrument host, the bag's analysis; its
-    namespaces are gone afterwards."""
+def test_the_readme_two_hosts_line(tmp_path: Path) -> None:
+    """The README's ``bash tools/two_hosts.sh demo``, verbatim: hosts ``tube-instrument``
+    and ``tube-analysis``, the DDS runtime split across, a sweep and a retune from the
+    instrument host, the bag's analysis; the namespaces are gone afterwards."""
+    _need_namespaces()
+    from test_security import readme_lines
+
+    line = next(x for x in readme_lines() if x.startswith("bash tools/two_hosts.sh"))
     env = {**os.environ, "TUBE_MODAL_TWO_HOSTS_OUT": str(tmp_path / "out")}
-    demo = f"{prefix}d"
     done = subprocess.run(
-        ["bash", str(SCRIPT), "demo", demo],
+        ["bash", "-c", line],
         cwd=ROOT,
         env=env,
         capture_output=True,
@@ -275,7 +282,7 @@ def test_the_two_hosts_demo_script(prefix: str, tmp_path: Path) -> None:
     )
     out = done.stdout + done.stderr
     assert done.returncode == 0, out[-3000:]
-    assert f"hosts {demo}-instrument (10.210.0.1) and {demo}-analysis (10.210.0.2)" in out, out
+    assert "hosts tube-instrument (10.210.0.1) and tube-analysis (10.210.0.2)" in out, out
     assert re.search(r"mode 2 2\d\.\d -> -\d+\.\d dB", out), out[-3000:]
     assert re.search(r"^lines: \d{3}$", out, re.MULTILINE), out[-3000:]
-    assert demo not in _namespaces()
+    assert "tube-instrument" not in _namespaces()

@@ -7,7 +7,8 @@ retune, the z loop, report), ``run NODE`` (one node, as ``ros2 run``), ``sweep``
 ``retune`` (clients of a running suite), ``record``, ``play``, ``analyze`` and ``reindex``
 (bags), ``model``, ``optimize`` and ``report`` (the models, no nodes), ``interfaces``, and
 the z loop's ``loop``, ``scan`` and ``loop-report``, ``emulate`` (a virtual instrument), and
-``dds-config`` (the DDS configuration of one network interface, to reach other hosts).
+``dds-config`` (the DDS configuration of one network interface, to reach other hosts) and
+``security init`` (SROS2 enclaves and permissions for the suite).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ VERBS = {
     "loop-report": "loop_report:LoopReportVerb",
     "emulate": "emulate:EmulateVerb",
     "dds-config": "dds_config:DdsConfigVerb",
+    "security": "security:SecurityVerb",
 }
 """Verb name -> ``module:class`` in this package, in the order ``--help`` lists them."""
 
