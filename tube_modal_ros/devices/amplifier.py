@@ -154,6 +154,7 @@ class Amplifier(Device):
         # Each channel's stages run as one filter (their product): one pass per channel.
         self.filters = [[_cascade(config.channel_filters(k))] for k in range(config.channels)]
         self.gains = np.ones(config.channels)
+        self.command_v = 0.0  # the common command in force: its last sample, 0 at rest
         if gains is not None:
             self.set_gains(gains)
         self.output_v = np.clip(np.zeros(config.channels), config.limit_low_v, config.limit_high_v)
@@ -161,9 +162,12 @@ class Amplifier(Device):
         self.slew_limited_samples = np.zeros(config.channels, dtype=np.int64)
 
     # gains ------------------------------------------------------------------------------
-    def check_gains(self, gains: ArrayLike, command_range_v: float = 0.0) -> Array:
+    def check_gains(
+        self, gains: ArrayLike, command_range_v: float = 0.0, command_v: float = 0.0
+    ) -> Array:
         """Validated gains; refuse (nothing changed) wrong length, non-finite values, or
-        gains whose steady output for a command of +-``command_range_v`` leaves the limits."""
+        gains whose steady output for a command of +-``command_range_v``, or for the command
+        ``command_v`` in force (the last sample of the common command), leaves the limits."""
         g = np.asarray(gains, dtype=float).reshape(-1)
         if g.shape != (self.config.channels,):
             message = f"gains must have {self.config.channels} entries, got {g.size}"
@@ -188,6 +192,17 @@ class Amplifier(Device):
                     f"limits [{self.config.limit_low_v}, {self.config.limit_high_v}] V"
                 )
                 raise DeviceError(message)
+        with np.errstate(over="ignore", invalid="ignore"):
+            now = g * self.config.gain_v_per_v * command_v
+        over = np.nonzero((now > self.config.limit_high_v) | (now < self.config.limit_low_v))[0]
+        if over.size:
+            k = over[0]
+            message = (
+                f"gain {float(g[k])!r} of {self.config.names[k]} would drive {now[k]:.1f} V at "
+                f"the command in force, {command_v:g} V, past the hard limits "
+                f"[{self.config.limit_low_v}, {self.config.limit_high_v}] V"
+            )
+            raise DeviceError(message)
         return g
 
     def set_gains(self, gains: ArrayLike, command_range_v: float = 0.0) -> None:
@@ -199,6 +214,8 @@ class Amplifier(Device):
         """The channels' inputs for one command ``(n,)``: ``gain_k * command``, (n, channels)."""
         u = np.asarray(command_v, dtype=float).reshape(-1)
         check_finite(u[None, :], first_sample, "amplifier", ("command",))
+        if u.size:
+            self.command_v = float(u[-1])
         return u[:, None] * self.gains[None, :]
 
     def _process(self, x: Array) -> Array:
@@ -265,6 +282,7 @@ class Amplifier(Device):
         )
         self.clipped_samples[:] = 0
         self.slew_limited_samples[:] = 0
+        self.command_v = 0.0
 
     def frequency_response(self, frequency_hz: ArrayLike) -> NDArray[np.complex128]:
         """Small-signal response (limits inactive), ``h[channel, channel, n_freq]``: each

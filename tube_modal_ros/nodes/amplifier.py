@@ -241,7 +241,9 @@ class AmplifierNode(DeviceNode, ManagedDevice):
             )
 
     def _new_gains(self, value: Any) -> Any:
-        gains = self.device.check_gains(np.asarray(value, dtype=float), self.command_range_v)
+        gains = self.device.check_gains(
+            np.asarray(value, dtype=float), self.command_range_v, self.device.command_v
+        )
         if np.array_equal(gains, self.device.gains):
             return lambda: None  # the parameter mirrors the gains in force
         self._check_owner("")  # the parameter is a caller without a token
@@ -286,7 +288,9 @@ class AmplifierNode(DeviceNode, ManagedDevice):
             message = f"trial_s must be within [0, {MAX_TRIAL_S:g}] s, got {trial_s!r}"
             raise ParameterError(message)
         self._check_owner(token)
-        checked = self.device.check_gains(np.asarray(gains, dtype=float), self.command_range_v)
+        checked = self.device.check_gains(
+            np.asarray(gains, dtype=float), self.command_range_v, self.device.command_v
+        )
         changed = not np.array_equal(checked, self.device.gains)
         self.device.set_gains(checked, command_range_v=self.command_range_v)
         if trial_s > 0:
