@@ -205,8 +205,9 @@ def _slow_params(tmp_path: Path, input_buffer: int) -> Path:
 @pytest.mark.parametrize(
     ("stalled", "stall_s", "input_buffer", "code"),
     # The amplifier stopped longer than the 4 s of output ahead (the input buffer outlasts
-    # it); the sensor stopped longer than its 1 s buffer (the output ahead outlasts it).
-    [("amplifier", 6.0, 1 << 21, "-200290"), ("sensor", 2.5, 50_000, "-200279")],
+    # it); the sensor stopped longer than its 2 s buffer (the 4 s of output ahead outlast
+    # it), a buffer that a busy CI machine's hiccups of a second do not run over.
+    [("amplifier", 6.0, 1 << 21, "-200290"), ("sensor", 3.0, 100_000, "-200279")],
     ids=["output_underrun", "input_overrun"],
 )
 def test_a_stalled_node_ends_the_sweep_with_nis_error_and_the_outputs_at_0_v(

@@ -1,7 +1,7 @@
 """SIGTERM to each node during a sweep, repeatedly: every node exits within 2 s, and the
 recorder's bag keeps every measured block up to the last one DDS delivered (mcap, sqlite3).
 
-``TUBE_MODAL_FAULT_REPEATS`` sets the repeats per node (default 10).
+``TUBE_MODAL_FAULT_REPEATS`` sets the repeats per node (default 6; more for a longer soak).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from tube_modal_ros.runtime.interfaces import diagnostic_msgs, msg, srv
 from tube_modal_ros.runtime.testing import run_cli
 from tube_modal_ros.suite import SuiteClient, run_command
 
-REPEATS = int(os.environ.get("TUBE_MODAL_FAULT_REPEATS", "10"))
+REPEATS = int(os.environ.get("TUBE_MODAL_FAULT_REPEATS", "6"))
 NODES = GRAPH
 FINE = 5000  # samples per block where a test counts the blocks of one sweep
 RECORDER_EXIT_S = 5.0

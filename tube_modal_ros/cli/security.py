@@ -88,7 +88,10 @@ def init_keystore(
         raise ConfigError(message)
     if domain_id is None:
         text = os.environ.get("ROS_DOMAIN_ID", "0").strip() or "0"
-        domain_id = int(text) if text.isdigit() else -1
+        if not text.isdigit():
+            message = f"ROS_DOMAIN_ID={text!r} is not a domain id; give --domain-id"
+            raise ConfigError(message)
+        domain_id = int(text)
     if not 0 <= domain_id <= 232:
         message = f"domain id {domain_id} is outside the allowed range [0, 232]"
         raise ConfigError(message)

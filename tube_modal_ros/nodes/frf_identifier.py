@@ -45,6 +45,9 @@ __all__ = ["FrfIdentifierNode", "main"]
 
 _ID_EPOCH_S = 1_767_225_600  # 2026-01-01T00:00:00Z
 DEVICES = ("amplifier", "sensor")
+# How long a sweep waits for its ends to be matched before its timeout runs (discovery, and
+# with SROS2 the authentication of each pair of participants, on a busy PC).
+DISCOVERY_S = 30.0
 
 
 class FrfIdentifierNode(SuiteNode):
@@ -126,7 +129,7 @@ class FrfIdentifierNode(SuiteNode):
         self.per_section = True
         # Unique across restarts: count from the start time (0.1 s steps since 2026-01-01).
         self.next_id = max(1, int((time.time() - _ID_EPOCH_S) * 10) % 2**32)
-        self.last_progress = 0.0
+        self.last_progress = self.sweep_started = 0.0
         self.reported = -1.0
         self.section_command = SignalWriter(self, msg.SignalBlock, "section_command")
         self.command = SignalWriter(self, msg.SignalBlock, "command")
@@ -226,7 +229,7 @@ class FrfIdentifierNode(SuiteNode):
             self.next_id += 1
             self.last_progress = time.monotonic()
             self.reported = -1.0
-            self.last_restart = self.last_progress
+            self.last_restart = self.sweep_started = self.last_progress
             self._status(msg.SweepStatus.RUNNING, 0.0, "started")
             self._send()
             response.success = True
@@ -431,9 +434,20 @@ class FrfIdentifierNode(SuiteNode):
                 self._finish(msg.SweepStatus.FAILED, f"{status.hardware_id}: {fault}")
                 return
 
+    def _unmatched(self) -> str:
+        """What of the sweep's two ends this node has not matched yet ("" when both are):
+        discovery, and with SROS2 each pair's authentication, take a while on a busy PC."""
+        drive = self.section_command if self.per_section else self.command
+        if drive.get_subscription_count() == 0:
+            return f"no reader of {drive.topic_name} has matched yet (the amplifier)"
+        if self.count_publishers("measured_displacement") == 0:
+            return "no writer of measured_displacement is seen yet (the sensor)"
+        return ""
+
     def check_timeout(self) -> None:
         """Restart a sweep whose first blocks found nobody listening yet (discovery still
-        under way); end a sweep that made no progress for ``timeout_s``."""
+        under way); end a sweep that made no progress for ``timeout_s``, or, while its ends
+        are not matched yet, for up to :data:`DISCOVERY_S` from its start."""
         with self.lock:
             session = self.session
             if session is None:
@@ -446,6 +460,11 @@ class FrfIdentifierNode(SuiteNode):
                     self._finish(msg.SweepStatus.FAILED, mixed)
                     return
             idle = now - self.last_progress
+            waiting = ""
+            if session.measured == 0 and idle > self.timeout:
+                waiting = self._unmatched()
+                if waiting and now - self.sweep_started <= DISCOVERY_S:
+                    idle = 0.0  # still starting: the graph is still being matched
             if (
                 session.measured == 0
                 and idle <= self.timeout
@@ -457,9 +476,10 @@ class FrfIdentifierNode(SuiteNode):
                 self._send()
                 return
             if idle > self.timeout:
+                why = f" ({waiting} after {DISCOVERY_S:g} s)" if waiting else ""
                 self._finish(
                     msg.SweepStatus.FAILED,
-                    f"no measurement for {self.timeout} s at {session.progress:.0%}",
+                    f"no measurement for {self.timeout} s at {session.progress:.0%}{why}",
                 )
 
     def on_stop(self) -> None:
