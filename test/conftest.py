@@ -26,20 +26,13 @@ _MARKS = {
 }
 
 
-# ROS 2 tests that share nothing with the others but the tree (built once, under a lock).
-_OWN_WORKER = {"test_two_hosts.py": "two_hosts", "test_security.py": "sros2"}
-
-
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         parts = Path(str(item.fspath)).relative_to(ROOT / "test").parts
         for part in parts:
             for name in _MARKS.get(part, ()):
                 item.add_marker(name)
-        if parts[-1] in _OWN_WORKER:  # network namespaces, or a domain and a keystore, of
-            # their own: beside the other ROS 2 tests, on a worker of pytest -n of their own
-            item.add_marker(pytest.mark.xdist_group(_OWN_WORKER[parts[-1]]))
-        elif "ros2" in parts:  # one worker of pytest -n runs them all, on one ROS 2 session
+        if "ros2" in parts:  # one worker of pytest -n runs them all, on one ROS 2 session
             item.add_marker(pytest.mark.xdist_group("ros2"))
 
 
