@@ -265,13 +265,9 @@ def _simulator(kind: str) -> str:
     }[kind]
 
 
-FRAME_START_RETRY_S = 4.0
-
-
 def _frame_parameters(params: str, out: Path) -> Path:
     """``params`` with the identifier's sweeps fitted to the frames (a period that divides
-    16384 samples, an amplitude the boards reach, a restart of an unanswered start after
-    4 s), written into ``out``."""
+    16384 samples, an amplitude the boards reach), written into ``out``."""
     import yaml
 
     tree = yaml.safe_load(Path(params).read_text(encoding="utf-8"))
@@ -279,9 +275,6 @@ def _frame_parameters(params: str, out: Path) -> Path:
     sweep = node.setdefault("sweep", {})
     sweep["resolution_hz"] = FRAME_RESOLUTION_HZ
     sweep["amplitude_v"] = FRAME_AMPLITUDE_V
-    # The rack answers a sweep's first block after its settling and two frames, later than
-    # the loopback restart of 0.5 s on a busy PC; a restart then reloads the boards mid-frame.
-    sweep["start_retry_s"] = FRAME_START_RETRY_S
     path = out / "params_redpitaya.yaml"
     header = f"# {params} with the sweeps fitted to the Red Pitaya rack's frames\n"
     path.write_text(header + yaml.safe_dump(tree, sort_keys=False), encoding="utf-8")
