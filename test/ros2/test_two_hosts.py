@@ -16,7 +16,6 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -24,7 +23,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from ros2_session import ROOT, tree
+from ros2_session import ROOT, Ros2Session, tree
 
 from tube_modal_ros.messages.bags import read_messages
 
@@ -93,15 +92,7 @@ class TwoHosts:
                 raise AssertionError(f"{name} exited with {child.returncode}:\n{out[-3000:]}")
 
     def stop(self, name: str, timeout: float = 20.0) -> str:
-        child = self.children.pop(name)
-        if child.poll() is None:
-            os.killpg(child.pid, signal.SIGINT)
-        try:
-            out, _ = child.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(child.pid, signal.SIGKILL)
-            out, _ = child.communicate()
-        return out or ""
+        return Ros2Session.stop(self.children.pop(name), timeout)
 
     def close(self) -> None:
         for name in list(self.children):
