@@ -302,6 +302,26 @@ def test_a_stalled_recorder_gets_every_block_of_the_sweep(tmp_path: Path) -> Non
     assert sorted(set(blocks)) == list(range(0, total, FINE)), "blocks missing from the bag"
 
 
+def test_a_sweep_times_out_on_the_bench_not_on_its_own_stall() -> None:
+    """SIGSTOP of the frf_identifier for 3 s mid-sweep, with ``sweep.timeout_s`` 1 s (a busy
+    PC descheduling it): that is not the bench's idle time, and the sweep ends DONE (a
+    stalled sensor failing it, and rclpy's executor, in test/ros2/test_stalls.py)."""
+    graph = Graph()
+    client, statuses = graph.start_suite(block=FINE)
+    try:
+        sweep = _sweep_under_way(client, statuses, progress=0.1)
+        child = graph.children["frf_identifier"]
+        child.send_signal(signal.SIGSTOP)
+        time.sleep(3.0)
+        child.send_signal(signal.SIGCONT)
+        _wait_ended(sweep, statuses, timeout=60)
+        final = [s for s in statuses if s.sweep_id == sweep][-1]
+    finally:
+        client.close()
+        graph.close()
+    assert final.state == msg.SweepStatus.DONE, final.message
+
+
 KILL_POINTS = ("drive sweep", "per-section sweep", "gains on trial", "verifying sweep")
 
 

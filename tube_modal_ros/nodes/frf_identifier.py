@@ -48,6 +48,11 @@ DEVICES = ("amplifier", "sensor")
 # How long a sweep waits for its ends to be matched before its timeout runs (discovery, and
 # with SROS2 the authentication of each pair of participants, on a busy PC).
 DISCOVERY_S = 30.0
+CHECK_S = 0.05
+"""The period of the timeout check. A check that comes much later than that found this node
+itself descheduled (a busy PC): that time is not the bench's, and the measurements that came
+meanwhile may still be queued behind the check, so it is left out of the sweep's idle time."""
+STALLED_S = 0.5
 
 
 class FrfIdentifierNode(SuiteNode):
@@ -130,6 +135,7 @@ class FrfIdentifierNode(SuiteNode):
         # Unique across restarts: count from the start time (0.1 s steps since 2026-01-01).
         self.next_id = max(1, int((time.time() - _ID_EPOCH_S) * 10) % 2**32)
         self.last_progress = self.sweep_started = 0.0
+        self.last_check = time.monotonic()
         self.reported = -1.0
         self.section_command = SignalWriter(self, msg.SignalBlock, "section_command")
         self.command = SignalWriter(self, msg.SignalBlock, "command")
@@ -185,7 +191,7 @@ class FrfIdentifierNode(SuiteNode):
             self, action.Sweep, "sweep", self.execute_sweep, api.ReentrantCallbackGroup()
         )
         self.last_writer_check = 0.0
-        self.create_timer(0.05, self.check_timeout, callback_group=self.group)
+        self.create_timer(CHECK_S, self.check_timeout, callback_group=self.group)
         self.create_timer(1.0, self.health.publish)
         self.refuse_unknown("sweep.")
 
@@ -449,10 +455,18 @@ class FrfIdentifierNode(SuiteNode):
         under way); end a sweep that made no progress for ``timeout_s``, or, while its ends
         are not matched yet, for up to :data:`DISCOVERY_S` from its start."""
         with self.lock:
+            now = time.monotonic()
+            late, self.last_check = now - self.last_check, now
             session = self.session
             if session is None:
                 return
-            now = time.monotonic()
+            if late > STALLED_S:  # this node did not run: not the bench's idle time
+                self.health.count("own_stalls")
+                lost = late - CHECK_S
+                self.last_progress = min(now, self.last_progress + lost)
+                self.last_restart = min(now, self.last_restart + lost)
+                self.sweep_started = min(now, self.sweep_started + lost)
+                return  # queued measurements first
             if now - self.last_writer_check > 0.5:
                 self.last_writer_check = now
                 mixed = extra_writers(self, "measured_displacement")
