@@ -272,7 +272,11 @@ def test_the_readme_two_hosts_line(tmp_path: Path) -> None:
         check=False,
     )
     out = done.stdout + done.stderr
-    assert done.returncode == 0, out[-3000:]
+    logs = "".join(
+        f"\n--- {log.name}:\n{log.read_text(errors='replace')[-1500:]}"
+        for log in sorted((tmp_path / "out").glob("*.log"))
+    )
+    assert done.returncode == 0, out[-3000:] + logs
     assert "hosts tube-instrument (10.210.0.1) and tube-analysis (10.210.0.2)" in out, out
     assert re.search(r"mode 2 2\d\.\d -> -\d+\.\d dB", out), out[-3000:]
     assert re.search(r"^lines: \d{3}$", out, re.MULTILINE), out[-3000:]
