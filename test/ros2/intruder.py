@@ -24,9 +24,7 @@ def main() -> int:
     namespace = sys.argv[1]
     rclpy.init()
     outcome: dict[str, object] = {}
-    node = rclpy.create_node(
-        "intruder", namespace=f"/{namespace}", start_parameter_services=False
-    )
+    node = rclpy.create_node("intruder", namespace=f"/{namespace}", start_parameter_services=False)
     try:
         client = node.create_client(SetGains, "set_gains")
         outcome["set_gains_client"] = "created"

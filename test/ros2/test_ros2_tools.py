@@ -665,11 +665,22 @@ def test_get_type_description_answers_as_rclpy(ros2: Ros2Session) -> None:
     assert "Boolean value is: True" in got.stdout, got.stdout
 
 
-def test_z_controller_designs_and_scans_under_ros2(ros2: Ros2Session) -> None:
+def test_z_controller_designs_and_scans_under_ros2(ros2: Ros2Session, tmp_path: Path) -> None:
     """``ros2 launch tube_modal_ros suite.launch.py zloop:=true``: the z_controller (rclpy)
     with the suite, its bench from the launch's parameter file; refusals first, then a
     per-section sweep, ``design_z_loop`` and ``run_scan`` through the real ``ros2 service
-    call``, the scan's end on ``scan_status``, and Ctrl-C ends it cleanly."""
+    call``, the scan's end on ``scan_status``, and Ctrl-C ends it cleanly.
+
+    The launch (a participant of its own), six nodes, an echo and a tool are the nine
+    participants Humble's localhost-only mode has room for: the test gives every process
+    more, as docs/runtimes.md tells users with larger graphs to."""
+    if ros2.distro == "humble":
+        uri = tmp_path / "cyclonedds.xml"
+        uri.write_text(
+            "<CycloneDDS><Domain><Discovery><MaxAutoParticipantIndex>20"
+            "</MaxAutoParticipantIndex></Discovery></Domain></CycloneDDS>\n"
+        )
+        ros2.env.update(CYCLONEDDS_URI=f"file://{uri}", TUBE_MODAL_MAX_PARTICIPANTS="20")
     launch = ros2.spawn("exec ros2 launch tube_modal_ros suite.launch.py zloop:=true")
     _nodes(ros2, [f"/tube/{n}" for n in (*NODES, "z_controller")])
     design = (
@@ -702,8 +713,6 @@ def test_z_controller_designs_and_scans_under_ros2(ros2: Ros2Session) -> None:
     designed = ros2.until(design, r"success=True", 300)
     assert "measured_crossover_hz=" in designed and "notch" in designed
     status = ros2.spawn("exec ros2 topic echo --no-daemon /tube/scan_status --field message")
-    # on a busy CI machine Humble's nine participant indices of the domain have been seen
-    # all taken for over 60 s at this point ("Failed to find a free participant index")
     ros2.until("ros2 topic info --no-daemon /tube/scan_status", r"Subscription count: [1-9]", 180)
     started = ros2.run(scan, timeout=60)
     assert "success=True" in started.stdout, started.stdout
