@@ -51,16 +51,14 @@ class Graph:
         self.children[name] = child
         return child
 
-    def start_suite(self, block: int | None = None) -> tuple[SuiteClient, list]:
-        """Start the five nodes (with ``block`` samples per sweep block, if given); a client
-        and the list its sweep statuses go to."""
+    def start_suite(
+        self, block: int | None = None, frf: tuple[str, ...] = ()
+    ) -> tuple[SuiteClient, list]:
+        """Start the five nodes (with ``block`` samples per sweep block, if given, and the
+        frf_identifier's arguments ``frf``); a client and the list its sweep statuses go to."""
         for name in NODES:
-            extra = (
-                ("-p", f"sweep.block_samples:={block}")
-                if block and name == "frf_identifier"
-                else ()
-            )
-            self.start(name, *extra)
+            extra = ("-p", f"sweep.block_samples:={block}") if block else ()
+            self.start(name, *(extra + frf if name == "frf_identifier" else ()))
         client = SuiteClient(domain_id=self.domain)
         statuses: list = []
         client.on_progress = statuses.append
@@ -320,6 +318,56 @@ def test_a_sweep_times_out_on_the_bench_not_on_its_own_stall() -> None:
         client.close()
         graph.close()
     assert final.state == msg.SweepStatus.DONE, final.message
+
+
+class FrfReports:
+    """The frf_identifier's latest ``/diagnostics`` values."""
+
+    def __init__(self, client: SuiteClient) -> None:
+        self.values: dict[str, str] = {}
+        client.node.create_subscription(
+            diagnostic_msgs.DiagnosticArray, "/diagnostics", self._on_diagnostics, 10
+        )
+
+    def _on_diagnostics(self, array: object) -> None:
+        for status in array.status:  # type: ignore[attr-defined]
+            if status.hardware_id.endswith("/frf_identifier"):
+                self.values = {pair.key: pair.value for pair in status.values}
+
+    def after(self, seconds: float) -> dict[str, str]:
+        """The values of a report sent at least ``seconds`` from now."""
+        time.sleep(seconds)
+        self.values = {}
+        _until(lambda: bool(self.values), 10, "the frf_identifier never reported")
+        return self.values
+
+
+def test_a_settled_suite_never_sends_a_sweep_start_twice() -> None:
+    """Once the sweep's ends have been matched for a while, a start whose first answer is
+    late (the sensor stopped for 2 s as the sweep starts, ten times the retry time) is not
+    resent: a real instrument would be started twice. The sweep ends DONE, no block is
+    refused as an overlap, and the identifier counts no restart."""
+    graph = Graph()
+    client, statuses = graph.start_suite(block=FINE, frf=("-p", "sweep.timeout_s:=10.0"))
+    reports = FrfReports(client)
+    try:
+        _wait_ended(_sweep_under_way(client, statuses), statuses, timeout=60)
+        before = reports.after(0.0)
+        sensor = graph.children["sensor"]
+        sensor.send_signal(signal.SIGSTOP)
+        reply = client.call("run_sweep", srv.RunSweep.Request(per_section=True), 30)
+        assert reply.success, reply.message
+        time.sleep(2.0)
+        sensor.send_signal(signal.SIGCONT)
+        _wait_ended(int(reply.sweep_id), statuses, timeout=60)
+        final = [s for s in statuses if s.sweep_id == reply.sweep_id][-1]
+        after = reports.after(1.0)
+    finally:
+        client.close()
+        graph.close()
+    assert final.state == msg.SweepStatus.DONE, final.message
+    assert after.get("sweep_restarts", "0") == before.get("sweep_restarts", "0"), after
+    assert after.get("rejected_blocks", "0") == before.get("rejected_blocks", "0"), after
 
 
 KILL_POINTS = ("drive sweep", "per-section sweep", "gains on trial", "verifying sweep")
