@@ -320,10 +320,11 @@ def test_a_sweep_times_out_on_the_bench_not_on_its_own_stall() -> None:
     assert final.state == msg.SweepStatus.DONE, final.message
 
 
-class FrfReports:
-    """The frf_identifier's latest ``/diagnostics`` values."""
+class Reports:
+    """A node's latest ``/diagnostics`` values."""
 
-    def __init__(self, client: SuiteClient) -> None:
+    def __init__(self, client: SuiteClient, node: str) -> None:
+        self.node = node
         self.values: dict[str, str] = {}
         client.node.create_subscription(
             diagnostic_msgs.DiagnosticArray, "/diagnostics", self._on_diagnostics, 10
@@ -331,28 +332,28 @@ class FrfReports:
 
     def _on_diagnostics(self, array: object) -> None:
         for status in array.status:  # type: ignore[attr-defined]
-            if status.hardware_id.endswith("/frf_identifier"):
+            if status.hardware_id.endswith(f"/{self.node}"):
                 self.values = {pair.key: pair.value for pair in status.values}
 
     def after(self, seconds: float) -> dict[str, str]:
         """The values of a report sent at least ``seconds`` from now."""
         time.sleep(seconds)
         self.values = {}
-        _until(lambda: bool(self.values), 10, "the frf_identifier never reported")
+        _until(lambda: bool(self.values), 10, f"the {self.node} never reported")
         return self.values
 
 
-def test_a_settled_suite_never_sends_a_sweep_start_twice() -> None:
-    """Once the sweep's ends have been matched for a while, a start whose first answer is
-    late (the sensor stopped for 2 s as the sweep starts, ten times the retry time) is not
-    resent: a real instrument would be started twice. The sweep ends DONE, no block is
-    refused as an overlap, and the identifier counts no restart."""
+def test_a_late_answer_to_a_sweeps_start_never_starts_the_stream_twice() -> None:
+    """The sensor stopped for 2 s as a sweep starts, ten times the retry time: the identifier
+    resends the first blocks, and the amplifier, whose readers all had the originals, drops
+    the copies (a real instrument would play the start again). The sweep ends DONE, no
+    block is refused anywhere as an overlap or a gap."""
     graph = Graph()
     client, statuses = graph.start_suite(block=FINE, frf=("-p", "sweep.timeout_s:=10.0"))
-    reports = FrfReports(client)
+    frf, amplifier = Reports(client, "frf_identifier"), Reports(client, "amplifier")
     try:
         _wait_ended(_sweep_under_way(client, statuses), statuses, timeout=60)
-        before = reports.after(0.0)
+        before = frf.after(0.0)
         sensor = graph.children["sensor"]
         sensor.send_signal(signal.SIGSTOP)
         reply = client.call("run_sweep", srv.RunSweep.Request(per_section=True), 30)
@@ -361,13 +362,16 @@ def test_a_settled_suite_never_sends_a_sweep_start_twice() -> None:
         sensor.send_signal(signal.SIGCONT)
         _wait_ended(int(reply.sweep_id), statuses, timeout=60)
         final = [s for s in statuses if s.sweep_id == reply.sweep_id][-1]
-        after = reports.after(1.0)
+        after, amplified = frf.after(1.0), amplifier.after(0.0)
     finally:
         client.close()
         graph.close()
     assert final.state == msg.SweepStatus.DONE, final.message
-    assert after.get("sweep_restarts", "0") == before.get("sweep_restarts", "0"), after
+    restarts = int(after["sweep_restarts"]) - int(before.get("sweep_restarts", "0"))
+    assert restarts >= 3, after  # the copies were sent
     assert after.get("rejected_blocks", "0") == before.get("rejected_blocks", "0"), after
+    assert "rejected_blocks" not in amplified, amplified
+    assert int(amplified["resent_blocks"]) >= restarts, amplified  # and dropped
 
 
 KILL_POINTS = ("drive sweep", "per-section sweep", "gains on trial", "verifying sweep")

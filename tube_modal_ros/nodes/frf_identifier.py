@@ -53,12 +53,6 @@ CHECK_S = 0.05
 itself descheduled (a busy PC): that time is not the bench's, and the measurements that came
 meanwhile may still be queued behind the check, so it is left out of the sweep's idle time."""
 STALLED_S = 0.5
-SETTLED_S = 1.0
-"""A sweep whose start was sent once both its ends had been matched for this long is never
-restarted: the reliable streams deliver the start, and a restart while the first copy is
-still on its way (a real instrument's first answer takes a while) would start the stream
-twice. A start sent earlier than that may have gone to a reader that was not matched on its
-own side yet, and is resent after ``sweep.start_retry_s`` without an answer."""
 
 
 class FrfIdentifierNode(SuiteNode):
@@ -114,10 +108,7 @@ class FrfIdentifierNode(SuiteNode):
             "start_retry": (
                 "sweep.start_retry_s",
                 0.5,
-                (
-                    "resend the first blocks after this long without an answer (a start "
-                    "sent before both ends of the sweep had been matched for 1 s)"
-                ),
+                "resend the first blocks after this long without an answer",
                 0.01,
                 60.0,
             ),
@@ -145,9 +136,6 @@ class FrfIdentifierNode(SuiteNode):
         self.next_id = max(1, int((time.time() - _ID_EPOCH_S) * 10) % 2**32)
         self.last_progress = self.sweep_started = 0.0
         self.last_check = time.monotonic()
-        self.matched_since: dict[bool, float | None] = {True: None, False: None}
-        self.last_match_check = 0.0
-        self.start_settled = False
         self.reported = -1.0
         self.section_command = SignalWriter(self, msg.SignalBlock, "section_command")
         self.command = SignalWriter(self, msg.SignalBlock, "command")
@@ -335,11 +323,7 @@ class FrfIdentifierNode(SuiteNode):
         assert session is not None
         publisher = self.section_command if self.per_section else self.command
         names = session.inputs
-        blocks = session.next_blocks()
-        if blocks and blocks[0][0] == 0:
-            since = self.matched_since[self.per_section]
-            self.start_settled = since is not None and time.monotonic() - since >= SETTLED_S
-        for first, samples in blocks:
+        for first, samples in session.next_blocks():
             publisher.publish(
                 signal_block(
                     first,
@@ -456,11 +440,10 @@ class FrfIdentifierNode(SuiteNode):
                 self._finish(msg.SweepStatus.FAILED, f"{status.hardware_id}: {fault}")
                 return
 
-    def _unmatched(self, per_section: bool | None = None) -> str:
+    def _unmatched(self) -> str:
         """What of the sweep's two ends this node has not matched yet ("" when both are):
         discovery, and with SROS2 each pair's authentication, take a while on a busy PC."""
-        section = self.per_section if per_section is None else per_section
-        drive = self.section_command if section else self.command
+        drive = self.section_command if self.per_section else self.command
         if drive.get_subscription_count() == 0:
             return f"no reader of {drive.topic_name} has matched yet (the amplifier)"
         if self.count_publishers("measured_displacement") == 0:
@@ -468,20 +451,12 @@ class FrfIdentifierNode(SuiteNode):
         return ""
 
     def check_timeout(self) -> None:
-        """Restart a sweep whose first blocks may have found nobody listening yet (sent
-        before both its ends had been matched for :data:`SETTLED_S`: discovery still under
-        way); end a sweep that made no progress for ``timeout_s``, or, while its ends
+        """Restart a sweep whose first blocks found nobody listening yet (discovery still
+        under way); end a sweep that made no progress for ``timeout_s``, or, while its ends
         are not matched yet, for up to :data:`DISCOVERY_S` from its start."""
         with self.lock:
             now = time.monotonic()
             late, self.last_check = now - self.last_check, now
-            if now - self.last_match_check > 0.2:
-                self.last_match_check = now
-                for section, since in self.matched_since.items():
-                    if self._unmatched(section):
-                        self.matched_since[section] = None
-                    elif since is None:
-                        self.matched_since[section] = now
             session = self.session
             if session is None:
                 return
@@ -506,7 +481,6 @@ class FrfIdentifierNode(SuiteNode):
                     idle = 0.0  # still starting: the graph is still being matched
             if (
                 session.measured == 0
-                and not self.start_settled
                 and idle <= self.timeout
                 and now - self.last_restart > self.start_retry
             ):
