@@ -198,6 +198,7 @@ class FrameOutput(_Frames):
         if self.stashed(sweep, block, dac_v, gain_v_per_v):
             return []
         again = first == 0 and sweep == self.sweep_id and self.period is not None
+        self.last_block = time.monotonic()  # also while the first period is still coming
         try:
             if first == 0 and not again:  # (the first blocks sent again: the boards play on)
                 self.end("a new stream starts")
@@ -307,6 +308,7 @@ class FrameInput(_Frames):
             return []
         count = len(block.data) // max(int(block.channels), 1)
         again = first == 0 and sweep == self.sweep_id and self.instrument.expecting
+        self.last_block = time.monotonic()  # also while the first period is still coming
         try:
             if first == 0 and not again:  # (the first blocks sent again: captured again)
                 self.end("a new stream starts")
