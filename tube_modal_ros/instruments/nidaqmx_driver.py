@@ -135,6 +135,7 @@ class NiDaqmxInstrument(Instrument):
         self._settings: Settings | None = None
         self._running = False
         self._last: Array | None = None  # the last output sample written
+        self._written = 0  # output samples written since the start
         self._rate = 0.0
         self._watchdog: Any = None
 
@@ -233,7 +234,7 @@ class NiDaqmxInstrument(Instrument):
         try:
             if self._ao is not None and data is not None:
                 self._writer.write_many_sample(np.ascontiguousarray(data.T))
-                self._last = data[-1].copy()
+                self._last, self._written = data[-1].copy(), data.shape[0]
                 self._ao.start()  # armed: it starts with AI's start trigger
             if self._ai is not None:
                 self._ai.start()
@@ -273,7 +274,7 @@ class NiDaqmxInstrument(Instrument):
             raise _typed(
                 exc, f"writing the block at sample {first_sample}", first_sample
             ) from None
-        self._last = data[-1].copy()
+        self._last, self._written = data[-1].copy(), first_sample + data.shape[0]
 
     def read(self, count: int) -> tuple[int, Array]:
         if self._ai is None:
@@ -336,7 +337,8 @@ class NiDaqmxInstrument(Instrument):
         try:
             self._ao.is_task_done()
         except Exception as exc:
-            raise _typed(exc, "checking the outputs") from None
+            end = self._written
+            raise _typed(exc, f"checking the outputs, written up to sample {end}", end) from None
 
     def feed(self) -> None:
         """Reset the watchdog timer (nothing without one)."""
