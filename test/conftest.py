@@ -32,8 +32,9 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         for part in parts:
             for name in _MARKS.get(part, ()):
                 item.add_marker(name)
-        if "ros2" in parts:  # one worker of pytest -n runs them all, on one ROS 2 session
-            item.add_marker(pytest.mark.xdist_group("ros2"))
+        if "ros2" in parts:  # one worker of pytest -n per distribution runs its tests
+            jazzy = "[jazzy]" in item.name or "[jazzy-" in item.name
+            item.add_marker(pytest.mark.xdist_group("ros2-jazzy" if jazzy else "ros2-humble"))
 
 
 @pytest.fixture
