@@ -343,11 +343,11 @@ class Reports:
         return self.values
 
 
-def test_a_late_answer_to_a_sweeps_start_never_starts_the_stream_twice() -> None:
+def test_a_late_answer_to_a_sweeps_start_is_resent_and_its_copies_set_aside() -> None:
     """The sensor stopped for 2 s as a sweep starts, ten times the retry time: the identifier
-    resends the first blocks, and the amplifier, whose readers all had the originals, drops
-    the copies (a real instrument would play the start again). The sweep ends DONE, no
-    block is refused anywhere as an overlap or a gap."""
+    sends the first blocks again (a reader may not have been matched yet), the stream starts
+    again down the chain, and the answers that come twice are set aside as copies
+    (``resent_answers``), not refused. The sweep ends DONE, no block is refused anywhere."""
     graph = Graph()
     client, statuses = graph.start_suite(block=FINE, frf=("-p", "sweep.timeout_s:=10.0"))
     frf, amplifier = Reports(client, "frf_identifier"), Reports(client, "amplifier")
@@ -367,11 +367,12 @@ def test_a_late_answer_to_a_sweeps_start_never_starts_the_stream_twice() -> None
         client.close()
         graph.close()
     assert final.state == msg.SweepStatus.DONE, final.message
-    restarts = int(after["sweep_restarts"]) - int(before.get("sweep_restarts", "0"))
-    assert restarts >= 3, after  # the copies were sent
     assert after.get("rejected_blocks", "0") == before.get("rejected_blocks", "0"), after
     assert "rejected_blocks" not in amplified, amplified
-    assert int(amplified["resent_blocks"]) >= restarts, amplified  # and dropped
+    restarts = int(after["sweep_restarts"]) - int(before.get("sweep_restarts", "0"))
+    assert restarts >= 3, after  # the copies were sent
+    copies = int(after["resent_answers"]) - int(before.get("resent_answers", "0"))
+    assert copies >= restarts, after  # and their answers set aside
 
 
 KILL_POINTS = ("drive sweep", "per-section sweep", "gains on trial", "verifying sweep")

@@ -451,21 +451,9 @@ class DeviceNode(SuiteNode):
     """Base of the signal nodes: one :class:`~..devices.device.Device` between SignalBlock
     topics. It declares the stream's ``sample_rate_hz`` and ``max_block_samples``; a block
     with ``first_sample`` 0 starts a new stream (:meth:`start_stream`); a refused block is
-    counted and reported under its topic, and changes nothing.
-
-    The identifier resends a sweep's first blocks when their answer is late, in case a
-    reader along the chain was not matched yet. A block of a sweep (``sweep_id`` not 0) whose
-    stream this node started at sample 0, and that begins before the next sample it
-    expects, is such a copy of what it already took: when no reader of this node's signal
-    outputs has matched since it took sample 0, everyone downstream has had the original,
-    and the copy is dropped and counted (``resent_blocks``), so a late answer (a busy PC, a
-    real instrument's first frame) never starts the device twice. When a reader has
-    matched since, the stream starts again for it."""
+    counted and reported under its topic, and changes nothing."""
 
     device: Device
-    stream_sweep = 0  # the sweep whose stream this node took from sample 0
-    stream_next = 0  # the next sample of it
-    stream_readers = 0  # the signal outputs' matched readers when it took sample 0
 
     def __init__(
         self, name: str, component: str, *, context: Any = None, namespace: str | None = None
@@ -492,32 +480,17 @@ class DeviceNode(SuiteNode):
     ) -> Any:
         """The device's output for one block of ``columns`` columns (``inputs`` maps them
         to the device's inputs), or ``None`` if the block was refused."""
-        first, sweep = int(block.first_sample), int(block.sweep_id)
-        if sweep != 0 and sweep == self.stream_sweep and first < self.stream_next:
-            if first != 0 or self._signal_readers() <= self.stream_readers:
-                self.health.count("resent_blocks")
-                return None
         try:
             data = block_samples(block, columns, self.sample_rate_hz, self.max_block_samples)
             self.check_block(data)
-            if first == 0:
+            if block.first_sample == 0:
                 self.start_stream()
-                self.stream_sweep, self.stream_next = sweep, 0
-                self.stream_readers = self._signal_readers()
             if inputs is not None:
-                data = inputs(data, first)
-            out = self.device.process(first, data)
+                data = inputs(data, block.first_sample)
+            return self.device.process(block.first_sample, data)
         except TubeModalError as exc:
             self.health.reject(topic, exc)
             return None
-        if sweep == self.stream_sweep:
-            self.stream_next = first + data.shape[0]
-        return out
-
-    def _signal_readers(self) -> int:
-        """The readers matched now on this node's signal outputs."""
-        writers = getattr(self, "signal_writers", [])
-        return sum(writer.get_subscription_count() for writer in writers)
 
     def signal_block(self, block: Any, samples: Any, unit: str) -> Any:
         """The output block that answers ``block``: same first sample and sweep."""

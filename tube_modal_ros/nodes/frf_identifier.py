@@ -128,6 +128,7 @@ class FrfIdentifierNode(SuiteNode):
                 ),
             )
         self.last_restart = 0.0
+        self.restarted = 0  # the sweep whose start was sent again: its answers come twice
         self.group = api.MutuallyExclusiveCallbackGroup()
         self.lock = threading.RLock()
         self.session: SweepSession | None = None
@@ -343,6 +344,9 @@ class FrfIdentifierNode(SuiteNode):
             if session is None or block.sweep_id != session.sweep_id:
                 self.health.count("ignored_blocks")
                 return
+            if self.restarted == session.sweep_id and int(block.first_sample) < session.measured:
+                self.health.count("resent_answers")  # the answer to a start sent again
+                return
             try:
                 data = block_samples(block, 1, self.sample_rate_hz, self.max_block_samples)
                 session.accept(block.first_sample, data[:, 0])
@@ -484,7 +488,7 @@ class FrfIdentifierNode(SuiteNode):
                 and idle <= self.timeout
                 and now - self.last_restart > self.start_retry
             ):
-                self.last_restart = now
+                self.last_restart, self.restarted = now, session.sweep_id
                 self.health.count("sweep_restarts")
                 session.sent = 0
                 self._send()
