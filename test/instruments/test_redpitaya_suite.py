@@ -181,3 +181,44 @@ def test_blocks_shorter_than_a_period_are_measured_once_the_period_is_whole(
         assert rack.rack.violations == []
     finally:
         running.close()
+
+
+def test_blocks_that_come_before_their_sweeps_status_all_go_out_in_order(
+    rack: RackServer, tmp_path: Path
+) -> None:
+    """Three blocks of a sweep, then its sweep_status (two topics: no order): the amplifier
+    keeps them until the status says the period, then loads the boards and writes all three;
+    none is refused as a block outside a stream."""
+    from tube_modal_ros.messages.convert import signal_block
+    from tube_modal_ros.runtime import api
+
+    running = _Running(_params(tmp_path), rack)
+    node = running.client.node
+    try:
+        got: list[Any] = []
+        node.create_subscription(msg.SignalBlock, "section_voltages", got.append, api.SIGNAL)
+        drive = node.create_publisher(msg.SignalBlock, "section_command", api.SIGNAL)
+        status = node.create_publisher(msg.SweepStatus, "sweep_status", 50)
+        deadline = time.monotonic() + 30
+        while drive.get_subscription_count() == 0 or status.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, "the amplifier never matched"
+            time.sleep(0.05)
+        sweep, cycle, block = 4242, 2048, 20000
+        n = np.arange(3 * block)
+        period = 0.5 * np.sin(2 * np.pi * np.outer(n % cycle, np.arange(1, 6)) / cycle)
+        for first in range(0, 3 * block, block):
+            drive.publish(signal_block(first, period[first : first + block], 1e6, sweep_id=sweep))
+        time.sleep(1.0)  # the blocks wait for the status
+        status.publish(
+            msg.SweepStatus(
+                sweep_id=sweep, state=msg.SweepStatus.RUNNING, excitation="multisine",
+                channels=5, cycle_samples=cycle, total_samples=3 * block,
+            )
+        )  # fmt: skip
+        deadline = time.monotonic() + 30
+        while len({g.first_sample for g in got if g.sweep_id == sweep}) < 3:
+            assert time.monotonic() < deadline, [g.first_sample for g in got]
+            time.sleep(0.05)
+        assert [g.first_sample for g in got if g.sweep_id == sweep] == [0, block, 2 * block]
+    finally:
+        running.close()

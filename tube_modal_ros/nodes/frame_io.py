@@ -97,6 +97,10 @@ class _Frames(_Part):
         self.stash.append((time.monotonic(), sweep, args))
         return True
 
+    def waiting(self, sweep: int) -> bool:
+        """Whether blocks of ``sweep`` wait for its sweep_status (its stream starts then)."""
+        return any(kept == sweep for _, kept, _ in self.stash)
+
     def release(self) -> list[tuple[Any, ...]]:
         """The blocks kept for a sweep whose period is now known, in order; a sweep whose
         status has not come within :data:`STATUS_WAIT_S` is a fault."""

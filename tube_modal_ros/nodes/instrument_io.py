@@ -334,7 +334,7 @@ class _Part:
         if int(block.first_sample) != 0 and sweep == self.failed_sweep:
             self.node.health.count("blocks_after_fault")
             return False
-        if int(block.first_sample) != 0 and self.sweep_id is None:
+        if int(block.first_sample) != 0 and self.sweep_id is None and not self.waiting(sweep):
             self.node.health.count("blocks_outside_a_stream")
             if sweep == self.idle_ended:  # the stream was ended for idleness, and goes on
                 self.idle_ended = None
@@ -347,6 +347,10 @@ class _Part:
                 self.fault(DiscontinuityError(message, 0, first), sweep, first)
             return False
         return True
+
+    def waiting(self, sweep: int) -> bool:
+        """Whether blocks of ``sweep`` wait to start its stream (none do here)."""
+        return False
 
     def end_idle(self) -> None:
         """End a stream that had no block for ``idle_s``; a later block of it is a fault."""
