@@ -13,7 +13,7 @@ from cyclonedds.sub import DataReader
 
 from ...errors import InterfaceError, ServiceTimeoutError
 from .callback_groups import CallbackGroup
-from .graph import csid_to_string
+from .graph import csid_to_string, matched
 from .qos import (
     QoSProfile,
     to_cyclone,
@@ -75,8 +75,8 @@ class Client(_Waitable):
     def service_is_ready(self) -> bool:
         """True when one server's request reader and reply writer are both matched (paired
         by their ``serviceid``, as rmw_cyclonedds; servers without one by presence)."""
-        readers = self._writer.get_matched_subscriptions()
-        writers = self.reader.get_matched_publications()
+        readers = matched(self._writer)
+        writers = matched(self.reader)
         self._reader_ids.keep(readers)
         self._writer_ids.keep(writers)
         ids = set()

@@ -33,13 +33,38 @@ from cyclonedds.sub import DataReader
 from ..distro import gid_size
 from .qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, to_cyclone
 
-__all__ = ["ENCLAVE_USER_DATA", "GraphInfo", "csid_to_string", "gid_bytes", "user_data_value"]
+__all__ = [
+    "ENCLAVE_USER_DATA",
+    "GraphInfo",
+    "csid_to_string",
+    "gid_bytes",
+    "matched",
+    "user_data_value",
+]
 
 idl: Any = _idl_types
 
 ENCLAVE_USER_DATA = b"enclave=/;"
 DISCOVERY_TOPIC = "ros_discovery_info"
 DISCOVERY_TYPE = "rmw_dds_common/msg/ParticipantEntitiesInfo"
+_MATCH_TRIES = 20
+
+
+def matched(endpoint: Any) -> list[int]:
+    """The handles of the endpoints matched with a ``DataReader`` (its writers) or a
+    ``DataWriter`` (its readers). cyclonedds asks the number, then the list: a match made
+    in between makes it index past its buffer (``IndexError``), and then it is asked again."""
+    get = (
+        endpoint.get_matched_subscriptions
+        if isinstance(endpoint, DataWriter)
+        else endpoint.get_matched_publications
+    )
+    for _ in range(_MATCH_TRIES - 1):
+        try:
+            return list(get())
+        except IndexError:
+            continue
+    return list(get())
 
 
 def csid_to_string(data: bytes) -> str:
@@ -173,7 +198,7 @@ class GraphInfo:
                     self._known[sample.sample_info.publication_handle] = sample
             # A writer is forgotten once it was matched and is no longer: a sample can arrive
             # before its writer shows as matched, and must not be dropped for that.
-            alive = set(self._reader.get_matched_publications())
+            alive = set(matched(self._reader))
             for handle in [h for h in self._known if h in self._matched and h not in alive]:
                 del self._known[handle]
             self._matched = alive

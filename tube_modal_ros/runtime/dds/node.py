@@ -48,6 +48,7 @@ from .context import (
     normalize_namespace,
     validate_node_name,
 )
+from .graph import matched
 from .logging import LoggingSeverity, RcutilsLogger
 from .publisher import Publisher
 from .qos import (
@@ -435,7 +436,7 @@ class Node:
         for subscription in self.subscriptions:
             if subscription.topic_name != name:
                 continue
-            for handle in subscription.reader.get_matched_publications():
+            for handle in matched(subscription.reader):
                 data = subscription.reader.get_matched_publication_data(handle)
                 if data is None:
                     continue

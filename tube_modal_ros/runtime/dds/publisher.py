@@ -10,6 +10,7 @@ from cyclonedds.core import DDSException
 from cyclonedds.pub import DataWriter
 
 from ...errors import InterfaceError
+from .graph import matched
 from .qos import (
     HistoryPolicy,
     QoSProfile,
@@ -122,7 +123,7 @@ class Publisher:
 
     def get_subscription_count(self) -> int:
         """Number of matched subscriptions (from DDS discovery)."""
-        return len(self._writer.get_matched_subscriptions())
+        return len(matched(self._writer))
 
     def wait_for_acknowledgments(self, timeout_sec: float) -> bool:
         """Block until every reliable reader has acknowledged what was written."""

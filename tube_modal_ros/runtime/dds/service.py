@@ -14,7 +14,7 @@ from cyclonedds.sub import DataReader
 
 from ...errors import InterfaceError
 from .callback_groups import CallbackGroup
-from .graph import csid_to_string
+from .graph import csid_to_string, matched
 from .qos import (
     HistoryPolicy,
     QoSProfile,
@@ -109,19 +109,19 @@ class Service(_Waitable):
 
     def _client_state(self, writer_handle: int) -> str:
         """``yes``, ``maybe`` (reply reader not matched yet) or ``gone``, as rmw_cyclonedds."""
-        writers = self.reader.get_matched_publications()
+        writers = matched(self.reader)
         self._writer_ids.keep(writers)
         # Sample infos give instance handles unsigned, the matched lists signed.
         by_value = {h & _HANDLE_MASK: h for h in writers}
-        matched = by_value.get(writer_handle & _HANDLE_MASK)
-        if matched is None:
+        writer = by_value.get(writer_handle & _HANDLE_MASK)
+        if writer is None:
             return "gone"
-        client_id = self._writer_ids.get(self.reader.get_matched_publication_data, matched)
+        client_id = self._writer_ids.get(self.reader.get_matched_publication_data, writer)
         if client_id is _UNKNOWN:
             return "maybe"
         if client_id is None:
             return "yes"  # a client without an id: nothing to wait for
-        readers = self._writer.get_matched_subscriptions()
+        readers = matched(self._writer)
         self._reader_ids.keep(readers)
         for handle in readers:
             if (

@@ -9,6 +9,7 @@ from cyclonedds.core import ReadCondition
 from cyclonedds.sub import DataReader
 
 from .callback_groups import CallbackGroup
+from .graph import matched
 from .qos import (
     QoSProfile,
     incompatible_qos_listener,
@@ -60,7 +61,7 @@ class Subscription(_Waitable):
 
     def get_publisher_count(self) -> int:
         """Number of matched publishers (from DDS discovery)."""
-        return len(self.reader.get_matched_publications())
+        return len(matched(self.reader))
 
     def destroy(self) -> None:
         """Delete the DDS reader."""
