@@ -92,8 +92,10 @@ def test_the_readme_instrument_lines_run_on_humble(ros2: Ros2Session) -> None:
 
 
 def _said(text: str) -> str:
-    """What a tool printed, without Cyclone's note about the loopback interface."""
-    return "\n".join(line for line in text.splitlines() if "multicast-capable" not in line)
+    """What a tool printed, without Cyclone's note about the loopback interface and without
+    ``ros2 service call``'s wait for a service that discovery has not shown it yet."""
+    notes = ("multicast-capable", "waiting for service to become available")
+    return "\n".join(line for line in text.splitlines() if not any(n in line for n in notes))
 
 
 def _spawn(ros2: Ros2Session, runtime: str, node: str, namespace: str, *extra: str) -> None:
