@@ -183,12 +183,16 @@ def test_blocks_shorter_than_a_period_are_measured_once_the_period_is_whole(
         running.close()
 
 
-def test_blocks_that_come_before_their_sweeps_status_all_go_out_in_order(
-    rack: RackServer, tmp_path: Path
+@pytest.mark.parametrize("order", ["blocks first", "a pause in the first period"])
+def test_every_block_of_a_sweep_goes_out_in_order(
+    rack: RackServer, tmp_path: Path, order: str
 ) -> None:
-    """Three blocks of a sweep, then its sweep_status (two topics: no order): the amplifier
-    keeps them until the status says the period, then loads the boards and writes all three;
-    none is refused as a block outside a stream."""
+    """Three blocks of a sweep and its sweep_status, in either order (two topics). Blocks
+    first: the amplifier keeps them until the status says the period, then loads the boards
+    and writes all three, none refused as a block outside a stream. Blocks of 1000 samples
+    with a pause of 1 s inside the first period of 2048: the block waiting for the rest of
+    its period is the stream's last activity (the idle check, ``instrument.idle_s`` 5 s, once
+    ended the stream there, measuring from before it)."""
     from tube_modal_ros.messages.convert import signal_block
     from tube_modal_ros.runtime import api
 
@@ -203,18 +207,23 @@ def test_blocks_that_come_before_their_sweeps_status_all_go_out_in_order(
         while drive.get_subscription_count() == 0 or status.get_subscription_count() == 0:
             assert time.monotonic() < deadline, "the amplifier never matched"
             time.sleep(0.05)
-        sweep, cycle, block = 4242, 2048, 20000
+        sweep, cycle = 4242, 2048
+        block = 20000 if order == "blocks first" else 1000
         n = np.arange(3 * block)
         period = 0.5 * np.sin(2 * np.pi * np.outer(n % cycle, np.arange(1, 6)) / cycle)
+        running_status = msg.SweepStatus(
+            sweep_id=sweep, state=msg.SweepStatus.RUNNING, excitation="multisine",
+            channels=5, cycle_samples=cycle, total_samples=3 * block,
+        )  # fmt: skip
+        if order != "blocks first":
+            status.publish(running_status)
+            time.sleep(0.5)
         for first in range(0, 3 * block, block):
             drive.publish(signal_block(first, period[first : first + block], 1e6, sweep_id=sweep))
-        time.sleep(1.0)  # the blocks wait for the status
-        status.publish(
-            msg.SweepStatus(
-                sweep_id=sweep, state=msg.SweepStatus.RUNNING, excitation="multisine",
-                channels=5, cycle_samples=cycle, total_samples=3 * block,
-            )
-        )  # fmt: skip
+            if first == 0:
+                time.sleep(1.0)  # blocks first: they wait for the status; else a pause
+        if order == "blocks first":
+            status.publish(running_status)
         deadline = time.monotonic() + 30
         while len({g.first_sample for g in got if g.sweep_id == sweep}) < 3:
             assert time.monotonic() < deadline, [g.first_sample for g in got]
