@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import faulthandler
 import os
+import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,6 +17,24 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     # Workers share the cores: a BLAS pool per worker would spin against the other's.
     for _pool in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(_pool, "1")
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_configure(config: pytest.Config) -> None:
+    """With ``TUBE_MODAL_CRASH_DIR``, a worker that dies of a fatal signal (or is sent
+    SIGTERM) leaves every thread's stack in ``<dir>/<worker>.txt``: pytest-xdist reports a
+    dead worker only as "node down", and tools/test.sh prints these files at the end."""
+    folder = os.environ.get("TUBE_MODAL_CRASH_DIR")
+    if not folder:
+        return
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+    last_words = (Path(folder) / f"{worker}-{os.getpid()}.txt").open("w")
+    config.stash[_LAST_WORDS] = last_words
+    faulthandler.enable(file=last_words, all_threads=True)
+    faulthandler.register(signal.SIGTERM, file=last_words, all_threads=True, chain=True)
+
+
+_LAST_WORDS = pytest.StashKey[object]()
 
 
 # Whole folders or modules that are slow or need more than Python: marked here, once.

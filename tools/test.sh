@@ -40,4 +40,14 @@ trap '[ "${#hogs[@]}" -gt 0 ] && kill "${hogs[@]}" 2>/dev/null' EXIT
 # compute, so a third worker fills the waits; TUBE_MODAL_TEST_WORKERS=0 runs it in one process. One BLAS
 # thread per process: two pools of spinning BLAS threads on two cores slow each other down.
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
-.venv/bin/python -m pytest -n "${TUBE_MODAL_TEST_WORKERS:-3}" --dist loadgroup "$@"
+# A worker that dies (a fatal signal, SIGTERM) leaves its threads' stacks in this folder
+# (test/conftest.py); they are printed after pytest's summary, where the failure is named.
+export TUBE_MODAL_CRASH_DIR="${TUBE_MODAL_CRASH_DIR:-$(mktemp -d)}"
+status=0
+.venv/bin/python -m pytest -n "${TUBE_MODAL_TEST_WORKERS:-3}" --dist loadgroup "$@" || status=$?
+for last_words in "$TUBE_MODAL_CRASH_DIR"/*.txt; do
+  [ -s "$last_words" ] || continue
+  echo "== a test process died; its threads at the end ($last_words):"
+  cat "$last_words"
+done
+exit "$status"

@@ -2,20 +2,31 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import pytest
 
 from tube_modal_ros.errors import ConfigError, InterfaceError
 from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.dds.context import LOOPBACK_CONFIG
+from tube_modal_ros.runtime.domains import lease_domain
 
 
-def test_ros_domain_id_is_honoured(monkeypatch) -> None:
-    monkeypatch.setenv("ROS_DOMAIN_ID", "42")
+@pytest.fixture
+def private_domain(monkeypatch) -> Iterator[int]:
+    """``ROS_DOMAIN_ID`` set to a domain no other suite or test on this machine holds: a
+    participant of these tests never joins domain 0 or one another test's suite runs on."""
+    with lease_domain() as lease:
+        monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
+        yield lease.domain_id
+
+
+def test_ros_domain_id_is_honoured(private_domain: int) -> None:
     context = api.Context()
     context.init([])
-    assert context.domain_id == 42
+    assert context.domain_id == private_domain
     node = api.Node("probe", context=context)
-    assert node.context.participant.get_domain_id() == 42
+    assert node.context.participant.get_domain_id() == private_domain
     context.shutdown()
 
 
@@ -94,7 +105,7 @@ def test_an_enforced_security_environment_stops_the_dds_runtime_in_one_line(tmp_
 
 @pytest.mark.parametrize("strategy", ["Permissive", ""])
 def test_a_permissive_security_environment_warns_once_and_runs(
-    monkeypatch, capsys, strategy: str
+    monkeypatch, capsys, private_domain: int, strategy: str
 ) -> None:
     """Permissive (rcl's default when the strategy is not Enforce): one warning, then the
     node runs unsecured, as rcl runs without a keystore."""

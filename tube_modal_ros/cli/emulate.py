@@ -85,7 +85,7 @@ def _serve_until_signal(close: Callable[[], None]) -> None:
     finally:
         close()
         for number, handler in previous.items():
-            signal.signal(number, handler)
+            signal.signal(number, signal.SIG_DFL if handler is None else handler)
     sys.stdout.flush()
 
 

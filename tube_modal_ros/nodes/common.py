@@ -627,7 +627,7 @@ def main_for(factory: Callable[..., Any], args: list[str] | None = None, threads
         if api.ok():
             api.shutdown()
         for number, handler in previous.items():
-            signal.signal(number, handler)
+            signal.signal(number, signal.SIG_DFL if handler is None else handler)
         # The process ends next: with what exists now frozen, the interpreter's teardown
         # skips its collection passes over scipy's and the middleware's objects (about
         # 0.3 s of an exit otherwise).
