@@ -42,12 +42,18 @@ trap '[ "${#hogs[@]}" -gt 0 ] && kill "${hogs[@]}" 2>/dev/null' EXIT
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 # A worker that dies (a fatal signal, SIGTERM) leaves its threads' stacks in this folder
 # (test/conftest.py); they are printed after pytest's summary, where the failure is named.
-export TUBE_MODAL_CRASH_DIR="${TUBE_MODAL_CRASH_DIR:-$(mktemp -d)}"
+made_crash_dir=""
+if [ -z "${TUBE_MODAL_CRASH_DIR:-}" ]; then
+  made_crash_dir=$(mktemp -d)
+  export TUBE_MODAL_CRASH_DIR="$made_crash_dir"
+fi
 status=0
 .venv/bin/python -m pytest -n "${TUBE_MODAL_TEST_WORKERS:-3}" --dist loadgroup "$@" || status=$?
 for last_words in "$TUBE_MODAL_CRASH_DIR"/*.txt; do
   [ -s "$last_words" ] || continue
   echo "== a test process died; its threads at the end ($last_words):"
   cat "$last_words"
+  made_crash_dir=""  # kept, with what it says
 done
+[ -n "$made_crash_dir" ] && rm -rf "$made_crash_dir"
 exit "$status"
