@@ -250,10 +250,17 @@ def test_a_source_paused_past_idle_s_ends_the_sweep_failed_at_0_v(device: Device
         sweep = graph.start_sweep(5.0)
         assert graph.wait(sweep, progress=0.1).state == msg.SweepStatus.RUNNING
         source = graph.children["frf_identifier"]
+        assert np.abs(device.daq.outputs_v()).max() > 0  # the sweep drives the tube
         source.send_signal(signal.SIGSTOP)
-        time.sleep(2.0)
-        assert np.array_equal(device.daq.outputs_v(), np.zeros(5))  # ramped down meanwhile
-        source.send_signal(signal.SIGCONT)
+        try:
+            # Ramped down while the source is stopped: idle_s after its last block, plus the
+            # amplifier's tick and the ramp (polled: a busy machine delays both).
+            deadline = time.monotonic() + 15.0
+            while np.abs(device.daq.outputs_v()).max() > 0 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert np.array_equal(device.daq.outputs_v(), np.zeros(5))
+        finally:
+            source.send_signal(signal.SIGCONT)
         ended = graph.wait(sweep, timeout=30.0)
         assert ended.state == msg.SweepStatus.FAILED, ended.message
         assert "/tube/amplifier" in ended.message, ended.message
