@@ -19,6 +19,9 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
         os.environ.setdefault(_pool, "1")
 
 
+_LAST_WORDS = pytest.StashKey[object]()
+
+
 @pytest.hookimpl(trylast=True)
 def pytest_configure(config: pytest.Config) -> None:
     """With ``TUBE_MODAL_CRASH_DIR``, a worker that dies of a fatal signal (or is sent
@@ -32,9 +35,6 @@ def pytest_configure(config: pytest.Config) -> None:
     config.stash[_LAST_WORDS] = last_words
     faulthandler.enable(file=last_words, all_threads=True)
     faulthandler.register(signal.SIGTERM, file=last_words, all_threads=True, chain=True)
-
-
-_LAST_WORDS = pytest.StashKey[object]()
 
 
 # Whole folders or modules that are slow or need more than Python: marked here, once.

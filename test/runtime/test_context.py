@@ -2,23 +2,21 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import pytest
 
 from tube_modal_ros.errors import ConfigError, InterfaceError
 from tube_modal_ros.runtime import api
 from tube_modal_ros.runtime.dds.context import LOOPBACK_CONFIG
-from tube_modal_ros.runtime.domains import lease_domain
+from tube_modal_ros.runtime.testing import private_domain_id
 
 
 @pytest.fixture
-def private_domain(monkeypatch) -> Iterator[int]:
-    """``ROS_DOMAIN_ID`` set to a domain no other suite or test on this machine holds: a
-    participant of these tests never joins domain 0 or one another test's suite runs on."""
-    with lease_domain() as lease:
-        monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
-        yield lease.domain_id
+def private_domain(monkeypatch) -> int:
+    """``ROS_DOMAIN_ID`` set to this process's leased test domain: a participant of these
+    tests never joins domain 0 or one another test's suite runs on."""
+    domain_id = private_domain_id()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
+    return domain_id
 
 
 def test_ros_domain_id_is_honoured(private_domain: int) -> None:
